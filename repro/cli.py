@@ -1,0 +1,118 @@
+"""The `repro` command: `repro <command> [key=value ...]`.
+
+Every command composes a config from `conf/` and takes Hydra-style overrides, e.g.
+`repro simulate dataset=tiny workers=1` or `repro train experiment=E9 data.fraction=0.1 seed=2048`.
+`repro <command> --cfg` prints the composed config and exits.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from repro.config import compose
+
+
+def _simulate(cfg: DictConfig) -> int:
+    from repro.data.generate import SimulateConfig, simulate
+
+    d = cfg.dataset
+    if not d.simulated:
+        print(f"dataset={d.name} is recorded data, not simulated; nothing to generate", file=sys.stderr)
+        return 2
+    simulate(
+        SimulateConfig(
+            out_dir=Path(d.out_dir),
+            seed=int(d.seed),
+            workers=int(cfg.workers),
+            width=int(d.width),
+            height=int(d.height),
+            distribution=str(d.distribution),
+            max_count=int(d.max_count),
+            total=None if d.total is None else int(d.total),
+            jpeg_quality=int(d.jpeg_quality),
+            progress=bool(cfg.progress),
+        )
+    )
+    return 0
+
+
+def _read(cfg: DictConfig):
+    from repro.data.reader import read_dataset
+
+    return read_dataset(cfg.data.root, cfg.data.splits_dir)
+
+
+def _check_data(cfg: DictConfig) -> int:
+    from repro.data.splits import SPLITS
+
+    dataset = _read(cfg)
+    print(
+        f"[check-data] {dataset.data_root}: {len(dataset.sequences)} sequences, {dataset.n_frames} frames, all checked"
+    )
+    for split in SPLITS:
+        if split in dataset.splits:
+            counts = dataset.counts(split)
+            print(
+                f"  {split:9s} {sum(counts.values()):5d}  per count: {' '.join(f'{k}:{v}' for k, v in counts.items())}"
+            )
+    return 0
+
+
+def _cache(cfg: DictConfig) -> int:
+    from repro.data.cache import build_cache
+
+    dataset = _read(cfg)
+    cache = build_cache(dataset, int(cfg.data.image_size), cfg.data.cache_dir)
+    print(f"[cache] {cache.path}: {cache.frames.shape[0]} frames at {cache.image_size}px")
+    return 0
+
+
+# command -> (primary config, handler, one-line help)
+COMMANDS: dict[str, tuple[str, Callable[[DictConfig], int], str]] = {
+    "simulate": ("simulate", _simulate, "record the simulated dataset in the real data's format"),
+    "check-data": (
+        "train",
+        _check_data,
+        "read and check every file of a dataset (data.root, data.splits_dir)",
+    ),
+    "cache": ("train", _cache, "build the training cache (uint8 frames at data.image_size)"),
+}
+
+
+def usage() -> str:
+    lines = ["usage: repro <command> [key=value ...] [--cfg]", "", "commands:"]
+    lines += [f"  {name:12s} {help_}" for name, (_, _, help_) in COMMANDS.items()]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(usage())
+        return 0
+    name, overrides = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"unknown command {name!r}\n\n{usage()}", file=sys.stderr)
+        return 2
+    config_name, handler, _ = COMMANDS[name]
+    show = "--cfg" in overrides
+    overrides = [o for o in overrides if o != "--cfg"]
+    cfg = compose(config_name, overrides)
+    if show:
+        print(OmegaConf.to_yaml(cfg, resolve=True))
+        return 0
+    from repro.data.errors import DatasetError
+
+    try:
+        return handler(cfg)
+    except DatasetError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

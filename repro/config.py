@@ -1,0 +1,69 @@
+"""Where things live, and composing the Hydra configs in `conf/`.
+
+Every command reads one primary config from `conf/` (`simulate.yaml`, `data.yaml`, `train.yaml`, ...) and
+takes `key=value` overrides on the command line, the same way `repro train` does through Hydra.
+Paths in configs are written with the `${runs_dir:}` and `${repo_root:}` resolvers so that a clone works
+wherever it is checked out; `REPRO_RUNS_DIR` moves all generated outputs elsewhere.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+
+
+def repo_root() -> Path:
+    """The clone this package runs from (the folder holding `conf/` and `pyproject.toml`)."""
+    env = os.environ.get("REPRO_ROOT")
+    if env:
+        return Path(env).resolve()
+    candidate = PACKAGE_DIR.parent
+    if (candidate / "conf").is_dir():
+        return candidate
+    return Path.cwd().resolve()
+
+
+def conf_dir() -> Path:
+    path = Path(os.environ.get("REPRO_CONF_DIR", repo_root() / "conf")).resolve()
+    if not path.is_dir():
+        raise FileNotFoundError(
+            f"config folder {path} not found; run from a clone of the repository or set REPRO_CONF_DIR"
+        )
+    return path
+
+
+def runs_dir() -> Path:
+    """Root of everything generated (datasets, caches, the MLflow store). Default: `<repo>/runs`."""
+    return Path(os.environ.get("REPRO_RUNS_DIR", repo_root() / "runs")).resolve()
+
+
+def _register_resolvers() -> None:
+    resolvers = {
+        "runs_dir": lambda: str(runs_dir()),
+        "repo_root": lambda: str(repo_root()),
+        "add": lambda *xs: sum(int(x) for x in xs),
+    }
+    for name, fn in resolvers.items():
+        if not OmegaConf.has_resolver(name):
+            OmegaConf.register_new_resolver(name, fn)
+
+
+_register_resolvers()
+
+
+def compose(config_name: str, overrides: Sequence[str] = ()) -> DictConfig:
+    """Compose `conf/<config_name>.yaml` with command-line style overrides (`key=value`)."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    if GlobalHydra.instance().is_initialized():
+        GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        cfg = hydra_compose(config_name=config_name, overrides=list(overrides))
+    return cfg

@@ -1,0 +1,168 @@
+"""A compact training cache: every frame decoded once, resized to a square, stored as uint8.
+
+Training reads the cache, never the JPEGs. One cache per (dataset content, image size) lives in
+`runs/cache/<key>_<S>px/` and is reused by every run. It is built in a temporary folder and moved into
+place in one rename, so an interrupted build leaves nothing half-written.
+
+Resizing: the official loaders use PIL `Resize((224, 224))` on 640x480 frames (aspect not kept, no crop,
+notes §2). Here OpenCV's area interpolation does the same square resize (an antialiased downscale);
+pixel values differ slightly from PIL's bilinear filter.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import shutil
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm.auto import tqdm
+
+from repro.data.errors import DatasetError
+from repro.data.reader import BallCountingDataset
+
+CACHE_VERSION = 1
+RESIZE = "cv2.INTER_AREA"
+
+
+@dataclasses.dataclass(frozen=True)
+class FrameCache:
+    """Frames, joints and labels of every sequence of a dataset, with split membership."""
+
+    path: Path
+    image_size: int
+    frames: np.ndarray  # (n_frames, S, S, 3) uint8 RGB, memory-mapped
+    offsets: np.ndarray  # (n_sequences + 1,) int64: frames of sequence i are offsets[i]:offsets[i+1]
+    joints: np.ndarray  # (n_frames, 7) float32, rad
+    labels: np.ndarray  # (n_frames,) int64
+    ball_count: np.ndarray  # (n_sequences,) int64
+    sample_ids: np.ndarray  # (n_sequences,) str
+    splits: dict[str, np.ndarray]  # split -> sequence indices (CSV order)
+    meta: dict
+
+    @property
+    def n_sequences(self) -> int:
+        return int(self.ball_count.size)
+
+    def sequence_length(self, i: int) -> int:
+        return int(self.offsets[i + 1] - self.offsets[i])
+
+    @classmethod
+    def load(cls, path: str | Path) -> FrameCache:
+        path = Path(path)
+        meta_path = path / "meta.json"
+        if not meta_path.is_file():
+            raise DatasetError(path, "not a frame cache (meta.json missing)")
+        meta = json.loads(meta_path.read_text())
+        if meta.get("version") != CACHE_VERSION:
+            raise DatasetError(
+                path, f"cache version {meta.get('version')} != {CACHE_VERSION}; delete it to rebuild"
+            )
+        index = np.load(path / "index.npz", allow_pickle=False)
+        splits = {k.removeprefix("split_"): index[k] for k in index.files if k.startswith("split_")}
+        return cls(
+            path=path,
+            image_size=int(meta["image_size"]),
+            frames=np.load(path / "frames.npy", mmap_mode="r"),
+            offsets=index["offsets"],
+            joints=index["joints"],
+            labels=index["labels"],
+            ball_count=index["ball_count"],
+            sample_ids=index["sample_ids"],
+            splits=splits,
+            meta=meta,
+        )
+
+
+def cache_key(dataset: BallCountingDataset, image_size: int) -> str:
+    h = hashlib.sha256(f"v{CACHE_VERSION};{RESIZE};{image_size};{dataset.fingerprint()}".encode())
+    for split in sorted(dataset.splits):
+        h.update(f"{split}:{','.join(dataset.splits[split])};".encode())
+    return h.hexdigest()[:16]
+
+
+def cache_path(dataset: BallCountingDataset, image_size: int, cache_root: str | Path) -> Path:
+    return Path(cache_root) / f"{cache_key(dataset, image_size)}_{image_size}px"
+
+
+def _decode(path: Path, image_size: int) -> np.ndarray:
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if image is None:
+        raise DatasetError(path, "image cannot be read or decoded")
+    image = cv2.resize(image, (image_size, image_size), interpolation=cv2.INTER_AREA)
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def build_cache(
+    dataset: BallCountingDataset,
+    image_size: int,
+    cache_root: str | Path,
+    workers: int | None = None,
+    progress: bool = True,
+) -> FrameCache:
+    """Return the cache of `dataset` at `image_size`, building it first if it does not exist."""
+    if image_size < 63:
+        raise ValueError(f"image_size={image_size}: AlexNet's features need at least 63 px")
+    target = cache_path(dataset, image_size, cache_root)
+    if (target / "meta.json").is_file():
+        return FrameCache.load(target)
+    sample_ids = sorted(dataset.sequences, key=lambda s: (dataset.sequences[s].ball_count, s))
+    sequences = [dataset.sequences[s] for s in sample_ids]
+    lengths = np.array([s.sequence_length for s in sequences], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(lengths)])
+    n_frames = int(offsets[-1])
+    tmp = Path(cache_root) / f".tmp-{target.name}-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    try:
+        frames = np.lib.format.open_memmap(
+            tmp / "frames.npy", mode="w+", dtype=np.uint8, shape=(n_frames, image_size, image_size, 3)
+        )
+        paths = [p for s in sequences for p in s.image_paths]
+        workers = workers or min(4, os.cpu_count() or 1)
+        with ThreadPoolExecutor(workers) as pool:
+            decoded = pool.map(lambda p: _decode(p, image_size), paths)
+            for i, image in enumerate(
+                tqdm(
+                    decoded, total=n_frames, desc=f"cache {image_size}px", unit="frame", disable=not progress
+                )
+            ):
+                frames[i] = image
+        frames.flush()
+        del frames
+        row = {sid: i for i, sid in enumerate(sample_ids)}
+        np.savez(
+            tmp / "index.npz",
+            offsets=offsets,
+            joints=np.concatenate([s.joints for s in sequences]).astype(np.float32),
+            labels=np.concatenate([s.labels for s in sequences]).astype(np.int64),
+            ball_count=np.array([s.ball_count for s in sequences], dtype=np.int64),
+            sample_ids=np.array(sample_ids),
+            **{
+                f"split_{k}": np.array([row[s] for s in v], dtype=np.int64) for k, v in dataset.splits.items()
+            },
+        )
+        meta = {
+            "version": CACHE_VERSION,
+            "image_size": image_size,
+            "resize": RESIZE,
+            "data_root": str(dataset.data_root),
+            "fingerprint": dataset.fingerprint(),
+            "n_sequences": len(sequences),
+            "n_frames": n_frames,
+            "splits": {k: len(v) for k, v in dataset.splits.items()},
+        }
+        (tmp / "meta.json").write_text(json.dumps(meta, indent=2, sort_keys=True))
+        try:
+            os.replace(tmp, target)
+        except OSError:
+            if not (target / "meta.json").is_file():  # not a concurrent build that won the race
+                raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return FrameCache.load(target)

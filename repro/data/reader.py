@@ -1,0 +1,248 @@
+"""Read a dataset in the real data's format (simulated, or the OSF recordings with the official CSVs).
+
+Paths are built as `data_root / relative_path` (the official loaders open the CSV's cluster-relative
+`json_path` verbatim and silently return zeros when that fails, reference notes §1.3). Anything
+inconsistent raises a `DatasetError` that names the file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from collections.abc import Iterable
+from pathlib import Path, PurePosixPath
+
+import numpy as np
+import pandas as pd
+
+from repro.data.errors import DatasetError
+from repro.data.format import (
+    DATA_DIR_NAME,
+    FRAME_KEYS,
+    JSON_KEYS,
+    N_JOINTS,
+    SPLITS_DIR_NAME,
+    resolve_image_path,
+)
+from repro.data.splits import SPLITS, VAL, check_split, split_csv_name
+
+REQUIRED_CSV_COLUMNS = ("sample_id", "ball_count")
+
+
+@dataclasses.dataclass(frozen=True)
+class Sequence:
+    """One counting sequence: N balls, N+1 frames labelled 0..N."""
+
+    sample_id: str
+    ball_count: int
+    json_path: Path
+    image_paths: tuple[Path, ...]
+    joints: np.ndarray  # (N+1, 7) float64, rad
+    labels: np.ndarray  # (N+1,) int64
+    collection_time: str
+
+    @property
+    def sequence_length(self) -> int:
+        return len(self.image_paths)
+
+
+@dataclasses.dataclass(frozen=True)
+class BallCountingDataset:
+    data_root: Path
+    splits_dir: Path
+    sequences: dict[str, Sequence]  # by sample_id
+    splits: dict[str, tuple[str, ...]]  # split -> sample ids, in CSV order
+
+    def split(self, name: str) -> list[Sequence]:
+        check_split(name)
+        if name not in self.splits:
+            raise ValueError(f"split {name!r} was not read; read splits: {', '.join(self.splits)}")
+        return [self.sequences[s] for s in self.splits[name]]
+
+    def counts(self, name: str) -> dict[int, int]:
+        out: dict[int, int] = {}
+        for seq in self.split(name):
+            out[seq.ball_count] = out.get(seq.ball_count, 0) + 1
+        return dict(sorted(out.items()))
+
+    @property
+    def n_frames(self) -> int:
+        return sum(s.sequence_length for s in self.sequences.values())
+
+    def fingerprint(self) -> str:
+        """Content hash of the split CSVs and sequence JSONs, plus each image's size.
+
+        Used to key the training cache. A simulated dataset's manifest hash covers the image bytes too
+        (`repro.data.generate`), and is preferred when present.
+        """
+        manifest = self.data_root.parent / "manifest.json"
+        if manifest.is_file():
+            try:
+                return "manifest:" + json.loads(manifest.read_text())["dataset_sha256"]
+            except (KeyError, ValueError):
+                pass
+        h = hashlib.sha256()
+        for split in sorted(self.splits):
+            h.update((self.splits_dir / split_csv_name(split)).read_bytes())
+        for sid in sorted(self.sequences):
+            seq = self.sequences[sid]
+            h.update(seq.json_path.read_bytes())
+            for p in seq.image_paths:
+                h.update(f"{p.name}:{p.stat().st_size};".encode())
+        return "content:" + h.hexdigest()
+
+
+def default_splits_dir(data_root: Path) -> Path:
+    return Path(data_root).parent / SPLITS_DIR_NAME
+
+
+def read_split_csv(path: Path) -> pd.DataFrame:
+    if not path.is_file():
+        raise DatasetError(path, "split CSV not found")
+    try:
+        frame = pd.read_csv(path, dtype={"sample_id": str})
+    except (pd.errors.ParserError, UnicodeDecodeError, pd.errors.EmptyDataError) as err:
+        raise DatasetError(path, f"cannot be read as CSV ({err})") from err
+    missing = [c for c in REQUIRED_CSV_COLUMNS if c not in frame.columns]
+    if "relative_path" not in frame.columns and "json_path" not in frame.columns:
+        missing.append("relative_path (or json_path)")
+    if missing:
+        raise DatasetError(path, f"missing column(s) {', '.join(missing)}; has {', '.join(frame.columns)}")
+    dupes = frame["sample_id"][frame["sample_id"].duplicated()].tolist()
+    if dupes:
+        raise DatasetError(path, f"sample_id listed more than once: {', '.join(dupes[:5])}")
+    return frame
+
+
+def _relative_json_path(row: pd.Series, csv_path: Path) -> PurePosixPath:
+    rel = row.get("relative_path")
+    if isinstance(rel, str) and rel:
+        return PurePosixPath(rel.replace("\\", "/"))
+    parts = PurePosixPath(str(row["json_path"]).replace("\\", "/")).parts
+    if DATA_DIR_NAME not in parts:
+        raise DatasetError(
+            csv_path, f"sample {row['sample_id']}: json_path {row['json_path']!r} has no relative_path"
+        )
+    return PurePosixPath(*parts[parts.index(DATA_DIR_NAME) + 1 :])
+
+
+def _fail(path: Path, problem: str) -> DatasetError:
+    return DatasetError(path, problem)
+
+
+def read_sequence(
+    data_root: Path, json_path: Path, sample_id: str, ball_count: int, check_images: bool = True
+) -> Sequence:
+    """Parse and check one sequence JSON against what its CSV row says."""
+    if not json_path.is_file():
+        raise _fail(json_path, f"sequence JSON of sample {sample_id} not found")
+    try:
+        doc = json.loads(json_path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise _fail(json_path, f"unreadable JSON ({err})") from err
+    if not isinstance(doc, dict):
+        raise _fail(json_path, "top level is not a JSON object")
+    missing = [k for k in JSON_KEYS if k not in doc]
+    if missing:
+        raise _fail(json_path, f"missing key(s) {', '.join(missing)}")
+    if str(doc["sample_id"]) != sample_id:
+        raise _fail(json_path, f"sample_id {doc['sample_id']!r} disagrees with the CSV's {sample_id!r}")
+    if doc["ball_count"] != ball_count:
+        raise _fail(json_path, f"ball_count {doc['ball_count']!r} disagrees with the CSV's {ball_count}")
+    frames = doc["frames"]
+    if not isinstance(frames, list) or not frames:
+        raise _fail(json_path, "frames is not a non-empty list")
+    if doc["sequence_length"] != len(frames):
+        raise _fail(
+            json_path, f"sequence_length {doc['sequence_length']!r} disagrees with the {len(frames)} frames"
+        )
+    joints = np.empty((len(frames), N_JOINTS), dtype=np.float64)
+    labels = np.empty(len(frames), dtype=np.int64)
+    images: list[Path] = []
+    for k, frame in enumerate(frames):
+        if not isinstance(frame, dict) or any(key not in frame for key in FRAME_KEYS[:3]):
+            raise _fail(json_path, f"frame {k} lacks one of {', '.join(FRAME_KEYS[:3])}")
+        q = frame["joints"]
+        if not isinstance(q, list) or len(q) != N_JOINTS:
+            n = len(q) if isinstance(q, list) else type(q).__name__
+            raise _fail(json_path, f"frame {k} has {n} joint values, expected {N_JOINTS}")
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in q):
+            raise _fail(json_path, f"frame {k} has non-numeric or non-finite joints {q}")
+        joints[k] = q
+        if not isinstance(frame["label"], int) or isinstance(frame["label"], bool):
+            raise _fail(json_path, f"frame {k} label {frame['label']!r} is not an integer")
+        labels[k] = frame["label"]
+        image = resolve_image_path(data_root, str(frame["image_path"]))
+        if check_images and not image.is_file():
+            raise _fail(image, f"image of frame {k} of {json_path.name} not found")
+        images.append(image)
+    expected = np.arange(ball_count + 1)
+    if labels.shape != expected.shape or not np.array_equal(labels, expected):
+        raise _fail(json_path, f"frame labels {labels.tolist()} are not 0..{ball_count}")
+    return Sequence(
+        sample_id=sample_id,
+        ball_count=int(ball_count),
+        json_path=json_path,
+        image_paths=tuple(images),
+        joints=joints,
+        labels=labels,
+        collection_time=str(doc["collection_time"]),
+    )
+
+
+def read_dataset(
+    data_root: str | Path,
+    splits_dir: str | Path | None = None,
+    splits: Iterable[str] = SPLITS,
+    check_images: bool = True,
+) -> BallCountingDataset:
+    """Read and check the split CSVs and every sequence they list."""
+    data_root = Path(data_root).resolve()
+    if not data_root.is_dir():
+        raise DatasetError(data_root, "data root folder not found")
+    splits_dir = Path(splits_dir).resolve() if splits_dir else default_splits_dir(data_root)
+    sequences: dict[str, Sequence] = {}
+    membership: dict[str, tuple[str, ...]] = {}
+    for split in splits:
+        check_split(split)
+        csv_path = splits_dir / split_csv_name(split)
+        frame = read_split_csv(csv_path)
+        ids: list[str] = []
+        for _, row in frame.iterrows():
+            sid = str(row["sample_id"])
+            try:
+                count = int(row["ball_count"])
+            except (TypeError, ValueError) as err:
+                raise DatasetError(
+                    csv_path, f"sample {sid}: ball_count {row['ball_count']!r} is not an integer"
+                ) from err
+            if (
+                "sequence_length" in row
+                and not pd.isna(row["sequence_length"])
+                and int(row["sequence_length"]) != count + 1
+            ):
+                raise DatasetError(
+                    csv_path, f"sample {sid}: sequence_length {row['sequence_length']} is not ball_count + 1"
+                )
+            if sid in sequences:
+                if sequences[sid].ball_count != count:
+                    raise DatasetError(
+                        csv_path, f"sample {sid}: ball_count {count} disagrees with another split"
+                    )
+            else:
+                json_path = data_root.joinpath(*_relative_json_path(row, csv_path).parts)
+                sequences[sid] = read_sequence(data_root, json_path, sid, count, check_images)
+            ids.append(sid)
+        membership[split] = tuple(ids)
+    if VAL in membership:
+        train_ids = set().union(*(set(v) for k, v in membership.items() if k != VAL))
+        leaked = sorted(set(membership[VAL]) & train_ids)
+        if leaked:
+            raise DatasetError(
+                splits_dir, f"sample(s) in both validation and training: {', '.join(leaked[:5])}"
+            )
+    return BallCountingDataset(
+        data_root=data_root, splits_dir=splits_dir, sequences=sequences, splits=membership
+    )
