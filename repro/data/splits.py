@@ -52,8 +52,8 @@ def sequence_counts(
 ) -> dict[int, int]:
     """Sequences per ball count 1..max_count.
 
-    `zipf` with `max_count=10` and `total=None` (or 1188) is the paper's dataset. Counts beyond 10 continue
-    the paper's ~405/n law. `balanced` spreads `total` (default 1188) evenly, the paper's suggested control
+    `zipf` with `max_count=10` and `total=None` (or 1188) is the paper's dataset; with `total=None`, counts
+    beyond 10 continue the paper's ~405/n law on top of it. `balanced` spreads `total` (default 1188) evenly, the paper's suggested control
     for its Zipf-distribution limitation (Discussion). Another `total` rescales the shape (>= 2 per count,
     so that every count has a validation and a training sequence).
     """
@@ -66,8 +66,8 @@ def sequence_counts(
     else:
         shape = dict.fromkeys(range(1, max_count + 1), 1)
     paper_total = sum(PAPER_COUNTS.values())
-    if distribution == "zipf" and max_count == 10 and total in (None, paper_total):
-        return dict(PAPER_COUNTS)
+    if distribution == "zipf" and (total is None or (max_count == 10 and total == paper_total)):
+        return shape  # the paper's counts, continued by ~405/n beyond 10
     target = paper_total if total is None else int(total)
     if target < 2 * max_count:
         raise ValueError(

@@ -1,0 +1,72 @@
+"""Shared fixtures: a small dataset in the real format, written without the simulator."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+_SHARED_MENAGERIE = Path(__file__).resolve().parents[2] / "shared" / "menagerie"
+if "MENAGERIE_ROOT" not in os.environ and (_SHARED_MENAGERIE / "franka_emika_panda").is_dir():
+    os.environ["MENAGERIE_ROOT"] = str(_SHARED_MENAGERIE)
+
+
+@dataclasses.dataclass(frozen=True)
+class FakeRecord:
+    """Stands in for `repro.sim.EpisodeRecord`: the fields the dataset writer reads."""
+
+    ball_count: int
+    frames: np.ndarray
+    joints: np.ndarray
+    labels: np.ndarray
+    ball_positions_m: np.ndarray
+    ball_rgb: np.ndarray
+    visited_ball_px: np.ndarray
+
+
+def fake_record(ball_count: int, seed: tuple[int, ...], height: int = 48, width: int = 64) -> FakeRecord:
+    rng = np.random.default_rng(list(seed))
+    n = ball_count
+    # Smooth images (JPEG keeps them nearly intact): a gradient whose brightness encodes the frame index.
+    yy, xx = np.mgrid[0:height, 0:width]
+    frames = np.stack(
+        [
+            np.stack([(xx * 3 + 20 * k) % 256, (yy * 4) % 256, np.full_like(xx, 10 * n)], -1)
+            for k in range(n + 1)
+        ]
+    ).astype(np.uint8)
+    px = np.full((n + 1, 2), np.nan)
+    px[1:] = [width / 2, height / 2]
+    return FakeRecord(
+        ball_count=n,
+        frames=frames,
+        joints=rng.uniform(-2.0, 2.0, size=(n + 1, 7)),
+        labels=np.arange(n + 1),
+        ball_positions_m=rng.uniform(0.2, 0.8, size=(n, 3)),
+        ball_rgb=rng.uniform(0, 1, size=(n, 3)),
+        visited_ball_px=px,
+    )
+
+
+def write_fake_dataset(out_dir: Path, total: int = 24, seed: int = 0) -> Path:
+    """A dataset in the real format with fake frames; returns `out_dir`."""
+    from repro.data.format import DATA_DIR_NAME, SPLITS_DIR_NAME
+    from repro.data.generate import SimulateConfig, plan_jobs, write_sequence, write_split_csvs
+
+    cfg = SimulateConfig(out_dir=out_dir, seed=seed, total=total, width=64, height=48)
+    jobs = plan_jobs(cfg)
+    data_root = out_dir / DATA_DIR_NAME
+    for job in jobs:
+        write_sequence(job, fake_record(job.ball_count, job.seed), data_root)
+    write_split_csvs(jobs, out_dir / SPLITS_DIR_NAME, data_root)
+    return out_dir
+
+
+@pytest.fixture
+def fake_dataset(tmp_path: Path) -> Path:
+    """A fresh writable copy per test (tests corrupt it)."""
+    return write_fake_dataset(tmp_path / "fake")
