@@ -1,0 +1,57 @@
+"""Neural and representational analyses of the paper (Fig. 2d, Fig. 5, Table 2) on plain numpy arrays.
+
+No file I/O and no plotting here: estimators take arrays, ``fit`` returns ``self``, results end with ``_``.
+Definitions, defaults and the official-code variants are documented in docs/analysis.md.
+"""
+
+from repro.analysis.geometry import (
+    AdjacentDistances,
+    RatioDistances,
+    RepresentationalSimilarity,
+    adjacent_distance_fits,
+    numerical_distance,
+    ratio_distance_fits,
+    representational_dissimilarity,
+    spearman_rho_a,
+)
+from repro.analysis.jpca import JPCA, condition_mean_trajectories, fit_skew_symmetric, rotation_quality
+from repro.analysis.selectivity import (
+    LineFit,
+    MonotonicDetectors,
+    NumberSelectivity,
+    count_means,
+    linear_fit,
+    log_and_linear_fits,
+    preferred_count,
+    preferred_count_histogram,
+    selectivity_index,
+    trial_spearman,
+)
+from repro.analysis.visual_pca import VisualFeaturePCA, curve_descriptors
+
+__all__ = [
+    "JPCA",
+    "AdjacentDistances",
+    "LineFit",
+    "MonotonicDetectors",
+    "NumberSelectivity",
+    "RatioDistances",
+    "RepresentationalSimilarity",
+    "VisualFeaturePCA",
+    "adjacent_distance_fits",
+    "condition_mean_trajectories",
+    "count_means",
+    "curve_descriptors",
+    "fit_skew_symmetric",
+    "linear_fit",
+    "log_and_linear_fits",
+    "numerical_distance",
+    "preferred_count",
+    "preferred_count_histogram",
+    "ratio_distance_fits",
+    "representational_dissimilarity",
+    "rotation_quality",
+    "selectivity_index",
+    "spearman_rho_a",
+    "trial_spearman",
+]
