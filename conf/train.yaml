@@ -1,7 +1,42 @@
 # repro train [key=value ...]: one training run (one row of Table 1 at one data fraction and seed).
+#   repro train experiment=E9 data.fraction=0.1 seed=2048 profile=cpu
 defaults:
+  - _self_                      # first, so that experiment and profile files override the values below
   - dataset: paper
   - data: default
+  - model: embodied
+  - experiment: null
   - profile: cpu
-  - _self_
-seed: 2048
+
+seed: 2048                      # the paper reports 3 seeds; the official grid used 2048 and 4096
+row: custom                     # Table 1 row, set by the experiment files (E1..E12, V1..V4)
+experiment_name: repro-${profile_name}   # MLflow experiment: one per profile
+run_name: null                  # default: <row>-<fraction>pct-s<seed>
+
+optim:                          # Methods "Training" and the official trainer (notes §5)
+  lr: 1.0e-4
+  weight_decay: 1.0e-5          # L2 inside Adam (not AdamW)
+  betas: [0.9, 0.999]
+  scheduler: cosine             # CosineAnnealingLR over trainer.max_epochs, stepped per epoch
+
+trainer:
+  max_epochs: 250
+  gradient_clip_val: 1.0
+  accelerator: auto
+  devices: 1
+  precision: 32-true
+  enable_progress_bar: true
+  deterministic: false
+
+tracking:
+  uri: sqlite:///${runs_dir:}/mlflow.db
+  artifact_root: ${runs_dir:}/mlartifacts
+  checkpoint_dir: ${runs_dir:}/checkpoints
+  capture_epochs: [1, 30]       # hidden states written at these epochs, plus best and last
+  capture_best: true
+  capture_last: true
+  system_metrics: true
+  system_metrics_interval_s: 10
+  skip_finished: true           # a FINISHED run with the same run key is not trained again
+  resume: true                  # an interrupted run continues from its last checkpoint
+  keep_checkpoints: false       # keep the full Lightning checkpoints (runs/checkpoints/<key>) after a run finishes

@@ -63,12 +63,17 @@ def _check_data(cfg: DictConfig) -> int:
 
 
 def _cache(cfg: DictConfig) -> int:
-    from repro.data.cache import build_cache
+    from repro.training.train import build_datamodule
 
-    dataset = _read(cfg)
-    cache = build_cache(dataset, int(cfg.data.image_size), cfg.data.cache_dir)
+    cache = build_datamodule(cfg).load_cache()
     print(f"[cache] {cache.path}: {cache.frames.shape[0]} frames at {cache.image_size}px")
     return 0
+
+
+def _train(cfg: DictConfig) -> int:
+    from repro.training.train import main as train_main
+
+    return train_main(cfg)
 
 
 # command -> (primary config, handler, one-line help)
@@ -80,6 +85,11 @@ COMMANDS: dict[str, tuple[str, Callable[[DictConfig], int], str]] = {
         "read and check every file of a dataset (data.root, data.splits_dir)",
     ),
     "cache": ("train", _cache, "build the training cache (uint8 frames at data.image_size)"),
+    "train": (
+        "train",
+        _train,
+        "train one model (e.g. experiment=E9 data.fraction=0.1 seed=2048 profile=cpu)",
+    ),
 }
 
 

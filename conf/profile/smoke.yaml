@@ -2,5 +2,13 @@
 # Tiny and fast, for CI: the tiny simulated set, small frames, 2 epochs.
 defaults:
   - override /dataset: tiny
+profile_name: smoke
 data:
   image_size: 64
+  batch_size: 8
+trainer:
+  max_epochs: 2
+  enable_progress_bar: false
+tracking:
+  capture_epochs: [1]
+  system_metrics_interval_s: 2

@@ -1,0 +1,7 @@
+# Sequence-pooling classifier (Supplementary "Baseline models", V2/V4).
+kind: sequence_pooling
+pretrained: false
+weights_path: null
+mlp_dropout: 0.1
+pooling: mean              # mean (paper) | max | last
+pool_over: padded          # padded: the 11 padded steps (official) | real: only the N+1 real frames

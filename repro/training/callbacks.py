@@ -1,0 +1,150 @@
+"""Callbacks that write a run to MLflow so that tables and figures can be rebuilt from the store alone.
+
+- `EpochMetricsLogger`: every epoch's train/val metrics (per-number accuracy included) at step = epoch,
+  the best-epoch values (selection by validation loss, as the official trainer) as `best/*`, and the
+  validation confusion matrix of every epoch.
+- `HiddenStateCapture`: at chosen epochs (first, early, best, last) the LSTM hidden states of both layers
+  at every step for the whole validation set, with labels, sample ids, final predictions and the visual
+  features of every distinct frame, as `hidden_states/epoch_XXX.npz` (and `best.npz`).
+- `RNGState`: saves and restores the global RNGs in checkpoints, so that a resumed run draws the same
+  dropout masks as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+
+from repro.training.tracking import Tracker
+
+
+def _epoch(trainer: L.Trainer) -> int:
+    return int(trainer.current_epoch) + 1  # 1-based, as the official epoch_K checkpoints
+
+
+class EpochMetricsLogger(L.Callback):
+    def __init__(self, tracker: Tracker, run_id: str, out_dir: Path) -> None:
+        self.tracker = tracker
+        self.run_id = run_id
+        self.out_dir = Path(out_dir)
+        self.best_loss = float("inf")
+        self.best_epoch = 0
+        self.best: dict[str, float] = {}
+        self.confusions: dict[int, list[list[int]]] = {}
+
+    def on_validation_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if trainer.sanity_checking or not pl_module.epoch_metrics:
+            return
+        epoch = _epoch(trainer)
+        metrics = dict(pl_module.epoch_metrics)
+        self.confusions[epoch] = pl_module.metrics["val"].confusion.tolist()
+        if metrics["val/loss"] < self.best_loss:
+            self.best_loss, self.best_epoch = metrics["val/loss"], epoch
+            self.best = {f"best/{k}": v for k, v in metrics.items() if k.startswith("val/")}
+            self.best["best/epoch"] = float(epoch)
+            self.tracker.set_tags(self.run_id, {"best_epoch": str(epoch)})
+        metrics.update(self.best)
+        self.tracker.log_metrics(self.run_id, metrics, step=epoch)
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        (self.out_dir / "val_confusion.json").write_text(json.dumps(self.confusions))
+
+    def on_fit_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        path = self.out_dir / "val_confusion.json"
+        if path.is_file():
+            self.tracker.log_artifact(self.run_id, path, "metrics")
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "best_loss": self.best_loss,
+            "best_epoch": self.best_epoch,
+            "best": self.best,
+            "confusions": {str(k): v for k, v in self.confusions.items()},
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.best_loss = float(state["best_loss"])
+        self.best_epoch = int(state["best_epoch"])
+        self.best = dict(state["best"])
+        self.confusions = {int(k): v for k, v in state["confusions"].items()}
+
+
+def capture_arrays(capture: dict[str, list[np.ndarray]]) -> dict[str, np.ndarray]:
+    return {k: np.concatenate(v) for k, v in capture.items()}
+
+
+class HiddenStateCapture(L.Callback):
+    def __init__(
+        self,
+        tracker: Tracker,
+        run_id: str,
+        out_dir: Path,
+        epochs: list[int],
+        best: bool = True,
+        last: bool = True,
+    ) -> None:
+        self.tracker = tracker
+        self.run_id = run_id
+        self.out_dir = Path(out_dir)
+        self.epochs = {int(e) for e in epochs}
+        self.best = best
+        self.last = last
+        self.best_loss = float("inf")
+
+    def _write(self, arrays: dict[str, np.ndarray], name: str, epoch: int, log: bool) -> Path:
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        path = self.out_dir / f"{name}.npz"
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez_compressed(tmp, epoch=np.int64(epoch), **arrays)
+        tmp.replace(path)
+        if log:
+            self.tracker.log_artifact(self.run_id, path, "hidden_states")
+        return path
+
+    def on_validation_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if trainer.sanity_checking or not pl_module.capture:
+            return
+        epoch = _epoch(trainer)
+        arrays = capture_arrays(pl_module.capture)
+        if epoch in self.epochs or (self.last and epoch == trainer.max_epochs):
+            self._write(arrays, f"epoch_{epoch:03d}", epoch, log=True)
+        loss = pl_module.epoch_metrics.get("val/loss", float("inf"))
+        if self.best and loss < self.best_loss:
+            self.best_loss = loss
+            self._write(arrays, "best", epoch, log=False)  # logged once, at the end of training
+
+    def on_fit_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        path = self.out_dir / "best.npz"
+        if self.best and path.is_file():
+            self.tracker.log_artifact(self.run_id, path, "hidden_states")
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"best_loss": self.best_loss}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.best_loss = float(state["best_loss"])
+
+
+class RNGState(L.Callback):
+    """Global torch / numpy / python RNG states in the checkpoint (tensors and plain types only, so the
+    checkpoint loads with `weights_only=True`)."""
+
+    def state_dict(self) -> dict[str, Any]:
+        kind, keys, pos, has_gauss, cached = np.random.get_state()
+        return {
+            "torch": torch.get_rng_state(),
+            "numpy": (kind, torch.from_numpy(keys.astype(np.int64)), int(pos), int(has_gauss), float(cached)),
+            "python": random.getstate(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        torch.set_rng_state(state["torch"])
+        kind, keys, pos, has_gauss, cached = state["numpy"]
+        np.random.set_state((kind, keys.numpy().astype(np.uint32), pos, has_gauss, cached))
+        version, internal, gauss = state["python"]
+        random.setstate((version, tuple(internal), gauss))

@@ -1,0 +1,250 @@
+"""LightningModules: the embodied model and the two vision-only baselines, with their losses and metrics.
+
+Optimisation follows the paper and the official trainer (Methods "Training"; notes §5): Adam, lr 1e-4,
+weight decay 1e-5 (L2 inside Adam, not AdamW), cosine annealing over all epochs stepped once per epoch,
+gradient clipping at norm 1.0 (set on the Trainer), batch 32.
+
+Each validation epoch the module keeps what the figure stage needs (`capture`): both LSTM layers' hidden
+states at every step, final predictions, and the visual-encoder features of every distinct frame; the
+`HiddenStateCapture` callback decides which epochs are written to MLflow.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from repro.models import (
+    EmbodiedCountingModel,
+    SequencePoolingClassifier,
+    SingleImageClassifier,
+    embodied_losses,
+    final_frame_index,
+    sequence_pooling_losses,
+    single_image_losses,
+)
+from repro.training.metrics import CountingMetrics, gather_steps, true_final_steps
+
+MODEL_KINDS = ("embodied", "single_image", "sequence_pooling")
+
+
+class CountingModule(L.LightningModule):
+    """Shared optimisation, metrics and capture. Subclasses implement `forward_batch`."""
+
+    def __init__(
+        self,
+        model: dict[str, Any],
+        optim: dict[str, Any],
+        max_epochs: int,
+        max_count: int = 10,
+        joint_dim: int = 2,
+    ) -> None:
+        super().__init__()
+        self.save_hyperparameters()
+        self.model_cfg = dict(model)
+        self.optim_cfg = dict(optim)
+        self.max_epochs = int(max_epochs)
+        self.max_count = int(max_count)
+        self.num_classes = self.max_count + 1  # counts 0..max_count (per-step labels start at 0)
+        self.net = self.build_network(self.model_cfg, joint_dim)
+        self.metrics = {s: CountingMetrics(self.num_classes, self.max_count) for s in ("train", "val")}
+        self.epoch_metrics: dict[str, float] = {}
+        self.capture: dict[str, list[np.ndarray]] = {}
+
+    # --- to implement ------------------------------------------------------------------------------
+    def build_network(self, cfg: dict[str, Any], joint_dim: int) -> nn.Module:
+        raise NotImplementedError
+
+    def forward_batch(self, batch: dict[str, Any], stage: str) -> Tensor:
+        """Loss (scalar) of a batch; updates `self.metrics[stage]` and, in validation, `self.capture`."""
+        raise NotImplementedError
+
+    # --- Lightning hooks ---------------------------------------------------------------------------
+    def training_step(self, batch: dict[str, Any], batch_idx: int) -> Tensor:
+        return self.forward_batch(batch, "train")
+
+    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+        self.forward_batch(batch, "val")
+
+    def on_train_epoch_start(self) -> None:
+        self.metrics["train"].reset()
+
+    def on_validation_epoch_start(self) -> None:
+        self.metrics["val"].reset()
+        self.capture = {}
+
+    def on_validation_epoch_end(self) -> None:
+        if self.trainer.sanity_checking:
+            return
+        metrics = {f"val/{k}": v for k, v in self.metrics["val"].compute().items()}
+        metrics.update({f"train/{k}": v for k, v in self.metrics["train"].compute().items()})
+        metrics["lr"] = float(self.trainer.optimizers[0].param_groups[0]["lr"])
+        self.epoch_metrics = metrics
+        self.log("val/loss", metrics["val/loss"], prog_bar=True, logger=False)
+        self.log("val/final_accuracy", metrics["val/final_accuracy"], prog_bar=True, logger=False)
+
+    def configure_optimizers(self) -> dict[str, Any]:
+        opt = torch.optim.Adam(
+            self.parameters(),
+            lr=float(self.optim_cfg.get("lr", 1e-4)),
+            betas=tuple(self.optim_cfg.get("betas", (0.9, 0.999))),
+            weight_decay=float(self.optim_cfg.get("weight_decay", 1e-5)),
+        )
+        if self.optim_cfg.get("scheduler", "cosine") in (None, "none"):
+            return {"optimizer": opt}
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=self.max_epochs)
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}
+
+    # --- helpers -----------------------------------------------------------------------------------
+    def _keep(self, **arrays: Tensor) -> None:
+        for name, value in arrays.items():
+            self.capture.setdefault(name, []).append(value.detach().cpu().numpy())
+
+    def _keep_visual(
+        self, batch: dict[str, Any], visual_features: Tensor, frames_used: Tensor | None = None
+    ) -> None:
+        """Visual features of distinct frames with their sequence's ball count and their step label."""
+        lengths = batch["sequence_length"]
+        owner = torch.repeat_interleave(torch.arange(lengths.shape[0], device=lengths.device), lengths)
+        step = torch.cat([torch.arange(int(n), device=lengths.device) for n in lengths])
+        if frames_used is not None:
+            owner, step = owner[frames_used], step[frames_used]
+        offset = sum(len(x) for x in self.capture.get("sample_id", []))
+        self._keep(
+            visual_features=visual_features.half(),
+            visual_ball_count=batch["ball_count"][owner],
+            visual_step=step,
+            visual_sequence=owner + offset,
+        )
+
+    def _keep_sequences(self, batch: dict[str, Any], final_pred: Tensor) -> None:
+        self._keep(
+            ball_count=batch["ball_count"],
+            sequence_length=batch["sequence_length"],
+            final_pred=final_pred,
+        )
+        self.capture.setdefault("sample_id", []).append(np.array(batch["sample_id"]))
+
+
+class EmbodiedModule(CountingModule):
+    """Embodied model: count CE (every step, or the final step) + lambda * next-step joint MSE."""
+
+    def build_network(self, cfg: dict[str, Any], joint_dim: int) -> nn.Module:
+        return EmbodiedCountingModel(
+            num_classes=self.num_classes,
+            joint_dim=joint_dim,
+            hidden_size=int(cfg.get("hidden_size", 512)),
+            num_layers=int(cfg.get("num_layers", 2)),
+            lstm_dropout=float(cfg.get("lstm_dropout", 0.3)),
+            mlp_dropout=float(cfg.get("mlp_dropout", 0.1)),
+            modality_gate=bool(cfg.get("modality_gate", False)),
+            pretrained=bool(cfg.get("pretrained", False)),
+            weights_path=cfg.get("weights_path"),
+        )
+
+    def forward_batch(self, batch: dict[str, Any], stage: str) -> Tensor:
+        out = self.net(batch["frames"], batch["frame_index"], batch["joints"])
+        losses = embodied_losses(
+            out,
+            batch,
+            joint_loss_weight=float(self.model_cfg.get("joint_loss_weight", 0.3)),
+            count_loss_steps=self.model_cfg.get("count_loss_steps", "all"),
+        )
+        step_pred = out.count_logits.argmax(-1)
+        final_pred = step_pred[:, -1]
+        self.metrics[stage].update(
+            ball_count=batch["ball_count"],
+            final_pred=final_pred,
+            true_final_pred=gather_steps(step_pred, true_final_steps(batch["sequence_length"])),
+            losses=losses,
+            step_pred=step_pred,
+            labels=batch["labels"],
+        )
+        if stage == "val":
+            self._keep_sequences(batch, final_pred)
+            self._keep(
+                **{f"hidden_layer{i + 1}": h.half() for i, h in enumerate(out.hidden_states)},
+                step_pred=step_pred,
+            )
+            self._keep_visual(batch, out.visual_features)
+        return losses["loss"].mean()
+
+
+class SingleImageModule(CountingModule):
+    """V1/V3. `frames_mode="final"` (paper): each sequence's final frame; `"all_padded"` (official): every
+    padded frame is a sample with label ball_count."""
+
+    def build_network(self, cfg: dict[str, Any], joint_dim: int) -> nn.Module:
+        return SingleImageClassifier(
+            num_classes=self.num_classes,
+            pretrained=bool(cfg.get("pretrained", False)),
+            weights_path=cfg.get("weights_path"),
+            mlp_dropout=float(cfg.get("mlp_dropout", 0.1)),
+        )
+
+    def forward_batch(self, batch: dict[str, Any], stage: str) -> Tensor:
+        mode = self.model_cfg.get("frames_mode", "final")
+        if mode == "final":
+            # Only the final frames are used: encode just those (B images instead of F).
+            final = final_frame_index(batch)
+            feats = self.net.visual_encoder(batch["frames"][final])
+            logits = self.net.head(feats)
+            loss = nn.functional.cross_entropy(logits, batch["ball_count"], reduction="none")
+            pred, frame_pred, used = logits.argmax(-1), None, final
+        else:
+            feats = self.net.visual_encoder(batch["frames"])
+            res = single_image_losses(self.net.head(feats), batch, frames_mode="all_padded")
+            loss, pred, frame_pred, used = res["loss"], res["final_pred"], res["frame_pred"], None
+        self.metrics[stage].update(
+            ball_count=batch["ball_count"],
+            final_pred=pred,
+            true_final_pred=pred,
+            losses={"loss": loss},
+            frame_pred=frame_pred,
+        )
+        if stage == "val":
+            self._keep_sequences(batch, pred)
+            self._keep_visual(batch, feats, used)
+        return loss.mean()
+
+
+class SequencePoolingModule(CountingModule):
+    """V2/V4: encoder on every frame, features pooled over the sequence (mean by default), same head."""
+
+    def build_network(self, cfg: dict[str, Any], joint_dim: int) -> nn.Module:
+        return SequencePoolingClassifier(
+            num_classes=self.num_classes,
+            pooling=cfg.get("pooling", "mean"),
+            pool_over=cfg.get("pool_over", "padded"),
+            pretrained=bool(cfg.get("pretrained", False)),
+            weights_path=cfg.get("weights_path"),
+            mlp_dropout=float(cfg.get("mlp_dropout", 0.1)),
+        )
+
+    def forward_batch(self, batch: dict[str, Any], stage: str) -> Tensor:
+        feats = self.net.visual_encoder(batch["frames"])
+        logits = self.net.forward_features(feats, batch["frame_index"], batch["sequence_length"])
+        loss = sequence_pooling_losses(logits, batch)
+        pred = logits.argmax(-1)
+        self.metrics[stage].update(
+            ball_count=batch["ball_count"], final_pred=pred, true_final_pred=pred, losses={"loss": loss}
+        )
+        if stage == "val":
+            self._keep_sequences(batch, pred)
+            self._keep_visual(batch, feats)
+        return loss.mean()
+
+
+def build_module(kind: str, **kwargs: Any) -> CountingModule:
+    classes = {
+        "embodied": EmbodiedModule,
+        "single_image": SingleImageModule,
+        "sequence_pooling": SequencePoolingModule,
+    }
+    if kind not in classes:
+        raise ValueError(f"unknown model kind {kind!r}; choose one of {MODEL_KINDS}")
+    return classes[kind](**kwargs)

@@ -1,0 +1,248 @@
+"""`repro train`: one training run from a composed config, tracked in MLflow, resumable.
+
+    repro train experiment=E9 data.fraction=0.1 seed=2048 profile=cpu
+
+A run's identity is its run key (config without output settings + dataset hash). Running the same
+command again skips a FINISHED run, resumes an interrupted one from its last checkpoint into the same
+MLflow run, and restarts one that died before its first checkpoint (deleting the empty MLflow run).
+A run that raises is marked FAILED (KILLED on Ctrl-C), never FINISHED.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import fcntl
+import json
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+from lightning.pytorch.callbacks import ModelCheckpoint
+from omegaconf import DictConfig, OmegaConf
+
+from repro.config import repo_root
+from repro.data.datamodule import CountingDataModule
+from repro.data.splits import split_for_fraction
+from repro.training.callbacks import EpochMetricsLogger, HiddenStateCapture, RNGState
+from repro.training.modules import build_module
+from repro.training.tracking import Tracker, flatten, git_state, package_versions, run_key
+from repro.training.weights import export_from_checkpoint
+
+
+@dataclasses.dataclass
+class TrainResult:
+    status: str  # "finished" | "skipped" | "busy"
+    run_id: str | None
+    run_key: str
+    best: dict[str, float]
+
+
+def build_datamodule(cfg: DictConfig) -> CountingDataModule:
+    d = cfg.data
+    return CountingDataModule(
+        root=d.root,
+        splits_dir=d.splits_dir,
+        cache_dir=d.cache_dir,
+        image_size=int(d.image_size),
+        fraction=float(d.fraction),
+        curriculum=str(d.curriculum),
+        joint_shuffle=bool(d.joint_shuffle),
+        joint_shuffle_mode=str(d.joint_shuffle_mode),
+        joint_indices=tuple(d.joint_indices),
+        max_len=int(d.max_len),
+        batch_size=int(d.batch_size),
+        num_workers=int(d.num_workers),
+        order_seed=int(d.order_seed),
+        seed=int(cfg.seed),
+        train_limit=d.get("train_limit"),
+    )
+
+
+def run_name(cfg: DictConfig) -> str:
+    if cfg.get("run_name"):
+        return str(cfg.run_name)
+    return f"{cfg.row}-{round(100 * float(cfg.data.fraction))}pct-s{cfg.seed}"
+
+
+def _lock(path: Path):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle = open(path, "w")  # noqa: SIM115 - held for the whole run
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.close()
+        return None
+    return handle
+
+
+def train(cfg: DictConfig) -> TrainResult:
+    L.seed_everything(int(cfg.seed), workers=True, verbose=False)
+    container: dict[str, Any] = OmegaConf.to_container(cfg, resolve=True)  # type: ignore[assignment]
+    dm = build_datamodule(cfg)
+    cache = dm.load_cache()
+    key = run_key(container, cache.meta["fingerprint"])
+    t = cfg.tracking
+    tracker = Tracker(str(t.uri), t.artifact_root, str(cfg.experiment_name))
+    ckpt_dir = Path(t.checkpoint_dir) / key
+    lock = _lock(Path(t.checkpoint_dir) / f"{key}.lock")
+    if lock is None:
+        print(f"[train] {run_name(cfg)} ({key}) is being trained by another process; skipping", flush=True)
+        return TrainResult("busy", None, key, {})
+    try:
+        return _train_locked(cfg, container, dm, key, tracker, ckpt_dir)
+    finally:
+        lock.close()
+
+
+def _train_locked(
+    cfg: DictConfig,
+    container: dict[str, Any],
+    dm: CountingDataModule,
+    key: str,
+    tracker: Tracker,
+    ckpt_dir: Path,
+) -> TrainResult:
+    t = cfg.tracking
+    name = run_name(cfg)
+    runs = tracker.find_runs(key)
+    finished = [r for r in runs if r.info.status == "FINISHED"]
+    if finished and t.skip_finished:
+        best = {k: v for k, v in finished[0].data.metrics.items() if k.startswith("best/")}
+        print(f"[train] {name} already finished (run {finished[0].info.run_id}); skipping", flush=True)
+        return TrainResult("skipped", finished[0].info.run_id, key, best)
+    last_ckpt = ckpt_dir / "last.ckpt"
+    unfinished = [r for r in runs if r.info.status != "FINISHED"]
+    if unfinished and last_ckpt.is_file() and t.resume:
+        run_id = unfinished[0].info.run_id
+        for stale in unfinished[1:]:
+            tracker.delete(stale.info.run_id)
+        _retry_update(tracker, run_id)
+        print(f"[train] resuming {name} (run {run_id}) from {last_ckpt}", flush=True)
+        resume_from: Path | None = last_ckpt
+    else:
+        for stale in unfinished:
+            tracker.delete(stale.info.run_id)
+        shutil.rmtree(ckpt_dir, ignore_errors=True)
+        tags = {
+            "row": str(cfg.row),
+            "model_kind": str(cfg.model.kind),
+            "fraction": str(float(cfg.data.fraction)),
+            "split": split_for_fraction(float(cfg.data.fraction)),
+            "seed": str(cfg.seed),
+            "profile": str(cfg.profile_name),
+            "dataset": str(cfg.dataset.name),
+            "dataset_fingerprint": str(dm.load_cache().meta["fingerprint"]),
+            **git_state(repo_root()),
+            **{f"pkg.{k}": v for k, v in package_versions().items()},
+        }
+        run_id = tracker.create_run(key, name, tags, flatten(container))
+        tracker.log_dict(run_id, container, "config.json")
+        print(f"[train] {name}: new run {run_id} (key {key})", flush=True)
+        resume_from = None
+
+    monitor = None
+    if t.system_metrics:
+        from mlflow.system_metrics.system_metrics_monitor import SystemMetricsMonitor
+
+        monitor = SystemMetricsMonitor(
+            run_id,
+            sampling_interval=float(t.system_metrics_interval_s),
+            resume_logging=resume_from is not None,
+            tracking_uri=str(t.uri),
+        )
+        monitor.start()
+    try:
+        module = build_module(
+            str(cfg.model.kind),
+            model=OmegaConf.to_container(cfg.model, resolve=True),
+            optim=OmegaConf.to_container(cfg.optim, resolve=True),
+            max_epochs=int(cfg.trainer.max_epochs),
+            max_count=int(cfg.dataset.max_count),
+            joint_dim=len(cfg.data.joint_indices),
+        )
+        checkpoint = ModelCheckpoint(
+            dirpath=ckpt_dir,
+            filename="best",
+            monitor="val/loss",
+            mode="min",
+            save_top_k=1,
+            save_last=True,
+            auto_insert_metric_name=False,
+            enable_version_counter=False,
+        )
+        callbacks = [
+            EpochMetricsLogger(tracker, run_id, ckpt_dir),
+            HiddenStateCapture(
+                tracker,
+                run_id,
+                ckpt_dir / "hidden_states",
+                list(t.capture_epochs),
+                bool(t.capture_best),
+                bool(t.capture_last),
+            ),
+            RNGState(),
+            checkpoint,
+        ]
+        tc = cfg.trainer
+        trainer = L.Trainer(
+            max_epochs=int(tc.max_epochs),
+            accelerator=str(tc.accelerator),
+            devices=tc.devices,
+            precision=tc.precision,
+            gradient_clip_val=float(tc.gradient_clip_val),
+            logger=False,
+            callbacks=callbacks,
+            num_sanity_val_steps=0,
+            enable_progress_bar=bool(tc.enable_progress_bar),
+            enable_model_summary=False,
+            default_root_dir=str(ckpt_dir),
+            deterministic=bool(tc.get("deterministic", False)),
+        )
+        t0 = time.perf_counter()
+        trainer.fit(module, datamodule=dm, ckpt_path=resume_from, weights_only=True)
+        if trainer.interrupted:
+            raise KeyboardInterrupt
+        tracker.set_tags(run_id, {"train_wall_s": f"{time.perf_counter() - t0:.1f}"})
+        for label, path in (("best", Path(checkpoint.best_model_path or last_ckpt)), ("last", last_ckpt)):
+            out = ckpt_dir / f"{label}.pt"
+            export_from_checkpoint(path, out, str(cfg.model.kind))
+            tracker.log_artifact(run_id, out, "checkpoints")
+        best = dict(callbacks[0].best)
+        tracker.terminate(run_id, "FINISHED")
+        if not t.keep_checkpoints:  # everything needed later is now in MLflow's artifact store
+            shutil.rmtree(ckpt_dir, ignore_errors=True)
+        print(
+            f"[train] {name} finished: best epoch {callbacks[0].best_epoch}, "
+            f"val final accuracy {best.get('best/val/final_accuracy', float('nan')):.3f}",
+            flush=True,
+        )
+        return TrainResult("finished", run_id, key, best)
+    except BaseException as err:
+        status = "KILLED" if isinstance(err, (KeyboardInterrupt, SystemExit)) else "FAILED"
+        try:
+            tracker.set_tags(run_id, {"error": f"{type(err).__name__}: {err}"[:4000]})
+            tracker.terminate(run_id, status)
+        except Exception as track_err:  # noqa: BLE001 - never hide the training error behind this one
+            print(f"[train] could not mark run {run_id} {status}: {track_err}", flush=True)
+        raise
+    finally:
+        if monitor is not None:
+            monitor.finish()
+        torch.set_grad_enabled(True)
+
+
+def _retry_update(tracker: Tracker, run_id: str) -> None:
+    from repro.training.tracking import _retry
+
+    _retry(tracker.client.update_run, run_id, status="RUNNING")
+
+
+def main(cfg: DictConfig) -> int:
+    result = train(cfg)
+    print(
+        json.dumps({"status": result.status, "run_id": result.run_id, "run_key": result.run_key}), flush=True
+    )
+    return 0

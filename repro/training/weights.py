@@ -1,0 +1,53 @@
+"""Exported network weights: `best.pt` / `last.pt` artifacts that the figure stage loads.
+
+Each file is a plain dict of tensors and primitive values, loaded with `torch.load(weights_only=True)`:
+`{"kind", "model", "max_count", "joint_dim", "epoch", "state_dict"}` where `state_dict` is the network's
+(`EmbodiedCountingModel`, `SingleImageClassifier` or `SequencePoolingClassifier`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+
+def export_from_checkpoint(ckpt_path: Path, out_path: Path, kind: str) -> dict[str, Any]:
+    """Strip a Lightning checkpoint down to the network weights and what rebuilds the network."""
+    ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+    hp = ckpt["hyper_parameters"]
+    state = {k.removeprefix("net."): v for k, v in ckpt["state_dict"].items() if k.startswith("net.")}
+    payload = {
+        "kind": kind,
+        "model": dict(hp["model"]),
+        "max_count": int(hp.get("max_count", 10)),
+        "joint_dim": int(hp.get("joint_dim", 2)),
+        "epoch": int(ckpt["epoch"]) + 1,
+        "state_dict": state,
+    }
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(payload, out_path)
+    return payload
+
+
+def load_network(path: str | Path) -> tuple[nn.Module, dict[str, Any]]:
+    """Rebuild the network of an exported weights file; returns (network in eval mode, payload)."""
+    from repro.training.modules import build_module
+
+    payload = torch.load(Path(path), map_location="cpu", weights_only=True)
+    model_cfg = dict(payload["model"])
+    model_cfg["pretrained"] = (
+        False  # the weights below replace any initialisation; never needs ImageNet files
+    )
+    module = build_module(
+        payload["kind"],
+        model=model_cfg,
+        optim={},
+        max_epochs=1,
+        max_count=payload["max_count"],
+        joint_dim=payload["joint_dim"],
+    )
+    module.net.load_state_dict(payload["state_dict"], strict=True)
+    return module.net.eval(), payload
