@@ -6,6 +6,8 @@
 - `HiddenStateCapture`: at chosen epochs (first, early, best, last) the LSTM hidden states of both layers
   at every step for the whole validation set, with labels, sample ids, final predictions and the visual
   features of every distinct frame, as `hidden_states/epoch_XXX.npz` (and `best.npz`).
+- `AtomicModelCheckpoint`: Lightning's ModelCheckpoint, but a checkpoint is written to a temporary file
+  and renamed, so a run killed while saving still has an intact `last.ckpt` to resume from.
 - `RNGState`: saves and restores the global RNGs in checkpoints, so that a resumed run draws the same
   dropout masks as an uninterrupted one.
 """
@@ -13,6 +15,7 @@
 from __future__ import annotations
 
 import json
+import os
 import random
 from pathlib import Path
 from typing import Any
@@ -20,6 +23,7 @@ from typing import Any
 import lightning as L
 import numpy as np
 import torch
+from lightning.pytorch.callbacks import ModelCheckpoint
 
 from repro.training.tracking import Tracker
 
@@ -148,3 +152,12 @@ class RNGState(L.Callback):
         np.random.set_state((kind, keys.numpy().astype(np.uint32), pos, has_gauss, cached))  # noqa: NPY002
         version, internal, gauss = state["python"]
         random.setstate((version, tuple(internal), gauss))
+
+
+class AtomicModelCheckpoint(ModelCheckpoint):
+    def _save_checkpoint(self, trainer: L.Trainer, filepath: str) -> None:
+        tmp = f"{filepath}.tmp"
+        super()._save_checkpoint(trainer, tmp)
+        if trainer.is_global_zero:
+            os.replace(tmp, filepath)
+        self._last_checkpoint_saved = filepath

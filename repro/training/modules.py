@@ -104,28 +104,31 @@ class CountingModule(L.LightningModule):
         for name, value in arrays.items():
             self.capture.setdefault(name, []).append(value.detach().cpu().numpy())
 
-    def _keep_visual(
-        self, batch: dict[str, Any], visual_features: Tensor, frames_used: Tensor | None = None
+    def _keep_batch(
+        self,
+        batch: dict[str, Any],
+        final_pred: Tensor,
+        visual_features: Tensor,
+        frames_used: Tensor | None = None,
+        **extra: Tensor,
     ) -> None:
-        """Visual features of distinct frames with their sequence's ball count and their step label."""
+        """Keep one validation batch: per sequence (ids, counts, predictions, `extra` such as hidden states)
+        and per distinct frame (visual features with their sequence's ball count and their step label)."""
+        offset = sum(len(x) for x in self.capture.get("sample_id", []))
         lengths = batch["sequence_length"]
         owner = torch.repeat_interleave(torch.arange(lengths.shape[0], device=lengths.device), lengths)
         step = torch.cat([torch.arange(int(n), device=lengths.device) for n in lengths])
         if frames_used is not None:
             owner, step = owner[frames_used], step[frames_used]
-        offset = sum(len(x) for x in self.capture.get("sample_id", []))
-        self._keep(
-            visual_features=visual_features.half(),
-            visual_ball_count=batch["ball_count"][owner],
-            visual_step=step,
-            visual_sequence=owner + offset,
-        )
-
-    def _keep_sequences(self, batch: dict[str, Any], final_pred: Tensor) -> None:
         self._keep(
             ball_count=batch["ball_count"],
             sequence_length=batch["sequence_length"],
             final_pred=final_pred,
+            visual_features=visual_features.half(),
+            visual_ball_count=batch["ball_count"][owner],
+            visual_step=step,
+            visual_sequence=owner + offset,
+            **extra,
         )
         self.capture.setdefault("sample_id", []).append(np.array(batch["sample_id"]))
 
@@ -165,12 +168,13 @@ class EmbodiedModule(CountingModule):
             labels=batch["labels"],
         )
         if stage == "val":
-            self._keep_sequences(batch, final_pred)
-            self._keep(
-                **{f"hidden_layer{i + 1}": h.half() for i, h in enumerate(out.hidden_states)},
+            self._keep_batch(
+                batch,
+                final_pred,
+                out.visual_features,
                 step_pred=step_pred,
+                **{f"hidden_layer{i + 1}": h.half() for i, h in enumerate(out.hidden_states)},
             )
-            self._keep_visual(batch, out.visual_features)
         return losses["loss"].mean()
 
 
@@ -207,8 +211,7 @@ class SingleImageModule(CountingModule):
             frame_pred=frame_pred,
         )
         if stage == "val":
-            self._keep_sequences(batch, pred)
-            self._keep_visual(batch, feats, used)
+            self._keep_batch(batch, pred, feats, used)
         return loss.mean()
 
 
@@ -234,8 +237,7 @@ class SequencePoolingModule(CountingModule):
             ball_count=batch["ball_count"], final_pred=pred, true_final_pred=pred, losses={"loss": loss}
         )
         if stage == "val":
-            self._keep_sequences(batch, pred)
-            self._keep_visual(batch, feats)
+            self._keep_batch(batch, pred, feats)
         return loss.mean()
 
 

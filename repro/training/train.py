@@ -20,13 +20,12 @@ from typing import Any
 
 import lightning as L
 import torch
-from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf
 
 from repro.config import repo_root
 from repro.data.datamodule import CountingDataModule
 from repro.data.splits import split_for_fraction
-from repro.training.callbacks import EpochMetricsLogger, HiddenStateCapture, RNGState
+from repro.training.callbacks import AtomicModelCheckpoint, EpochMetricsLogger, HiddenStateCapture, RNGState
 from repro.training.modules import build_module
 from repro.training.tracking import Tracker, flatten, git_state, package_versions, run_key
 from repro.training.weights import export_from_checkpoint
@@ -163,7 +162,7 @@ def _train_locked(
             max_count=int(cfg.dataset.max_count),
             joint_dim=len(cfg.data.joint_indices),
         )
-        checkpoint = ModelCheckpoint(
+        checkpoint = AtomicModelCheckpoint(
             dirpath=ckpt_dir,
             filename="best",
             monitor="val/loss",

@@ -1,0 +1,68 @@
+"""Epoch metrics against values computed by hand on a constructed example."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from repro.training.metrics import CountingMetrics, gather_steps, true_final_steps
+
+
+def test_metrics_are_per_sample_means_over_batches_of_unequal_size():
+    m = CountingMetrics(num_classes=4, max_count=3)
+    # batch 1: three sequences (counts 1, 2, 3), L = 4 padded steps
+    labels1 = torch.tensor([[0, 1, 1, 1], [0, 1, 2, 2], [0, 1, 2, 3]])
+    step1 = torch.tensor([[0, 1, 1, 2], [0, 1, 2, 2], [0, 0, 2, 3]])
+    m.update(
+        ball_count=torch.tensor([1, 2, 3]),
+        final_pred=step1[:, -1],
+        true_final_pred=gather_steps(step1, true_final_steps(torch.tensor([2, 3, 4]))),
+        losses={"loss": torch.tensor([1.0, 2.0, 3.0]), "motor_loss": torch.tensor([0.1, 0.2, 0.3])},
+        step_pred=step1,
+        labels=labels1,
+    )
+    # batch 2: one sequence (count 2), a wrong final prediction
+    labels2 = torch.tensor([[0, 1, 2, 2]])
+    step2 = torch.tensor([[0, 1, 2, 1]])
+    m.update(
+        ball_count=torch.tensor([2]),
+        final_pred=step2[:, -1],
+        true_final_pred=gather_steps(step2, torch.tensor([2])),
+        losses={"loss": torch.tensor([10.0]), "motor_loss": torch.tensor([1.0])},
+        step_pred=step2,
+        labels=labels2,
+    )
+    out = m.compute()
+    assert out["loss"] == pytest.approx(
+        (1 + 2 + 3 + 10) / 4
+    )  # per sample, not mean of batch means (4.0 vs 6.0)
+    assert out["joint_mse"] == pytest.approx((0.1 + 0.2 + 0.3 + 1.0) / 4)
+    assert out["joint_mse_x100"] == pytest.approx(100 * out["joint_mse"])
+    # final step: seq1 predicts 2 (wrong), seq2 2 (right), seq3 3 (right), seq4 1 (wrong)
+    assert out["final_accuracy"] == pytest.approx(2 / 4)
+    # true final (last real frame): seq1 step1 -> 1 right, seq2 step2 -> 2 right, seq3 step3 -> 3 right, seq4 step2 -> 2 right
+    assert out["true_final_accuracy"] == pytest.approx(4 / 4)
+    # every step: 11 of 12 right in batch 1 (seq1 last step, seq3 step1 wrong -> 10/12), 3 of 4 in batch 2
+    assert out["count_accuracy"] == pytest.approx((10 + 3) / 16)
+    assert (
+        out["acc_number_1"] == 0.0
+        and out["acc_number_2"] == pytest.approx(0.5)
+        and out["acc_number_3"] == 1.0
+    )
+    assert m.confusion[1, 2] == 1 and m.confusion[2, 1] == 1 and m.confusion.sum() == 4
+    m.reset()
+    assert m.compute() == {}
+
+
+def test_frame_accuracy_counts_every_padded_frame():
+    m = CountingMetrics(num_classes=3, max_count=2)
+    m.update(
+        ball_count=torch.tensor([1, 2]),
+        final_pred=torch.tensor([1, 2]),
+        true_final_pred=torch.tensor([1, 2]),
+        losses={"loss": torch.tensor([0.5, 0.5])},
+        frame_pred=torch.tensor([[0, 1, 1], [2, 2, 2]]),
+    )
+    out = m.compute()
+    assert out["frame_accuracy"] == pytest.approx(5 / 6) and out["final_accuracy"] == 1.0
+    assert "count_accuracy" not in out and "joint_mse" not in out
