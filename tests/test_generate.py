@@ -1,0 +1,89 @@
+"""The simulated dataset generator: real format, byte-for-byte determinism across worker counts, resume
+after an interruption, protection of an existing dataset."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from repro.data.errors import DatasetError
+from repro.data.format import DATA_DIR_NAME
+from repro.data.generate import SimulateConfig, simulate
+from repro.data.reader import read_dataset
+from repro.data.splits import sequence_counts, split_sizes
+
+pytestmark = pytest.mark.slow
+
+
+def _cfg(out: Path, workers: int = 1, **kw) -> SimulateConfig:
+    return SimulateConfig(
+        out_dir=out, seed=5, workers=workers, width=96, height=72, total=20, progress=False, **kw
+    )
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    skip = {"generation_timing.json"}  # wall time, deliberately outside the manifest
+    return {
+        p.relative_to(root).as_posix(): p.read_bytes()
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and p.name not in skip
+    }
+
+
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("gen") / "one"
+    return out, simulate(_cfg(out, workers=1))
+
+
+def test_generated_dataset_reads_back_with_the_planned_splits(generated):
+    out, manifest = generated
+    ds = read_dataset(out / DATA_DIR_NAME)
+    counts = sequence_counts(total=20)
+    assert len(ds.sequences) == sum(counts.values()) == manifest["n_sequences"]
+    sizes = split_sizes(counts)
+    for split in ("train", "train_50", "train_10", "val"):
+        assert ds.counts(split) == {n: sizes[n][split] for n in counts}
+        assert manifest["split_counts"][split] == {str(n): sizes[n][split] for n in counts}
+    seq = next(s for s in ds.sequences.values() if s.ball_count == 3)
+    assert seq.joints.shape == (4, 7) and list(seq.labels) == [0, 1, 2, 3]
+    assert manifest["files"] and all(len(v) == 64 for v in manifest["files"].values())
+    assert manifest["packages"]["mujoco"] and manifest["settings"]["seed"] == 5
+
+
+def test_same_seed_gives_the_same_bytes_with_two_workers(generated, tmp_path):
+    out, manifest = generated
+    parallel = simulate(_cfg(tmp_path / "two", workers=2))
+    assert parallel["dataset_sha256"] == manifest["dataset_sha256"]
+    assert _tree(tmp_path / "two") == _tree(out)
+
+
+def test_interrupted_generation_resumes_to_the_same_dataset(generated, tmp_path):
+    out, manifest = generated
+    copy = tmp_path / "resumed"
+    shutil.copytree(out, copy)
+    # an interruption: some sequences never got their JSON, one image is missing, CSVs and manifest not written
+    metas = sorted((copy / DATA_DIR_NAME).glob("*_balls/metadata/*.json"))
+    for meta in metas[::3]:
+        meta.unlink()
+    next((copy / DATA_DIR_NAME).glob("2_balls/images/*/frame_01.jpg")).unlink()
+    (copy / "manifest.json").unlink()
+    shutil.rmtree(copy / "Tools_script")
+    again = simulate(_cfg(copy, workers=2))
+    assert again["dataset_sha256"] == manifest["dataset_sha256"]
+    assert _tree(copy) == _tree(out)
+
+
+def test_other_settings_in_an_existing_folder_are_refused_and_nothing_is_touched(generated, tmp_path):
+    out, _ = generated
+    copy = tmp_path / "kept"
+    shutil.copytree(out, copy)
+    before = _tree(copy)
+    with pytest.raises(DatasetError, match="other settings") as info:
+        simulate(SimulateConfig(out_dir=copy, seed=6, width=96, height=72, total=20, progress=False))
+    assert "seed" in str(info.value)
+    assert _tree(copy) == before
+    assert json.loads((copy / "generation.json").read_text())["seed"] == 5
