@@ -93,6 +93,23 @@ COMMANDS: dict[str, tuple[str, Callable[[DictConfig], int], str]] = {
 }
 
 
+def _user_errors() -> tuple[type[BaseException], ...]:
+    """Errors about the user's input or machine: reported in one line, exit status 1, no traceback.
+
+    Only modules already imported can have raised, so nothing new is imported here (importing torchvision
+    after the simulator's EGL context crashes the process, see repro/sim/__init__.py)."""
+    from repro.data.errors import DatasetError
+
+    errors: list[type[BaseException]] = [DatasetError]
+    for module, names in (
+        ("repro.sim.robot", ("MenagerieModelError",)),
+        ("repro.models.encoders", ("PretrainedWeightsMissing", "PretrainedWeightsInvalid")),
+    ):
+        if module in sys.modules:
+            errors += [getattr(sys.modules[module], n) for n in names]
+    return tuple(errors)
+
+
 def usage() -> str:
     lines = ["usage: repro <command> [key=value ...] [--cfg]", "", "commands:"]
     lines += [f"  {name:12s} {help_}" for name, (_, _, help_) in COMMANDS.items()]
@@ -115,11 +132,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if show:
         print(OmegaConf.to_yaml(cfg, resolve=True))
         return 0
-    from repro.data.errors import DatasetError
-
     try:
         return handler(cfg)
-    except DatasetError as err:
+    except _user_errors() as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
 

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch  # noqa: F401 - before any dm_control import: see repro/sim/__init__.py (EGL vs Triton LLVM)
+import torchvision  # noqa: F401
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 _SHARED_MENAGERIE = Path(__file__).resolve().parents[2] / "shared" / "menagerie"

@@ -17,6 +17,7 @@ import os
 import platform
 import time
 from collections.abc import Iterable
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -268,6 +269,11 @@ def simulate(cfg: SimulateConfig) -> dict[str, Any]:
             f"{cfg.width}x{cfg.height}) with {cfg.workers} worker(s) into {data_root}",
             flush=True,
         )
+        # Fail here, with the message, if the robot model cannot be had (a worker whose initialiser
+        # fails only breaks the pool).
+        from repro.sim.robot import panda_model_path
+
+        panda_model_path()
         args = [(j, data_root, cfg.jpeg_quality) for j in pending]
         bar = tqdm(total=len(pending), desc="simulate", unit="seq", disable=not cfg.progress)
         if cfg.workers <= 1:
@@ -280,10 +286,14 @@ def simulate(cfg: SimulateConfig) -> dict[str, Any]:
                 _RECORDER.close()
         else:
             ctx = multiprocessing.get_context("spawn")
-            with ctx.Pool(
-                cfg.workers, initializer=_init_worker, initargs=(cfg.width, cfg.height, cfg.max_count)
+            with ProcessPoolExecutor(
+                cfg.workers,
+                mp_context=ctx,
+                initializer=_init_worker,
+                initargs=(cfg.width, cfg.height, cfg.max_count),
             ) as pool:
-                for _ in pool.imap_unordered(_record_star, args, chunksize=1):
+                for future in as_completed([pool.submit(_record_star, a) for a in args]):
+                    future.result()
                     bar.update()
         bar.close()
     elapsed = time.perf_counter() - t0

@@ -6,6 +6,8 @@ adds the camera mount to the hand and declares the recorded observables (arm joi
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 from dm_control import composer, mjcf
 from dm_control.composer import define
@@ -32,19 +34,23 @@ class MenagerieModelError(RuntimeError):
     """The Panda model could not be obtained from MuJoCo Menagerie."""
 
 
-def panda_mjcf() -> mjcf.RootElement:
-    """The Menagerie Panda (arm + hand) as an MJCF tree; offline machines need MENAGERIE_ROOT."""
+def panda_model_path() -> Path:
+    """Path of the Menagerie Panda XML, downloaded on first use; offline machines need MENAGERIE_ROOT."""
     import mujoco_menagerie
 
     try:
-        path = mujoco_menagerie.get(MENAGERIE_ROBOT).xml("panda")
-        return mjcf.from_path(str(path))
+        return Path(mujoco_menagerie.get(MENAGERIE_ROBOT).xml("panda"))
     except (mujoco_menagerie.MenagerieError, OSError) as err:
         raise MenagerieModelError(
             f"could not obtain the {MENAGERIE_ROBOT!r} model from MuJoCo Menagerie ({err}). Without network "
             "access, set MENAGERIE_ROOT to a local copy of mujoco_menagerie (the folder that contains "
             f"{MENAGERIE_ROBOT}/), e.g. MENAGERIE_ROOT=../shared/menagerie."
         ) from err
+
+
+def panda_mjcf() -> mjcf.RootElement:
+    """The Menagerie Panda (arm + hand) as an MJCF tree."""
+    return mjcf.from_path(str(panda_model_path()))
 
 
 class Panda(composer.Robot):
