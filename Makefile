@@ -20,7 +20,9 @@ ifneq ($(wildcard ../shared/menagerie/franka_emika_panda),)
 export MENAGERIE_ROOT ?= $(abspath ../shared/menagerie)
 endif
 
-.PHONY: help setup data cache test lint reproduce-table1 lock clean-venv
+.PHONY: help setup data cache test lint smoke bench mlflow-ui reproduce-table1 lock clean-venv
+
+PROFILE ?= cpu
 
 help:  ## list the targets
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-18s %s\n", $$1, $$2}'
@@ -44,18 +46,29 @@ clean-venv:  ## remove this clone's environment
 data: setup  ## simulate the paper's dataset (1188 sequences, 640x480) into runs/data/sim
 	$(REPRO) simulate
 
-cache: setup  ## build the training cache of the simulated dataset
-	$(REPRO) cache
+cache: setup  ## build the training cache of the simulated dataset (PROFILE=cpu|paper|smoke)
+	$(REPRO) cache profile=$(PROFILE)
 
-test: setup  ## run the test suite
-	$(BIN)/pytest -q
+test: setup  ## run the test suite (includes the slow end-to-end tests; deselect with PYTEST_ARGS="-m 'not slow'")
+	$(BIN)/pytest -q $(PYTEST_ARGS)
 
 lint: setup  ## ruff format check and lint
 	$(BIN)/ruff check repro tests
 	$(BIN)/ruff format --check repro tests
 
+smoke: setup  ## CI smoke: E3 and V1 on a tiny simulated set for 2 epochs, tracked in runs/
+	$(REPRO) simulate dataset=tiny
+	$(REPRO) train profile=smoke experiment=E3
+	$(REPRO) train profile=smoke experiment=V1
+
+bench: setup  ## training throughput: package step vs reference-style step, one epoch (cpu profile)
+	$(REPRO) simulate
+	$(REPRO) bench experiment=E3 profile=$(PROFILE)
+
+mlflow-ui: setup  ## browse the runs: MLflow UI on http://127.0.0.1:5000
+	$(REPRO) mlflow-ui
+
 reproduce-table1: setup  ## the main job: data, training grid, Table 1
 	$(REPRO) simulate
-	$(REPRO) cache
 	$(REPRO) check-data
 	@echo "Next: training (repro train) and the Table 1 grid are not in this version yet."

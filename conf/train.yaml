@@ -39,4 +39,6 @@ tracking:
   system_metrics_interval_s: 10
   skip_finished: true           # a FINISHED run with the same run key is not trained again
   resume: true                  # an interrupted run continues from its last checkpoint
+  ui_host: 127.0.0.1             # `make mlflow-ui` listens on this machine only
+  ui_port: 5000
   keep_checkpoints: false       # keep the full Lightning checkpoints (runs/checkpoints/<key>) after a run finishes

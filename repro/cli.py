@@ -76,6 +76,42 @@ def _train(cfg: DictConfig) -> int:
     return train_main(cfg)
 
 
+def _bench(cfg: DictConfig) -> int:
+    from repro.config import runs_dir
+    from repro.training.bench import report, run_benchmark
+
+    result = run_benchmark(
+        cfg, repeats=int(cfg.get("bench_repeats", 3)), out_path=runs_dir() / "bench" / "train_throughput.json"
+    )
+    print(report(result))
+    return 0
+
+
+def _mlflow_ui(cfg: DictConfig) -> int:
+    import os
+    import subprocess
+
+    t = cfg.tracking
+    # Artifacts are served by the UI from the store's own locations (file:// under runs/).
+    cmd = [
+        str(Path(sys.executable).with_name("mlflow")),
+        "ui",
+        "--backend-store-uri",
+        str(t.uri),
+        "--default-artifact-root",
+        Path(t.artifact_root).resolve().as_uri(),
+        "--host",
+        str(t.ui_host),
+        "--port",
+        str(t.ui_port),
+        "--workers",
+        "1",
+    ]
+    print(f"[mlflow-ui] http://{t.ui_host}:{t.ui_port} (store {t.uri}); Ctrl-C to stop", flush=True)
+    Path(t.artifact_root).mkdir(parents=True, exist_ok=True)
+    return subprocess.call(cmd, env=os.environ.copy())
+
+
 # command -> (primary config, handler, one-line help)
 COMMANDS: dict[str, tuple[str, Callable[[DictConfig], int], str]] = {
     "simulate": ("simulate", _simulate, "record the simulated dataset in the real data's format"),
@@ -85,6 +121,8 @@ COMMANDS: dict[str, tuple[str, Callable[[DictConfig], int], str]] = {
         "read and check every file of a dataset (data.root, data.splits_dir)",
     ),
     "cache": ("train", _cache, "build the training cache (uint8 frames at data.image_size)"),
+    "mlflow-ui": ("train", _mlflow_ui, "serve the MLflow UI on 127.0.0.1 (tracking.ui_port, default 5000)"),
+    "bench": ("train", _bench, "training throughput: package step vs reference-style step (experiment=E3)"),
     "train": (
         "train",
         _train,

@@ -213,3 +213,49 @@ def test_resume_after_kill_gives_the_same_metrics_as_an_uninterrupted_run(tmp_pa
         assert sorted(a) == sorted(c) == [1, 2, 3, 4, 5, 6]
         assert a == b, key
         assert a == pytest.approx(c, rel=1e-6, abs=1e-9), key
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_mlflow_ui_serves_the_runs_on_localhost(smoke_runs):
+    import urllib.request
+
+    runs, results = smoke_runs
+    port = _free_port()
+    env = {**os.environ, "REPRO_RUNS_DIR": str(runs)}
+    server = subprocess.Popen(
+        [sys.executable, "-m", "repro.cli", "mlflow-ui", f"tracking.ui_port={port}"],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    base = f"http://127.0.0.1:{port}/api/2.0/mlflow"
+    try:
+        deadline = time.time() + 120
+        while True:
+            try:
+                with urllib.request.urlopen(f"{base}/experiments/get-by-name?experiment_name=repro-smoke") as r:
+                    experiment = json.load(r)["experiment"]
+                break
+            except OSError:
+                if time.time() > deadline or server.poll() is not None:
+                    pytest.fail("the MLflow UI did not come up")
+                time.sleep(0.5)
+        request = urllib.request.Request(
+            f"{base}/runs/search",
+            data=json.dumps({"experiment_ids": [experiment["experiment_id"]]}).encode(),
+            headers={"Content-Type": "application/json"},
+        )
+        with urllib.request.urlopen(request) as r:
+            found = {run["info"]["run_id"] for run in json.load(r)["runs"]}
+        assert {res.run_id for res in results.values()} <= found
+    finally:
+        os.killpg(server.pid, signal.SIGTERM)
+        server.wait(timeout=30)
