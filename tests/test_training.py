@@ -241,7 +241,9 @@ def test_mlflow_ui_serves_the_runs_on_localhost(smoke_runs):
         deadline = time.time() + 120
         while True:
             try:
-                with urllib.request.urlopen(f"{base}/experiments/get-by-name?experiment_name=repro-smoke") as r:
+                with urllib.request.urlopen(
+                    f"{base}/experiments/get-by-name?experiment_name=repro-smoke"
+                ) as r:
                     experiment = json.load(r)["experiment"]
                 break
             except OSError:
