@@ -34,8 +34,9 @@ setup:  ## create the pinned environment (idempotent; reused across clones)
 	  $(PYTHON) -m venv $(VENV); $(VENV)/bin/pip install -q --upgrade pip; \
 	  $(VENV)/bin/pip install -q -r $(LOCK); touch $(VENV)/.complete; fi; \
 	ln -sfn $(VENV) .venv; \
-	if [ "$$(cat $(VENV)/.repro-src 2>/dev/null)" != "$(CURDIR)" ] || [ ! -x $(REPRO) ]; then \
-	  $(VENV)/bin/pip install -q --no-deps --no-build-isolation -e . ; echo "$(CURDIR)" > $(VENV)/.repro-src; fi
+	src="$(CURDIR) $$(sha256sum pyproject.toml | cut -c1-16)"; \
+	if [ "$$(cat $(VENV)/.repro-src 2>/dev/null)" != "$$src" ] || [ ! -x $(REPRO) ]; then \
+	  $(VENV)/bin/pip install -q --no-deps --no-build-isolation -e . ; echo "$$src" > $(VENV)/.repro-src; fi
 
 lock:  ## rewrite requirements.lock from the current environment
 	@{ head -2 $(LOCK); $(BIN)/pip freeze --all --exclude-editable | grep -vE "^(repro|pip|wheel)=="; } > $(LOCK).new && mv $(LOCK).new $(LOCK)

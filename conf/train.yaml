@@ -42,3 +42,24 @@ tracking:
   ui_host: 127.0.0.1             # `make mlflow-ui` listens on this machine only
   ui_port: 5000
   keep_checkpoints: false       # keep the full Lightning checkpoints (runs/checkpoints/<key>) after a run finishes
+
+table:                          # `repro table`: Table 1 from the MLflow store
+  paper_csv: ${repo_root:}/repro/reference/paper_table1.csv
+  out_dir: ${repo_root:}/paper_figures
+
+grid:                           # what `repro grid` sweeps (each profile sets its own)
+  rows: [E1, E2, E3, E4, E5, E6, V1, V2, E7, E8, E9, E10, E11, E12, V3, V4]
+  fractions: [0.1, 0.5, 1.0]
+  seeds: [2048, 4096, 8192]
+  parallel: null                # local processes at a time; null: cores / threads_per_job
+  threads_per_job: null         # torch CPU threads per process; null: torch's default
+  progress_every_s: 30
+
+hydra:
+  run:
+    dir: ${runs_dir:}/hydra/run/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: ${runs_dir:}/hydra/sweep/${profile_name}/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

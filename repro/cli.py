@@ -10,6 +10,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
@@ -112,8 +113,27 @@ def _mlflow_ui(cfg: DictConfig) -> int:
     return subprocess.call(cmd, env=os.environ.copy())
 
 
-# command -> (primary config, handler, one-line help)
-COMMANDS: dict[str, tuple[str, Callable[[DictConfig], int], str]] = {
+def _table(cfg: DictConfig) -> int:
+    from repro.grid.table import write_tables
+    from repro.training.tracking import Tracker
+
+    tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
+    paths = write_tables(
+        tracker, cfg.table.paper_csv, cfg.table.out_dir, str(cfg.profile_name), str(cfg.dataset.name)
+    )
+    print(Path(paths["md"]).read_text())
+    print(f"[table] wrote {', '.join(str(p) for p in paths.values())}")
+    return 0
+
+
+def _grid(overrides: list[str]) -> int:
+    from repro.grid.sweep import run_grid
+
+    return run_grid(overrides)
+
+
+# command -> (primary config, handler, one-line help); a None config: the handler takes the overrides
+COMMANDS: dict[str, tuple[str | None, Callable[[Any], int], str]] = {
     "simulate": ("simulate", _simulate, "record the simulated dataset in the real data's format"),
     "check-data": (
         "train",
@@ -127,6 +147,12 @@ COMMANDS: dict[str, tuple[str, Callable[[DictConfig], int], str]] = {
         "train",
         _train,
         "train one model (e.g. experiment=E9 data.fraction=0.1 seed=2048 profile=cpu)",
+    ),
+    "table": ("train", _table, "Table 1 and the paper's comparisons from MLflow -> paper_figures/"),
+    "grid": (
+        None,
+        _grid,
+        "the profile's Table 1 grid via Hydra multirun (launcher=local|slurm|submitit_local)",
     ),
 }
 
@@ -164,14 +190,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"unknown command {name!r}\n\n{usage()}", file=sys.stderr)
         return 2
     config_name, handler, _ = COMMANDS[name]
+    if config_name is None:  # composes its own configs (one per grid cell) and hands them to Hydra
+        return _guard(lambda: handler(overrides))
     show = "--cfg" in overrides
     overrides = [o for o in overrides if o != "--cfg"]
     cfg = compose(config_name, overrides)
     if show:
         print(OmegaConf.to_yaml(cfg, resolve=True))
         return 0
+    return _guard(lambda: handler(cfg))
+
+
+def _guard(fn: Callable[[], int]) -> int:
     try:
-        return handler(cfg)
+        return fn()
     except _user_errors() as err:
         print(f"error: {err}", file=sys.stderr)
         return 1

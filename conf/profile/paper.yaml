@@ -8,3 +8,5 @@ trainer:
   max_epochs: 250
 tracking:
   capture_epochs: [1, 6, 30]    # the official analysis used epochs 6, 30 and 250
+grid:
+  parallel: 1

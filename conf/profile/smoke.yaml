@@ -12,3 +12,10 @@ trainer:
 tracking:
   capture_epochs: [1]
   system_metrics_interval_s: 2
+grid:
+  rows: [E3, V1]
+  fractions: [0.1]
+  seeds: [2048, 4096]
+  parallel: 2
+  threads_per_job: 1
+  progress_every_s: 5

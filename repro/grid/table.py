@@ -1,0 +1,406 @@
+"""`repro table`: Table 1 and the comparisons the paper draws, from the MLflow store alone.
+
+For every Table 1 row and data fraction: mean (std over seeds, ddof = 1) of the validation accuracy (%) and
+the joint MSE (x10^2) at the best checkpoint (lowest validation loss; `best/*` metrics), beside the paper's
+value and the difference. A cell that has no finished run says why (not in this profile's grid, or the
+reason its run failed). Writes `paper_figures/table1.{md,csv,tex}` and `table1_comparisons.{md,csv}`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from repro.training.tracking import Tracker
+
+ROW_ORDER = [
+    "E1",
+    "E2",
+    "E3",
+    "E4",
+    "E5",
+    "E6",
+    "V1",
+    "V2",
+    "E7",
+    "E8",
+    "E9",
+    "E10",
+    "E11",
+    "E12",
+    "V3",
+    "V4",
+]
+FRACTIONS = (0.1, 0.5, 1.0)
+ACC = "best/val/final_accuracy"
+MSE = "best/val/joint_mse_x100"
+CURRICULUM_NAMES = {"easy_to_hard": "Easy->Hard", "hard_to_easy": "Hard->Easy", "random": "Random"}
+
+# (label, a, b): the paper's comparisons (Results sections A-C); differences are a - b.
+COMPARISONS: list[tuple[str, str, str]] = [
+    ("embodied vs single-image, no pretraining", "E3", "V1"),
+    ("embodied vs sequence pooling, no pretraining", "E3", "V2"),
+    ("embodied vs single-image, pretrained", "E9", "V3"),
+    ("embodied vs sequence pooling, pretrained", "E9", "V4"),
+    ("intact vs shuffled joints, no pretraining", "E3", "E6"),
+    ("intact vs shuffled joints, pretrained", "E9", "E12"),
+    ("random vs easy-to-hard, no pretraining", "E3", "E1"),
+    ("random vs hard-to-easy, no pretraining", "E3", "E2"),
+    ("easy-to-hard vs hard-to-easy, no pretraining", "E1", "E2"),
+    ("random vs easy-to-hard, pretrained", "E9", "E7"),
+    ("random vs hard-to-easy, pretrained", "E9", "E8"),
+    ("pretrained vs not, embodied", "E9", "E3"),
+    ("pretrained vs not, single-image", "V3", "V1"),
+]
+
+
+def paper_table(path: str | Path) -> pd.DataFrame:
+    """`paper_table1.csv` in long form: one row per (model, fraction)."""
+    wide = pd.read_csv(path)
+    rows = []
+    for _, r in wide.iterrows():
+        for f, tag in zip(FRACTIONS, ("10", "50", "100"), strict=True):
+            rows.append(
+                {
+                    "row": r["model"],
+                    "fraction": f,
+                    "pretrain": int(r["pretrain"]),
+                    "joint_shuffle": int(r["joint_shuffle"]),
+                    "curriculum": r["curriculum"],
+                    "baseline": r["baseline"] if isinstance(r["baseline"], str) else "",
+                    "paper_acc": r[f"acc{tag}_mean"],
+                    "paper_acc_std": r[f"acc{tag}_std"],
+                    "paper_mse": r[f"mse{tag}_mean"],
+                    "paper_mse_std": r[f"mse{tag}_std"],
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def _reason(error: str) -> str:
+    if "PretrainedWeightsMissing" in error or "ImageNet AlexNet weights" in error or "alexnet-owt" in error:
+        return "ImageNet weights missing"
+    return error.split("\n")[0][:80] or "failed"
+
+
+def collect_runs(tracker: Tracker) -> pd.DataFrame:
+    """One line per run of the experiment: row, fraction, seed, status, best metrics, settings."""
+    runs = tracker.client.search_runs([tracker.experiment_id], max_results=10000)
+    lines = []
+    for run in runs:
+        tags, metrics, params = run.data.tags, run.data.metrics, run.data.params
+        if "row" not in tags or "fraction" not in tags:
+            continue
+        lines.append(
+            {
+                "row": tags["row"],
+                "fraction": float(tags["fraction"]),
+                "seed": int(tags.get("seed", -1)),
+                "status": run.info.status,
+                "run_id": run.info.run_id,
+                "acc": 100.0 * metrics[ACC] if ACC in metrics else math.nan,
+                "mse": metrics.get(MSE, math.nan),
+                "best_epoch": metrics.get("best/epoch", math.nan),
+                "epochs": int(params.get("trainer.max_epochs", -1)),
+                "image_size": int(params.get("data.image_size", -1)),
+                "error": tags.get("error", ""),
+            }
+        )
+    columns = [
+        "row",
+        "fraction",
+        "seed",
+        "status",
+        "run_id",
+        "acc",
+        "mse",
+        "best_epoch",
+        "epochs",
+        "image_size",
+        "error",
+    ]
+    return pd.DataFrame(lines, columns=columns)
+
+
+def _sd(values: Iterable[float]) -> float:
+    v = [x for x in values if not math.isnan(x)]
+    return float(np.std(v, ddof=1)) if len(v) > 1 else math.nan
+
+
+def table1(runs: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:
+    """Long table: every (row, fraction) of the paper with our mean/std, n seeds, paper values, differences."""
+    out = []
+    finished = runs[runs["status"] == "FINISHED"]
+    for _, p in paper.iterrows():
+        mine = finished[(finished["row"] == p["row"]) & np.isclose(finished["fraction"], p["fraction"])]
+        failed = runs[
+            (runs["row"] == p["row"])
+            & np.isclose(runs["fraction"], p["fraction"])
+            & (runs["status"] == "FAILED")
+        ]
+        line = dict(p)
+        line["n_seeds"] = len(mine)
+        line["seeds"] = ",".join(str(s) for s in sorted(mine["seed"]))
+        line["acc"] = float(mine["acc"].mean()) if len(mine) else math.nan
+        line["acc_std"] = _sd(mine["acc"])
+        line["mse"] = float(mine["mse"].mean()) if len(mine) and mine["mse"].notna().any() else math.nan
+        line["mse_std"] = _sd(mine["mse"])
+        line["acc_diff"] = line["acc"] - p["paper_acc"]
+        line["mse_diff"] = line["mse"] - p["paper_mse"] if not math.isnan(line["mse"]) else math.nan
+        if len(mine):
+            line["note"] = ""
+        elif len(failed):
+            line["note"] = _reason(failed.iloc[0]["error"])
+        else:
+            line["note"] = "not run"
+        out.append(line)
+    return pd.DataFrame(out)
+
+
+def _hedges_g(a: np.ndarray, b: np.ndarray) -> float:
+    na, nb = len(a), len(b)
+    if na < 2 or nb < 2:
+        return math.nan
+    pooled = math.sqrt(((na - 1) * a.var(ddof=1) + (nb - 1) * b.var(ddof=1)) / (na + nb - 2))
+    if pooled == 0:
+        return math.nan
+    correction = 1 - 3 / (4 * (na + nb) - 9)
+    return float((a.mean() - b.mean()) / pooled * correction)
+
+
+def _bootstrap_ci(a: np.ndarray, b: np.ndarray, n: int = 10000, seed: int = 0) -> tuple[float, float]:
+    if len(a) < 2 or len(b) < 2:
+        return math.nan, math.nan
+    rng = np.random.default_rng(seed)
+    diffs = rng.choice(a, (n, len(a))).mean(1) - rng.choice(b, (n, len(b))).mean(1)
+    lo, hi = np.percentile(diffs, [2.5, 97.5])
+    return float(lo), float(hi)
+
+
+def comparisons(runs: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:
+    """The paper's pairwise comparisons per fraction and metric: difference of means over seeds, Welch's t
+    test, Hedges' g and a bootstrap 95% interval of the difference (seeds resampled within each arm)."""
+    finished = runs[runs["status"] == "FINISHED"]
+    out = []
+    for label, a, b in COMPARISONS:
+        for f in FRACTIONS:
+            for metric in ("acc", "mse"):
+                xa = (
+                    finished[(finished["row"] == a) & np.isclose(finished["fraction"], f)][metric]
+                    .dropna()
+                    .to_numpy()
+                )
+                xb = (
+                    finished[(finished["row"] == b) & np.isclose(finished["fraction"], f)][metric]
+                    .dropna()
+                    .to_numpy()
+                )
+                if metric == "mse" and (a.startswith("V") or b.startswith("V")):
+                    continue
+                pa = paper[(paper["row"] == a) & np.isclose(paper["fraction"], f)][f"paper_{metric}"]
+                pb = paper[(paper["row"] == b) & np.isclose(paper["fraction"], f)][f"paper_{metric}"]
+                line: dict[str, Any] = {
+                    "comparison": label,
+                    "a": a,
+                    "b": b,
+                    "fraction": f,
+                    "metric": "accuracy %" if metric == "acc" else "joint MSE x10^2",
+                    "n_a": len(xa),
+                    "n_b": len(xb),
+                    "mean_a": float(xa.mean()) if len(xa) else math.nan,
+                    "mean_b": float(xb.mean()) if len(xb) else math.nan,
+                    "paper_diff": float(pa.iloc[0] - pb.iloc[0]) if len(pa) and len(pb) else math.nan,
+                }
+                line["diff"] = line["mean_a"] - line["mean_b"]
+                if len(xa) >= 2 and len(xb) >= 2 and (xa.var() > 0 or xb.var() > 0):
+                    t = stats.ttest_ind(xa, xb, equal_var=False)
+                    line["welch_t"], line["p_value"] = float(t.statistic), float(t.pvalue)
+                else:
+                    line["welch_t"], line["p_value"] = math.nan, math.nan
+                line["hedges_g"] = _hedges_g(xa, xb)
+                line["ci_low"], line["ci_high"] = _bootstrap_ci(xa, xb)
+                if len(xa) or len(xb):
+                    out.append(line)
+    return pd.DataFrame(out)
+
+
+# --- rendering ---------------------------------------------------------------------------------------
+def _num(x: float, digits: int = 1) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def _mean_std(m: float, s: float, digits: int = 1) -> str:
+    if math.isnan(m):
+        return "-"
+    return f"{m:.{digits}f} ({_num(s, digits)})" if not math.isnan(s) else f"{m:.{digits}f}"
+
+
+def _cell(line: pd.Series, metric: str) -> tuple[str, str, str]:
+    digits = 1 if metric == "acc" else 2
+    paper = _mean_std(line[f"paper_{metric}"], line[f"paper_{metric}_std"], digits)
+    if metric == "acc" and str(line["row"]).startswith("V"):  # the paper prints these stds as fractions
+        paper = f"{line['paper_acc']:.1f} ({line['paper_acc_std']:.2f})"
+    if line["note"]:
+        ours = f"({line['note']})" if metric == "acc" or not str(line["row"]).startswith("V") else "-"
+        return ours, paper, "-"
+    ours = _mean_std(line[metric], line[f"{metric}_std"], digits)
+    diff = line[f"{metric}_diff"]
+    return ours, paper, "-" if math.isnan(diff) else f"{diff:+.{digits}f}"
+
+
+def render_markdown(table: pd.DataFrame, caption: str) -> str:
+    head = ["Model", "Pretrain", "Shuffle", "Curriculum"]
+    for f in FRACTIONS:
+        pct = f"{round(100 * f)}%"
+        head += [f"Acc {pct}", "paper", "diff", f"MSE {pct}", "paper", "diff"]
+    lines = [caption, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for row in ROW_ORDER:
+        sub = table[table["row"] == row]
+        if sub.empty:
+            continue
+        first = sub.iloc[0]
+        cells = [
+            row,
+            "yes" if first["pretrain"] else "no",
+            "yes" if first["joint_shuffle"] else "no",
+            CURRICULUM_NAMES.get(first["curriculum"], first["curriculum"])
+            + (f" ({first['baseline'].replace('_', ' ')})" if first["baseline"] else ""),
+        ]
+        for f in FRACTIONS:
+            line = sub[np.isclose(sub["fraction"], f)].iloc[0]
+            cells += [*_cell(line, "acc"), *_cell(line, "mse")]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def render_latex(table: pd.DataFrame, caption: str) -> str:
+    cols = "llll" + "rr" * len(FRACTIONS)
+    lines = [
+        r"\begin{table*}[ht]",
+        r"\centering",
+        r"\caption{" + caption.replace("%", r"\%").replace("_", r"\_") + "}",
+        r"\resizebox{\textwidth}{!}{%",
+        r"\begin{tabular}{" + cols + "}",
+        r"\toprule",
+        "Model & Pretrain & Shuffle & Curriculum & "
+        + " & ".join(rf"Acc {round(100 * f)}\% & MSE {round(100 * f)}\%" for f in FRACTIONS)
+        + r" \\",
+        r"\midrule",
+    ]
+    for row in ROW_ORDER:
+        sub = table[table["row"] == row]
+        if sub.empty:
+            continue
+        first = sub.iloc[0]
+        cells = [
+            row,
+            r"\checkmark" if first["pretrain"] else r"$\times$",
+            r"\checkmark" if first["joint_shuffle"] else r"$\times$",
+        ]
+        cells.append(
+            CURRICULUM_NAMES.get(first["curriculum"], first["curriculum"]).replace("->", r"$\rightarrow$")
+        )
+        for f in FRACTIONS:
+            line = sub[np.isclose(sub["fraction"], f)].iloc[0]
+            for metric in ("acc", "mse"):
+                ours, paper, _ = _cell(line, metric)
+                cells.append(f"{ours} [{paper}]".replace("%", r"\%"))
+        lines.append(" & ".join(cells) + r" \\")
+    lines += [r"\bottomrule", r"\end{tabular}", "}", r"\end{table*}"]
+    return "\n".join(lines) + "\n"
+
+
+def render_comparisons(comp: pd.DataFrame, caption: str) -> str:
+    head = [
+        "Comparison (a vs b)",
+        "Data",
+        "Metric",
+        "a",
+        "b",
+        "diff a-b",
+        "paper diff",
+        "95% CI (bootstrap)",
+        "Welch t",
+        "p",
+        "Hedges g",
+        "n",
+    ]
+    lines = [caption, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for _, c in comp.iterrows():
+        digits = 1 if c["metric"].startswith("accuracy") else 2
+        lines.append(
+            "| "
+            + " | ".join(
+                [
+                    f"{c['comparison']} ({c['a']} vs {c['b']})",
+                    f"{round(100 * c['fraction'])}%",
+                    c["metric"],
+                    _num(c["mean_a"], digits),
+                    _num(c["mean_b"], digits),
+                    _num(c["diff"], digits),
+                    _num(c["paper_diff"], digits),
+                    "-"
+                    if math.isnan(c["ci_low"])
+                    else f"[{c['ci_low']:.{digits}f}, {c['ci_high']:.{digits}f}]",
+                    _num(c["welch_t"], 2),
+                    "-" if math.isnan(c["p_value"]) else f"{c['p_value']:.3g}",
+                    _num(c["hedges_g"], 2),
+                    f"{c['n_a']}/{c['n_b']}",
+                ]
+            )
+            + " |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def caption_for(runs: pd.DataFrame, profile: str, dataset: str) -> str:
+    done = runs[runs["status"] == "FINISHED"]
+    seeds = sorted(set(done["seed"]))
+    epochs = sorted(set(done["epochs"]))
+    sizes = sorted(set(done["image_size"]))
+    return (
+        f"Table 1 reproduced (profile `{profile}`, dataset `{dataset}`): validation accuracy (%) at the best "
+        f"checkpoint (lowest validation loss; accuracy of the final padded step, `final_accuracy`) and joint MSE "
+        f"(x10^2), mean (std over seeds, ddof = 1). Seeds {', '.join(map(str, seeds)) or '-'}; "
+        f"{', '.join(map(str, epochs)) or '-'} epochs; {', '.join(map(str, sizes)) or '-'} px frames; "
+        f"{len(done)} finished runs. `paper` is the paper's Table 1 value (its V-row stds are printed as fractions "
+        f"there), `diff` = ours - paper."
+    )
+
+
+def write_tables(
+    tracker: Tracker, paper_csv: str | Path, out_dir: str | Path, profile: str, dataset: str
+) -> dict[str, Path]:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    runs = collect_runs(tracker)
+    paper = paper_table(paper_csv)
+    table = table1(runs, paper)
+    comp = comparisons(runs, paper)
+    caption = caption_for(runs, profile, dataset)
+    paths = {
+        "md": out_dir / "table1.md",
+        "csv": out_dir / "table1.csv",
+        "tex": out_dir / "table1.tex",
+        "comparisons_md": out_dir / "table1_comparisons.md",
+        "comparisons_csv": out_dir / "table1_comparisons.csv",
+        "runs_csv": out_dir / "table1_runs.csv",
+    }
+    paths["md"].write_text(render_markdown(table, caption))
+    table.to_csv(paths["csv"], index=False)
+    paths["tex"].write_text(render_latex(table, caption))
+    comp_caption = (
+        f"The paper's comparisons on the runs of profile `{profile}`: difference of seed means (a - b), the "
+        "paper's difference, a bootstrap 95% interval (seeds resampled within each arm), Welch's t test and "
+        "Hedges' g. With 3 seeds per arm these tests have little power; read the intervals."
+    )
+    paths["comparisons_md"].write_text(render_comparisons(comp, comp_caption))
+    comp.to_csv(paths["comparisons_csv"], index=False)
+    runs.to_csv(paths["runs_csv"], index=False)
+    return paths
