@@ -22,7 +22,7 @@ endif
 
 .PHONY: help setup data cache test lint smoke bench mlflow-ui reproduce-table1 lock clean-venv
 
-PROFILE ?= cpu
+PROFILE ?= auto  # auto: paper where CUDA is present, cpu otherwise
 
 help:  ## list the targets
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-18s %s\n", $$1, $$2}'
@@ -47,7 +47,7 @@ clean-venv:  ## remove this clone's environment
 data: setup  ## simulate the paper's dataset (1188 sequences, 640x480) into runs/data/sim
 	$(REPRO) simulate
 
-cache: setup  ## build the training cache of the simulated dataset (PROFILE=cpu|paper|smoke)
+cache: setup  ## build the training cache of the simulated dataset (PROFILE=auto|cpu|paper|smoke)
 	$(REPRO) cache profile=$(PROFILE)
 
 test: setup  ## run the test suite (includes the slow end-to-end tests; deselect with PYTEST_ARGS="-m 'not slow'")
@@ -57,19 +57,21 @@ lint: setup  ## ruff format check and lint
 	$(BIN)/ruff check repro tests
 	$(BIN)/ruff format --check repro tests
 
-smoke: setup  ## CI smoke: E3 and V1 on a tiny simulated set for 2 epochs, tracked in runs/
+smoke: setup  ## CI smoke: the whole path on a tiny simulated set (grid of E3, V1 for 2 epochs, rerun skips, table)
 	$(REPRO) simulate dataset=tiny
-	$(REPRO) train profile=smoke experiment=E3
-	$(REPRO) train profile=smoke experiment=V1
+	$(REPRO) grid profile=smoke
+	$(REPRO) grid profile=smoke
+	$(REPRO) table profile=smoke
 
 bench: setup  ## training throughput: package step vs reference-style step, one epoch (cpu profile)
 	$(REPRO) simulate
-	$(REPRO) bench experiment=E3 profile=$(PROFILE)
+	$(REPRO) bench experiment=E3 profile=cpu
 
 mlflow-ui: setup  ## browse the runs: MLflow UI on http://127.0.0.1:5000
 	$(REPRO) mlflow-ui
 
-reproduce-table1: setup  ## the main job: data, training grid, Table 1
+reproduce-table1: setup  ## the main job: data, the Table 1 grid (PROFILE=auto|cpu|paper), Table 1 in paper_figures/
 	$(REPRO) simulate
 	$(REPRO) check-data
-	@echo "Next: training (repro train) and the Table 1 grid are not in this version yet."
+	$(REPRO) grid profile=$(PROFILE)
+	$(REPRO) table profile=$(PROFILE)

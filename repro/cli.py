@@ -180,12 +180,24 @@ def usage() -> str:
     return "\n".join(lines)
 
 
+def resolve_profile(overrides: list[str]) -> list[str]:
+    """`profile=auto`: the paper profile where CUDA is present, the cpu profile otherwise (said aloud)."""
+    if "profile=auto" not in overrides:
+        return overrides
+    import torch
+
+    chosen = "paper" if torch.cuda.is_available() else "cpu"
+    why = "CUDA is available" if chosen == "paper" else "no CUDA device"
+    print(f"[repro] profile={chosen} ({why}; set PROFILE=... / profile=... to choose)", flush=True)
+    return [f"profile={chosen}" if o == "profile=auto" else o for o in overrides]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help", "help"):
         print(usage())
         return 0
-    name, overrides = argv[0], argv[1:]
+    name, overrides = argv[0], resolve_profile(argv[1:])
     if name not in COMMANDS:
         print(f"unknown command {name!r}\n\n{usage()}", file=sys.stderr)
         return 2

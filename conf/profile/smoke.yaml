@@ -19,3 +19,5 @@ grid:
   parallel: 2
   threads_per_job: 1
   progress_every_s: 5
+table:
+  out_dir: ${runs_dir:}/paper_figures_smoke   # smoke tables never overwrite paper_figures/

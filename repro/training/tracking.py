@@ -10,6 +10,7 @@ A run is identified by its *run key*, a hash of its resolved configuration witho
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
@@ -113,15 +114,30 @@ def package_versions(names: Iterable[str] = TRACKED_PACKAGES) -> dict[str, str]:
     return out
 
 
+def open_store(uri: str) -> MlflowClient:
+    """An `MlflowClient` on `uri`; a new SQLite store is created under a file lock.
+
+    MLflow creates the tables of a fresh SQLite file without a lock, so two processes opening a new store at
+    once (a grid's first jobs, a reader polling a store being created) can collide on "table already exists".
+    """
+    os.environ.setdefault("MLFLOW_SQLALCHEMYSTORE_POOLCLASS", "NullPool")
+    if not uri.startswith("sqlite:///"):
+        return MlflowClient(tracking_uri=uri)
+    db = Path(uri.removeprefix("sqlite:///"))
+    db.parent.mkdir(parents=True, exist_ok=True)
+    with open(db.with_name(db.name + ".init.lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        client = MlflowClient(tracking_uri=uri)
+        _retry(client.search_experiments, max_results=1)  # creates the tables if needed
+    return client
+
+
 class Tracker:
     """A thin, retrying layer over `MlflowClient` for one experiment."""
 
     def __init__(self, uri: str, artifact_root: str | Path, experiment_name: str) -> None:
-        if uri.startswith("sqlite:///"):
-            Path(uri.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
-        os.environ.setdefault("MLFLOW_SQLALCHEMYSTORE_POOLCLASS", "NullPool")
         self.uri = uri
-        self.client = MlflowClient(tracking_uri=uri)
+        self.client = open_store(uri)
         self.experiment_name = experiment_name
         self.experiment_id = self._experiment(Path(artifact_root))
 
