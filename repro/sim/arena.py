@@ -17,6 +17,8 @@ from repro.sim.camera import look_at_xyaxes
 
 TABLE_RGB = (0.72, 0.66, 0.56)  # light beech
 TABLE_RGB_JITTER = 0.03
+TABLE_TEXTURE_PX = 1024  # over the whole 2 x 2 m top: about 2 mm per texel
+TABLE_TEXTURE_SEED = 20250620
 TABLE_TOP_THICKNESS_M = 0.04
 TABLE_HEIGHT_M = 0.75
 TABLE_X_RANGE_M = (-0.35, 1.65)
@@ -110,8 +112,20 @@ class TableArena(composer.Arena):
         )
         x0, x1 = TABLE_X_RANGE_M
         y0, y1 = TABLE_Y_RANGE_M
+        # A mottled laminate rather than a flat colour: like a real table top, it gives every wrist view its own
+        # background, so that two visits look different even when their balls have the same colour.
+        table_texture = root.asset.add(
+            "texture", name="table_laminate", type="2d", file=mjcf.Asset(table_texture_png(), ".png")
+        )
         self._table_material = root.asset.add(
-            "material", name="table", rgba=(*TABLE_RGB, 1.0), specular=0.1, shininess=0.1
+            "material",
+            name="table",
+            rgba=(*TABLE_RGB, 1.0),
+            specular=0.1,
+            shininess=0.1,
+            texture=table_texture,
+            texrepeat=(1, 1),
+            texuniform=False,
         )
         self._table_top = root.worldbody.add(
             "geom",
@@ -195,6 +209,27 @@ class TableArena(composer.Arena):
             bound = physics.bind(light)
             bound.dir = direction / np.linalg.norm(direction)
             bound.diffuse = (spec.diffuse * scale,) * 3
+
+
+def table_texture_png(size: int = TABLE_TEXTURE_PX, seed: int = TABLE_TEXTURE_SEED) -> bytes:
+    """A deterministic mottled grey-scale laminate (multiplied by the table tint): smooth blobs of a few
+    centimetres over a faint grain, +-15 % brightness. The same bytes on every run (fixed seed)."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    field = np.zeros((size, size), np.float32)
+    for sigma_px, weight in ((6.0, 0.25), (18.0, 0.45), (48.0, 0.30)):  # about 1, 4 and 10 cm blobs
+        noise = rng.standard_normal((size, size)).astype(np.float32)
+        blob = cv2.GaussianBlur(noise, (0, 0), sigma_px, borderType=cv2.BORDER_REFLECT)
+        field += weight * blob / (blob.std() + 1e-8)
+    field /= field.std() + 1e-8
+    grain = rng.standard_normal((size, size)).astype(np.float32)
+    shade = 0.85 + 0.07 * np.tanh(field) + 0.015 * grain
+    gray = np.clip(shade * 255.0, 0, 255).astype(np.uint8)
+    ok, buf = cv2.imencode(".png", cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR))
+    if not ok:
+        raise RuntimeError("could not encode the table texture")
+    return buf.tobytes()
 
 
 def _rotate_small(vector: np.ndarray, rotation_vector: np.ndarray) -> np.ndarray:
