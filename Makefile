@@ -20,7 +20,7 @@ ifneq ($(wildcard ../shared/menagerie/franka_emika_panda),)
 export MENAGERIE_ROOT ?= $(abspath ../shared/menagerie)
 endif
 
-.PHONY: help setup data cache test lint smoke bench mlflow-ui reproduce-table1 lock clean-venv
+.PHONY: help setup data cache test lint smoke bench figures mlflow-ui reproduce-table1 lock clean-venv
 
 PROFILE ?= auto  # auto: paper where CUDA is present, cpu otherwise
 
@@ -66,6 +66,9 @@ smoke: setup  ## CI smoke: the whole path on a tiny simulated set (grid of E3, V
 bench: setup  ## training throughput: package step vs reference-style step, one epoch (cpu profile)
 	$(REPRO) simulate
 	$(REPRO) bench experiment=E3 profile=cpu
+
+figures: setup  ## every figure and Table 2 of the paper from the tracked runs (PROFILE=auto|cpu|paper) -> paper_figures/
+	$(REPRO) figures profile=$(PROFILE)
 
 mlflow-ui: setup  ## browse the runs: MLflow UI on http://127.0.0.1:5000
 	$(REPRO) mlflow-ui

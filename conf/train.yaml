@@ -27,6 +27,7 @@ trainer:
   precision: 32-true
   enable_progress_bar: true
   deterministic: false
+  check_val_every_n_epoch: 1    # validation (and best-checkpoint selection) every n epochs
 
 tracking:
   uri: sqlite:///${runs_dir:}/mlflow.db

@@ -126,6 +126,15 @@ def _table(cfg: DictConfig) -> int:
     return 0
 
 
+def _figures(cfg: DictConfig) -> int:
+    import torch  # noqa: F401 - before the simulator's EGL context (repro/sim/__init__.py)
+    import torchvision  # noqa: F401
+
+    from repro.figures.make import main as figures_main
+
+    return figures_main(cfg)
+
+
 def _grid(overrides: list[str]) -> int:
     from repro.grid.sweep import run_grid
 
@@ -149,6 +158,7 @@ COMMANDS: dict[str, tuple[str | None, Callable[[Any], int], str]] = {
         "train one model (e.g. experiment=E9 data.fraction=0.1 seed=2048 profile=cpu)",
     ),
     "table": ("train", _table, "Table 1 and the paper's comparisons from MLflow -> paper_figures/"),
+    "figures": ("train", _figures, "every figure and Table 2 from the tracked runs -> paper_figures/"),
     "grid": (
         None,
         _grid,

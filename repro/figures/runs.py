@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -70,7 +72,10 @@ class RunRecord:
         local = self._cache_dir / self.run_id / path
         if not local.is_file():
             local.parent.mkdir(parents=True, exist_ok=True)
-            self._tracker.download(self.run_id, path, self._cache_dir / self.run_id)
+            # MLflow writes `dst/<file name>` for a file artifact; download into a scratch folder, then move.
+            with tempfile.TemporaryDirectory(dir=local.parent) as tmp:
+                got = self._tracker.download(self.run_id, path, tmp)
+                os.replace(got if got.is_file() else Path(tmp) / path, local)
         return local
 
 

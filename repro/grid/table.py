@@ -83,7 +83,8 @@ def paper_table(path: str | Path) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _reason(error: str) -> str:
+def failure_reason(error: str) -> str:
+    """A short reason for a FAILED run, from its `error` tag."""
     if "PretrainedWeightsMissing" in error or "ImageNet AlexNet weights" in error or "alexnet-owt" in error:
         return "ImageNet weights missing"
     return error.split("\n")[0][:80] or "failed"
@@ -156,7 +157,7 @@ def table1(runs: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:
         if len(mine):
             line["note"] = ""
         elif len(failed):
-            line["note"] = _reason(failed.iloc[0]["error"])
+            line["note"] = failure_reason(failed.iloc[0]["error"])
         else:
             line["note"] = "not run"
         out.append(line)

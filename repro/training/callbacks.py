@@ -58,6 +58,14 @@ class EpochMetricsLogger(L.Callback):
         self.out_dir.mkdir(parents=True, exist_ok=True)
         (self.out_dir / "val_confusion.json").write_text(json.dumps(self.confusions))
 
+    def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        """Epochs without validation (`trainer.check_val_every_n_epoch` > 1) still log their training metrics."""
+        if self.confusions.get(_epoch(trainer)) is not None:
+            return  # logged with the validation metrics
+        metrics = {f"train/{k}": v for k, v in pl_module.metrics["train"].compute().items()}
+        metrics["lr"] = float(trainer.optimizers[0].param_groups[0]["lr"])
+        self.tracker.log_metrics(self.run_id, metrics, step=_epoch(trainer))
+
     def on_fit_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         path = self.out_dir / "val_confusion.json"
         if path.is_file():

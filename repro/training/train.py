@@ -195,6 +195,7 @@ def _train_locked(
             logger=False,
             callbacks=callbacks,
             num_sanity_val_steps=0,
+            check_val_every_n_epoch=int(tc.get("check_val_every_n_epoch", 1)),
             enable_progress_bar=bool(tc.enable_progress_bar),
             enable_model_summary=False,
             default_root_dir=str(ckpt_dir),

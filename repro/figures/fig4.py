@@ -1,0 +1,139 @@
+"""Figure 4: curriculum (easy-to-hard, hard-to-easy, random) accuracy and per-number acquisition heatmaps.
+
+Paper, Results "Learning trajectory mirrors human numerical development", Figure 4 b-c (a is a schematic).
+b: accuracy by curriculum and data fraction, pretrained (E7, E8, E9; left) and randomly initialised (E1, E2,
+E3; right). c: per-number validation accuracy over epochs (y = numerosity 1..10, small numbers at the top, x =
+epoch, viridis) for each curriculum and pretraining condition at 10 % data, mean over seeds.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from repro.figures.fig2 import accuracy_bars, coverage_status, history_frame
+from repro.figures.runs import RunRecord
+from repro.figures.style import (
+    PanelStatus,
+    footer,
+    integer_ticks,
+    missing_panel,
+    new_figure,
+    pct,
+    row_label,
+    suptitle,
+)
+
+PRETRAINED = ("E7", "E8", "E9")
+RANDOM_INIT = ("E1", "E2", "E3")
+CURRICULA = ("easy→hard", "hard→easy", "random")
+COUNTS = tuple(range(1, 11))
+
+
+def per_number_matrix(
+    runs: Sequence[RunRecord], counts: Sequence[int] = COUNTS
+) -> tuple[np.ndarray, np.ndarray]:
+    """(epochs, accuracy [n_counts, n_epochs]) of `val/acc_number_<n>`, mean over the runs (seeds); NaN for a
+    count absent from the validation set."""
+    tables = {n: history_frame(runs, f"val/acc_number_{n}") for n in counts}
+    epochs = sorted({int(e) for t in tables.values() for e in t.index})
+    out = np.full((len(counts), len(epochs)), np.nan)
+    for i, n in enumerate(counts):
+        if not tables[n].empty:
+            out[i] = tables[n].mean(axis=1).reindex(epochs).to_numpy()
+    return np.array(epochs), out
+
+
+def per_number_heatmap(
+    ax: Axes,
+    epochs: np.ndarray,
+    accuracy: np.ndarray,
+    title: str,
+    cmap: str = "viridis",
+    counts: Sequence[int] = COUNTS,
+    colorbar: bool = False,
+) -> Any:
+    """Heatmap of per-number accuracy (rows = numerosity, 1 at the top; columns = epochs; 0..1), counts with no
+    validation sequence in grey. Returns the image (for a shared colour bar)."""
+    masked = np.ma.masked_invalid(accuracy)
+    cm = _cmap_with_grey(cmap)
+    extent = (epochs.min() - 0.5, epochs.max() + 0.5, len(counts) + 0.5, 0.5) if epochs.size else None
+    im = ax.imshow(masked, aspect="auto", cmap=cm, vmin=0, vmax=1, extent=extent, interpolation="nearest")
+    ax.set_yticks(range(1, len(counts) + 1), [str(c) for c in counts])
+    ax.set_ylabel("numerosity")
+    ax.set_xlabel("epoch")
+    ax.set_title(title, fontsize=8)
+    integer_ticks(ax)
+    if colorbar:
+        ax.figure.colorbar(im, ax=ax, label="accuracy")
+    return im
+
+
+def _cmap_with_grey(name: str) -> Any:
+    import matplotlib.pyplot as plt
+
+    return plt.get_cmap(name).with_extremes(bad="#d9d9d9")
+
+
+def figure4(
+    runs_by_row: Mapping[str, Sequence[RunRecord]],
+    paper_acc: Mapping[tuple[str, float], float],
+    missing: Mapping[str, str],
+    footer_text: str,
+    fraction: float = 0.1,
+) -> tuple[Figure, dict[str, PanelStatus]]:
+    fig = new_figure(12.5, 9.0, footer_lines=3)
+    suptitle(fig, "Figure 4 (reproduced): curriculum order (embodied models)", fontsize=11)
+    top, bottom = fig.subfigures(2, 1, height_ratios=[1.0, 1.25])
+    axes_b = top.subplots(1, 2)
+    status: dict[str, PanelStatus] = {}
+    parts = []
+    for ax, rows, name in zip(axes_b, (PRETRAINED, RANDOM_INIT), ("pretrained", "random init"), strict=True):
+        st = coverage_status(rows, runs_by_row, missing)
+        parts.append(st)
+        if st.status == "missing":
+            missing_panel(ax, st.message)
+        else:
+            accuracy_bars(ax, runs_by_row, rows, paper_acc, missing)
+        ax.set_title(f"b  {name}: accuracy by curriculum (mean ± std over seeds)", loc="left")
+    status["fig4b"] = _merge(parts)
+
+    axes_c = bottom.subplots(2, 3)
+    suptitle(
+        bottom, f"c  per-number accuracy over epochs at {pct(fraction)} data (mean over seeds; grey = count absent "
+        "from validation)",
+        x=0.01, ha="left", fontsize=9.5,
+    )  # fmt: skip
+    image, absent = None, []
+    for i, rows in enumerate((RANDOM_INIT, PRETRAINED)):
+        for j, row in enumerate(rows):
+            ax = axes_c[i, j]
+            runs = [r for r in runs_by_row.get(row, []) if math.isclose(r.fraction, fraction)]
+            if not runs:
+                why = missing.get(row, f"no finished {row} runs at {pct(fraction)}")
+                missing_panel(ax, why, title=row_label(row))
+                absent.append(f"{row}: {why}")
+                continue
+            epochs, acc = per_number_matrix(runs)
+            image = per_number_heatmap(ax, epochs, acc, f"{row_label(row)}, n={len(runs)}")
+    if image is not None:
+        bottom.colorbar(image, ax=axes_c, label="accuracy", shrink=0.8)
+    status["fig4c"] = PanelStatus(
+        "ok" if not absent else ("missing" if len(absent) == 6 else "partial"), "; ".join(absent)
+    )
+    footer(fig, footer_text)
+    return fig, status
+
+
+def _merge(parts: Sequence[PanelStatus]) -> PanelStatus:
+    states = {p.status for p in parts}
+    if states == {"ok"}:
+        return PanelStatus("ok")
+    if states == {"missing"}:
+        return PanelStatus("missing", "; ".join(p.message for p in parts))
+    return PanelStatus("partial", "; ".join(p.message for p in parts if p.message))

@@ -1,0 +1,367 @@
+"""Table 2: RSA rho, linear-dynamics R^2 and rotation quality per condition, fraction and LSTM layer.
+
+Paper, Results "Biologically plausible representations and dynamics emerge spontaneously", Table 2 (E3, E6,
+E9, E12 x 10/50/100 % x Layer 1/2, random curriculum, epoch 250). Computed from the hidden-state captures of the
+tracked runs with `repro.analysis`, beside the paper's values (`repro/reference/paper_table2.csv`).
+
+Layers: the paper follows the official analysis, whose "Layer1" is the TOP LSTM layer (the one feeding the heads)
+and "Layer2" the bottom one (docs/discrepancies.md). Captures store bottom -> top (`hidden_layer1` = bottom), so
+paper L1 = `hidden_layer2`, paper L2 = `hidden_layer1`.
+
+jPCA: both variants of `repro.analysis.JPCA` are computed. "official" is what produced the paper's numbers
+(`JPCA(method="official")` on the 11-step condition means with the PCA fitted on all N*T states): Table 2's
+R^2 = its `r2_full_`, Quality = its `rotation_quality_`. "churchland" is the package default (constrained
+skew-symmetric fit). RSA: Spearman rho of the count-mean RDM against |i - j| (tie-corrected, as the paper).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from repro.analysis import JPCA, RepresentationalSimilarity, condition_mean_trajectories
+
+TABLE2_ROWS = ("E3", "E6", "E9", "E12")
+FRACTIONS = (0.1, 0.5, 1.0)
+# paper layer name -> capture array (official naming: "Layer1" = top LSTM layer)
+PAPER_LAYERS: dict[str, str] = {"L1": "hidden_layer2", "L2": "hidden_layer1"}
+LAYER_LABELS = {"L1": "L1 (top LSTM layer)", "L2": "L2 (bottom LSTM layer)"}
+STATE_STEPS = ("true_final", "padded_last")
+PAPER_METRICS = {"rsa": "rsa_rho", "r2": "r2_official", "quality": "quality_official"}
+
+
+def sequence_states(capture: Mapping[str, np.ndarray], layer: str, step: str = "true_final") -> np.ndarray:
+    """One hidden state per sequence, (n_sequences, 512): at the true final step (index ``ball_count`` =
+    ``sequence_length - 1``, the last real frame; default) or the padded last step (index 10, the official
+    analysis's "step-10 state"). ``layer`` is a capture array name (``hidden_layer1`` bottom, ``hidden_layer2`` top)."""
+    H = np.asarray(capture[layer], dtype=float)
+    if step == "true_final":
+        index = np.asarray(capture["sequence_length"]) - 1
+    elif step == "padded_last":
+        index = np.full(H.shape[0], H.shape[1] - 1)
+    else:
+        raise ValueError(f"step must be one of {STATE_STEPS}; got {step!r}")
+    return H[np.arange(H.shape[0]), index]
+
+
+def fit_jpca(
+    capture: Mapping[str, np.ndarray], layer: str, method: str, step: str = "true_final", n_null: int = 0
+) -> JPCA:
+    """jPCA of the count-mean trajectories of one layer (Fig. 5h-k, Table 2).
+
+    ``method="official"``: PCA fitted on all N*T states, as the official analysis; "churchland": PCA on the
+    condition means (package default). Terminal phase read at the true final step (``step="true_final"``,
+    step n for count n) or the padded last step.
+    """
+    H = np.asarray(capture[layer], dtype=float)
+    counts, traj = condition_mean_trajectories(H, capture["ball_count"])
+    terminal = counts.astype(int) if step == "true_final" else None
+    pca_states = H.reshape(-1, H.shape[2]) if method == "official" else None
+    return JPCA(method=method, n_null=n_null).fit(
+        traj, terminal_step=terminal, ball_count=counts, pca_states=pca_states
+    )
+
+
+def layer_dynamics(capture: Mapping[str, np.ndarray], layer: str, step: str = "true_final") -> dict[str, Any]:
+    """Every Table 2 number (and the variants) for one capture and one layer."""
+    n = capture["ball_count"]
+    rsa = RepresentationalSimilarity(n_permutations=10000).fit(sequence_states(capture, layer, step), n)
+    padded = sequence_states(capture, layer, "padded_last")
+    rsa_padded = RepresentationalSimilarity(n_permutations=0).fit(padded, n)
+    # The official analysis: step-10 state, empty count-0 class, RDM / max (reference notes section 6, RSA).
+    rsa_code = RepresentationalSimilarity(n_permutations=0, empty_zero_count=True, normalize_rdm=True).fit(
+        padded, n
+    )
+    off = fit_jpca(capture, layer, "official", step)
+    chu = fit_jpca(capture, layer, "churchland", step)
+    return {
+        "n_counts": int(rsa.counts_.size),
+        "rsa_rho": rsa.rho_,
+        "rsa_p": rsa.p_value_,
+        "rsa_permutation_p": rsa.permutation_p_value_,
+        "rsa_rho_a": rsa.rho_a_,
+        "rsa_rho_padded_last": rsa_padded.rho_,
+        "rsa_rho_official_code": rsa_code.rho_,
+        "r2_official": off.r2_full_,
+        "quality_official": off.rotation_quality_,
+        "rotation_variance_fraction_official": off.rotation_variance_fraction_,
+        "omega_official": off.rotation_frequency_rad_per_step_,
+        "phase_r_official": off.phase_r_,
+        "phase_slope_official": off.phase_slope_deg_per_count_,
+        "r2_churchland": chu.r2_full_,
+        "r2_skew_churchland": chu.r2_skew_,
+        "rotational_share_churchland": chu.rotational_share_,
+        "quality_churchland": chu.rotation_quality_,
+        "quality_mad_churchland": chu.rotation_quality_mad_,
+        "omega_churchland": chu.rotation_frequency_rad_per_step_,
+        "phase_r_churchland": chu.phase_r_,
+        "phase_slope_churchland": chu.phase_slope_deg_per_count_,
+    }
+
+
+VALUE_COLUMNS = [
+    "n_counts",
+    "rsa_rho",
+    "rsa_p",
+    "rsa_permutation_p",
+    "rsa_rho_a",
+    "rsa_rho_padded_last",
+    "rsa_rho_official_code",
+    "r2_official",
+    "quality_official",
+    "rotation_variance_fraction_official",
+    "omega_official",
+    "phase_r_official",
+    "phase_slope_official",
+    "r2_churchland",
+    "r2_skew_churchland",
+    "rotational_share_churchland",
+    "quality_churchland",
+    "quality_mad_churchland",
+    "omega_churchland",
+    "phase_r_churchland",
+    "phase_slope_churchland",
+]
+
+
+def per_run_table(
+    entries: Iterable[tuple[Any, Mapping[str, np.ndarray]]], step: str = "true_final"
+) -> pd.DataFrame:
+    """One line per (run, paper layer) from ``(RunRecord, capture)`` pairs; an analysis that cannot run (e.g.
+    fewer than 3 counts in a smoke validation set) gives NaNs and the reason in ``note``."""
+    lines = []
+    for run, capture in entries:
+        for paper_layer, array in PAPER_LAYERS.items():
+            line: dict[str, Any] = {
+                "row": run.row,
+                "fraction": run.fraction,
+                "seed": run.seed,
+                "run_id": run.run_id,
+                "layer": paper_layer,
+                "array": array,
+                "epoch": int(capture["epoch"]) if "epoch" in capture else -1,
+                "note": "",
+            }
+            try:
+                line.update(layer_dynamics(capture, array, step))
+            except ValueError as err:
+                line.update(dict.fromkeys(VALUE_COLUMNS, math.nan))
+                line["note"] = f"analysis failed: {err}"
+            lines.append(line)
+    cols = ["row", "fraction", "seed", "run_id", "layer", "array", "epoch", *VALUE_COLUMNS, "note"]
+    return pd.DataFrame(lines, columns=cols)
+
+
+def paper_table2(path: str | Path) -> pd.DataFrame:
+    """`paper_table2.csv` in long form: one line per (model, layer, fraction) with paper_rsa/r2/quality."""
+    wide = pd.read_csv(path)
+    out = []
+    for _, r in wide.iterrows():
+        for f, tag in zip(FRACTIONS, ("10", "50", "100"), strict=True):
+            out.append(
+                {
+                    "row": r["model"],
+                    "layer": r["layer"],
+                    "pretrain": int(r["pretrain"]),
+                    "shuffle": int(r["shuffle"]),
+                    "fraction": f,
+                    "paper_rsa": float(r[f"rsa{tag}"]),
+                    "paper_r2": float(r[f"r2_{tag}"]),
+                    "paper_quality": float(r[f"quality{tag}"]),
+                }
+            )
+    return pd.DataFrame(out)
+
+
+def table2(
+    per_run: pd.DataFrame, paper: pd.DataFrame, reasons: Mapping[tuple[str, float], str] | None = None
+) -> pd.DataFrame:
+    """Mean (std over seeds, ddof 1) of every value per (row, layer, fraction) of the paper's Table 2, the
+    paper's value and the difference (ours - paper) for RSA rho, R^2 and quality (official jPCA)."""
+    reasons = reasons or {}
+    out = []
+    for _, p in paper.iterrows():
+        mine = per_run[
+            (per_run["row"] == p["row"])
+            & (per_run["layer"] == p["layer"])
+            & np.isclose(per_run["fraction"], p["fraction"])
+        ]
+        line: dict[str, Any] = dict(p)
+        ok = mine[mine["note"] == ""]
+        line["n_seeds"] = len(ok)
+        line["seeds"] = ",".join(str(s) for s in sorted(ok["seed"]))
+        line["epochs"] = ",".join(str(e) for e in sorted(set(ok["epoch"])))
+        for col in VALUE_COLUMNS:
+            vals = ok[col].astype(float).dropna()
+            line[col] = float(vals.mean()) if len(vals) else math.nan
+            line[f"{col}_std"] = float(vals.std(ddof=1)) if len(vals) > 1 else math.nan
+        for short, col in PAPER_METRICS.items():
+            line[f"{short}_diff"] = line[col] - line[f"paper_{short}"]
+        if len(ok):
+            line["note"] = ""
+        elif len(mine):
+            line["note"] = mine["note"].iloc[0]
+        else:
+            line["note"] = reasons.get((str(p["row"]), float(p["fraction"])), "not run")
+        out.append(line)
+    return pd.DataFrame(out)
+
+
+# --- rendering ---------------------------------------------------------------------------------------
+def _v(x: float, digits: int = 2) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def _ms(line: Mapping[str, Any], col: str, digits: int = 2) -> str:
+    m, s = line[col], line.get(f"{col}_std", math.nan)
+    if isinstance(m, float) and math.isnan(m):
+        return "-"
+    return f"{m:.{digits}f} ({s:.{digits}f})" if not math.isnan(s) else f"{m:.{digits}f}"
+
+
+def _d(x: float) -> str:
+    return "-" if math.isnan(x) else f"{x:+.2f}"
+
+
+def render_markdown(table: pd.DataFrame, caption: str) -> str:
+    head = [
+        "Model",
+        "Layer (paper naming)",
+        "Pretrain",
+        "Shuffle",
+        "Data",
+        "n",
+        "RSA ρ",
+        "paper",
+        "diff",
+        "R² (official)",
+        "paper",
+        "diff",
+        "Quality (official)",
+        "paper",
+        "diff",
+        "R² (Churchland)",
+        "R²skew (Churchland)",
+        "Quality (Churchland)",
+    ]
+    lines = [caption, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for _, t in table.iterrows():
+        cells = [
+            t["row"],
+            LAYER_LABELS[t["layer"]],
+            "yes" if t["pretrain"] else "no",
+            "yes" if t["shuffle"] else "no",
+            f"{round(100 * t['fraction'])}%",
+        ]
+        if t["note"]:
+            cells += [str(t["n_seeds"]), f"({t['note']})", _v(t["paper_rsa"]), "-", "-", _v(t["paper_r2"])]
+            cells += ["-", "-", _v(t["paper_quality"]), "-", "-", "-", "-"]
+        else:
+            cells += [
+                str(t["n_seeds"]),
+                _ms(t, "rsa_rho"),
+                _v(t["paper_rsa"]),
+                _d(t["rsa_diff"]),
+                _ms(t, "r2_official"),
+                _v(t["paper_r2"]),
+                _d(t["r2_diff"]),
+                _ms(t, "quality_official"),
+                _v(t["paper_quality"]),
+                _d(t["quality_diff"]),
+                _ms(t, "r2_churchland"),
+                _ms(t, "r2_skew_churchland"),
+                _ms(t, "quality_churchland"),
+            ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def render_latex(table: pd.DataFrame, caption: str) -> str:
+    """The paper's wide layout; each cell "ours [paper]" (official jPCA), "not run" where absent."""
+    lines = [
+        r"\begin{table*}[ht]",
+        r"\centering",
+        r"\caption{" + caption.replace("%", r"\%").replace("_", r"\_").replace("ρ", r"$\rho$") + "}",
+        r"\resizebox{\textwidth}{!}{%",
+        r"\begin{tabular}{ll cc " + "ccc " * len(FRACTIONS) + "}",
+        r"\toprule",
+        r"Model & Layer & Pretrain & Shuffle & "
+        + " & ".join(rf"\multicolumn{{3}}{{c}}{{{round(100 * f)}\% Data}}" for f in FRACTIONS)
+        + r" \\",
+        r" & & & & " + " & ".join([r"RSA $\rho$ & $R^2$ & Quality"] * len(FRACTIONS)) + r" \\",
+        r"\midrule",
+    ]
+    for (row, layer), sub in table.groupby(["row", "layer"], sort=False):
+        first = sub.iloc[0]
+        cells = [
+            str(row),
+            str(layer),
+            r"\checkmark" if first["pretrain"] else r"\texttimes",
+            r"\checkmark" if first["shuffle"] else r"\texttimes",
+        ]
+        for f in FRACTIONS:
+            t = sub[np.isclose(sub["fraction"], f)].iloc[0]
+            for short, col in PAPER_METRICS.items():
+                ours = f"({t['note']})" if t["note"] else _v(t[col])
+                cells.append(f"{ours} [{_v(t[f'paper_{short}'])}]")
+        lines.append(" & ".join(cells) + r" \\")
+    lines += [r"\bottomrule", r"\end{tabular}", "}", r"\end{table*}"]
+    return "\n".join(lines) + "\n"
+
+
+def caption_for(per_run: pd.DataFrame, profile: str, capture: str, step: str) -> str:
+    ok = per_run[per_run["note"] == ""]
+    seeds = sorted(set(ok["seed"]))
+    epochs = sorted(set(ok["epoch"]))
+    where = (
+        "the true final step (step n for count n)" if step == "true_final" else "the padded last step (10)"
+    )
+    return (
+        f"Table 2 reproduced (profile `{profile}`; hidden states of the {capture} capture, epoch "
+        f"{', '.join(map(str, epochs)) or '-'}; seeds {', '.join(map(str, seeds)) or '-'}). Mean (std over seeds, "
+        f"ddof = 1). Layer names follow the paper / official code: L1 = top LSTM layer (`hidden_layer2`), L2 = "
+        f"bottom (`hidden_layer1`). RSA ρ: Spearman ρ between the RDM of count means at {where} and |i - j|. "
+        'R² and Quality (official): `JPCA(method="official")`, the variant that produced the paper\'s numbers '
+        "(R² = `r2_full_`, Quality = `rotation_quality_`); Churchland: the constrained skew-symmetric fit "
+        "(`r2_full_`, `r2_skew_`, `rotation_quality_`). `paper` = the paper's Table 2, `diff` = ours - paper. "
+        "table2.csv has every variant (RSA at the padded step and the official code's RSA with an empty "
+        "count-0 class, rotation frequency, terminal phase r and slope)."
+    )
+
+
+def write_table2(
+    per_run: pd.DataFrame,
+    paper_csv: str | Path,
+    out_dir: str | Path,
+    profile: str,
+    capture: str = "last",
+    step: str = "true_final",
+    reasons: Mapping[tuple[str, float], str] | None = None,
+) -> tuple[pd.DataFrame, dict[str, Path]]:
+    """Writes `table2.md`, `table2.csv` (aggregated, all columns), `table2.tex` and `table2_runs.csv`."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    table = table2(per_run, paper_table2(paper_csv), reasons)
+    caption = caption_for(per_run, profile, capture, step)
+    paths = {
+        "table2.md": out_dir / "table2.md",
+        "table2.csv": out_dir / "table2.csv",
+        "table2.tex": out_dir / "table2.tex",
+        "table2_runs.csv": out_dir / "table2_runs.csv",
+    }
+    paths["table2.md"].write_text(render_markdown(table, caption))
+    table.to_csv(paths["table2.csv"], index=False)
+    paths["table2.tex"].write_text(render_latex(table, caption))
+    per_run.to_csv(paths["table2_runs.csv"], index=False)
+    return table, paths
+
+
+def select_entries(
+    entries: Sequence[tuple[Any, Mapping[str, np.ndarray]]], rows: Sequence[str] = TABLE2_ROWS
+) -> list[tuple[Any, Mapping[str, np.ndarray]]]:
+    return [(r, c) for r, c in entries if r.row in rows]
