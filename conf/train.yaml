@@ -7,6 +7,7 @@ defaults:
   - model: embodied
   - experiment: null
   - profile: cpu
+  - override hydra/job_logging: none   # the jobs print their own lines; no second copy through logging
 
 seed: 2048                      # the paper reports 3 seeds; the official grid used 2048 and 4096
 row: custom                     # Table 1 row, set by the experiment files (E1..E12, V1..V4)
@@ -17,7 +18,7 @@ optim:                          # Methods "Training" and the official trainer (n
   lr: 1.0e-4
   weight_decay: 1.0e-5          # L2 inside Adam (not AdamW)
   betas: [0.9, 0.999]
-  scheduler: cosine             # CosineAnnealingLR over trainer.max_epochs, stepped per epoch
+  scheduler: cosine             # CosineAnnealingLR over trainer.max_epochs, stepped per epoch; none: constant
 
 trainer:
   max_epochs: 250

@@ -114,12 +114,20 @@ def _mlflow_ui(cfg: DictConfig) -> int:
 
 
 def _table(cfg: DictConfig) -> int:
+    from repro.grid.sweep import grid_cells
     from repro.grid.table import write_tables
     from repro.training.tracking import Tracker
 
     tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
+    # Only the runs of this profile's grid as configured now (runs made with other settings are left out).
+    keys = {cell.key for cell in grid_cells(cfg)}
     paths = write_tables(
-        tracker, cfg.table.paper_csv, cfg.table.out_dir, str(cfg.profile_name), str(cfg.dataset.name)
+        tracker,
+        cfg.table.paper_csv,
+        cfg.table.out_dir,
+        str(cfg.profile_name),
+        str(cfg.dataset.name),
+        keys=keys,
     )
     print(Path(paths["md"]).read_text())
     print(f"[table] wrote {', '.join(str(p) for p in paths.values())}")

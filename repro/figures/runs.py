@@ -126,8 +126,11 @@ def load_runs(tracker: Tracker, cache_dir: str | Path, rows: Iterable[str] | Non
                 _cache_dir=Path(cache_dir),
             )
         )
-    records.sort(key=lambda r: (r.row, r.fraction, r.seed))
-    return records
+    # A cell trained again with other settings has several FINISHED runs: keep the newest of each.
+    newest: dict[tuple[str, float, int], RunRecord] = {}
+    for record in records:  # search order: newest first
+        newest.setdefault((record.row, record.fraction, record.seed), record)
+    return sorted(newest.values(), key=lambda r: (r.row, r.fraction, r.seed))
 
 
 def select(

@@ -185,6 +185,11 @@ def run_grid(overrides: Sequence[str]) -> int:
         "submitit_local": ["hydra/launcher=submitit_local"],
         "slurm": ["hydra/launcher=slurm", f"hydra.launcher.array_parallelism={parallel}"],
     }[own["launcher"]]
+    quiet = (
+        []
+        if any(o.startswith("trainer.enable_progress_bar=") for o in rest)
+        else ["trainer.enable_progress_bar=false"]
+    )
     argv = [
         "repro-grid",
         "--multirun",
@@ -192,6 +197,7 @@ def run_grid(overrides: Sequence[str]) -> int:
         f"data.fraction={','.join(str(f) for f in g.fractions)}",
         f"seed={','.join(str(s) for s in g.seeds)}",
         *launcher_overrides,
+        *quiet,  # progress bars of parallel jobs interleave; the driver reports progress instead
         *rest,
     ]
     reporter.start()

@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from repro.training.tracking import Tracker
+from repro.training.tracking import RUN_KEY_TAG, Tracker
 
 ROW_ORDER = [
     "E1",
@@ -90,13 +90,16 @@ def failure_reason(error: str) -> str:
     return error.split("\n")[0][:80] or "failed"
 
 
-def collect_runs(tracker: Tracker) -> pd.DataFrame:
-    """One line per run of the experiment: row, fraction, seed, status, best metrics, settings."""
+def collect_runs(tracker: Tracker, keys: set[str] | None = None) -> pd.DataFrame:
+    """One line per run of the experiment (only runs whose run key is in `keys`, when given): row, fraction,
+    seed, status, best metrics, settings."""
     runs = tracker.client.search_runs([tracker.experiment_id], max_results=10000)
     lines = []
     for run in runs:
         tags, metrics, params = run.data.tags, run.data.metrics, run.data.params
         if "row" not in tags or "fraction" not in tags:
+            continue
+        if keys is not None and tags.get(RUN_KEY_TAG) not in keys:
             continue
         lines.append(
             {
@@ -376,11 +379,16 @@ def caption_for(runs: pd.DataFrame, profile: str, dataset: str) -> str:
 
 
 def write_tables(
-    tracker: Tracker, paper_csv: str | Path, out_dir: str | Path, profile: str, dataset: str
+    tracker: Tracker,
+    paper_csv: str | Path,
+    out_dir: str | Path,
+    profile: str,
+    dataset: str,
+    keys: set[str] | None = None,
 ) -> dict[str, Path]:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    runs = collect_runs(tracker)
+    runs = collect_runs(tracker, keys)
     paper = paper_table(paper_csv)
     table = table1(runs, paper)
     comp = comparisons(runs, paper)

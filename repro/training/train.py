@@ -93,6 +93,7 @@ def train(cfg: DictConfig) -> TrainResult:
     try:
         return _train_locked(cfg, container, dm, key, tracker, ckpt_dir)
     finally:
+        Path(lock.name).unlink(missing_ok=True)  # still held: nobody else can take it in between
         lock.close()
 
 
