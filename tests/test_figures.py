@@ -3,6 +3,7 @@ regenerated end to end from real smoke runs in a temporary MLflow store."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -114,6 +115,26 @@ def test_learning_curves_mean_over_seeds():
     fig, ax = plt.subplots()
     assert fig2.learning_curves(ax, runs, ["E3", "V1"]) == ["E3"]
     np.testing.assert_allclose(ax.get_lines()[0].get_ydata(), 30.0)
+    plt.close(fig)
+
+
+def sparse_validation(run: RunRecord, every: int) -> RunRecord:
+    """The run as `check_val_every_n_epoch: every` logs it: val/* only at multiples of `every`, train/* each epoch."""
+    h = run.history.copy()
+    h.loc[h.index % every != 0, :] = np.nan
+    h["train/loss"] = 1.0
+    return dataclasses.replace(run, history=h)
+
+
+def test_curves_and_heatmaps_use_only_validated_epochs():
+    runs = [sparse_validation(fake_run("E3", 0.1, s, 0.2 * s, epochs=20), 5) for s in (1, 2)]
+    fig, ax = plt.subplots()
+    assert fig2.learning_curves(ax, {"E3": runs}, ["E3"]) == ["E3"]
+    line = ax.get_lines()[0]
+    assert list(line.get_xdata()) == [5, 10, 15, 20]  # a line through NaN gaps would draw nothing
+    np.testing.assert_allclose(line.get_ydata(), 30.0)
+    epochs, acc = fig4.per_number_matrix(runs)
+    assert list(epochs) == [5, 10, 15, 20] and not np.isnan(acc[:3]).any()
     plt.close(fig)
 
 

@@ -52,10 +52,22 @@ def seed_values(runs: Sequence[RunRecord], metric: str, scale: float = 1.0) -> n
     return np.array([scale * r.best[metric] for r in runs if metric in r.best], dtype=float)
 
 
+def percent(share: float) -> str:
+    """A variance share as a label: whole percent, one decimal (or "<0.1%") below 1 %."""
+    if share >= 0.01:
+        return f"{100 * share:.0f}%"
+    return f"{100 * share:.1f}%" if share >= 0.001 else "<0.1%"
+
+
 def history_frame(runs: Sequence[RunRecord], metric: str, scale: float = 1.0) -> pd.DataFrame:
-    """Epoch x seed table of one logged metric (columns = run labels)."""
-    cols = {r.label: scale * r.history[metric] for r in runs if metric in r.history.columns}
-    return pd.DataFrame(cols).sort_index()
+    """Epoch x seed table of one logged metric (columns = run labels).
+
+    Only the epochs where the metric was logged: validation metrics exist every `check_val_every_n_epoch`
+    epochs while training metrics fill every epoch of the run's history, and a curve through NaN gaps would
+    draw nothing.
+    """
+    cols = {r.label: scale * r.history[metric].dropna() for r in runs if metric in r.history.columns}
+    return pd.DataFrame(cols).sort_index().dropna(how="all")
 
 
 def final_frame_mask(capture: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -314,8 +326,8 @@ def visual_pca_panel(
     for n, (x, y) in zip(pca.counts_, pca.class_means_, strict=True):
         ax.annotate(str(n), (x, y), xytext=(3, 3), textcoords="offset points", fontsize=6.5, zorder=5)
     evr = pca.explained_variance_ratio_
-    ax.set_xlabel(f"PC1 ({100 * evr[0]:.0f}% var.)")
-    ax.set_ylabel(f"PC2 ({100 * evr[1]:.0f}% var.)")
+    ax.set_xlabel(f"PC1 ({percent(evr[0])} var.)")
+    ax.set_ylabel(f"PC2 ({percent(evr[1])} var.)")
     ax.set_title(title, fontsize=8)
     return sc
 

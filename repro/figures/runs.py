@@ -20,6 +20,9 @@ import pandas as pd
 
 from repro.training.tracking import Tracker
 
+# The figure stage downloads hundreds of small artifacts; MLflow's per-file progress bar would bury its own log.
+os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
+
 
 @dataclasses.dataclass
 class RunRecord:

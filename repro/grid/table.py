@@ -404,10 +404,12 @@ def write_tables(
     paths["md"].write_text(render_markdown(table, caption))
     table.to_csv(paths["csv"], index=False)
     paths["tex"].write_text(render_latex(table, caption))
+    n_seeds = int(runs["seed"].nunique()) if "seed" in runs.columns and len(runs) else 0
     comp_caption = (
         f"The paper's comparisons on the runs of profile `{profile}`: difference of seed means (a - b), the "
         "paper's difference, a bootstrap 95% interval (seeds resampled within each arm), Welch's t test and "
-        "Hedges' g. With 3 seeds per arm these tests have little power; read the intervals."
+        f"Hedges' g. With {n_seeds} seed(s) per arm these tests have little power and the bootstrap takes few "
+        "distinct values; read the intervals as rough."
     )
     paths["comparisons_md"].write_text(render_comparisons(comp, comp_caption))
     comp.to_csv(paths["comparisons_csv"], index=False)
