@@ -348,3 +348,19 @@ def test_an_empty_store_gives_every_file_with_missing_panels(tmp_path):
     assert {v["status"] for v in panels.values()} == {"missing"}
     assert "no finished E3 runs (not run)" in panels["fig2a"]["message"]
     assert "not run" in files["table2.md"].read_text()
+
+
+def test_capture_option_picks_first_last_or_best_states():
+    from repro.figures.make import Captures, FigureOptions
+
+    run = dataclasses.replace(
+        fake_run("E3", 0.1, 1, 0.5),
+        artifacts=[f"hidden_states/{n}.npz" for n in ("epoch_050", "epoch_005", "epoch_180", "best")],
+    )
+    assert Captures("first").name(run) == "epoch_005"  # the near-untrained baseline
+    assert Captures("last").name(run) == "epoch_180"
+    assert Captures("best").name(run) == "best"
+    bare = dataclasses.replace(run, artifacts=["checkpoints/last.pt"])
+    assert Captures("first").name(bare) is None and Captures("best").name(bare) is None
+    with pytest.raises(ValueError, match="capture must be one of"):
+        FigureOptions(capture="epoch_005")

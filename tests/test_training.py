@@ -186,10 +186,12 @@ def _kill_after_epoch(cmd: list[str], env: dict[str, str], runs: Path, epoch: in
     pytest.fail("training did not reach the epoch to interrupt at")
 
 
-def test_resume_after_kill_gives_the_same_metrics_as_an_uninterrupted_run(tmp_path, dataset):
+@pytest.mark.parametrize("val_every", [1, 2], ids=["validate-every-epoch", "validate-every-2"])
+def test_resume_after_kill_gives_the_same_metrics_as_an_uninterrupted_run(tmp_path, dataset, val_every):
     overrides = [
         "experiment=E6",
         "trainer.max_epochs=6",
+        f"trainer.check_val_every_n_epoch={val_every}",
         "tracking.keep_checkpoints=true",
         "data.batch_size=4",
     ]
@@ -199,7 +201,9 @@ def test_resume_after_kill_gives_the_same_metrics_as_an_uninterrupted_run(tmp_pa
     env = {**os.environ, "REPRO_RUNS_DIR": str(runs)}
     cmd = [sys.executable, "-m", "repro.cli", "train", "profile=smoke", f"dataset.out_dir={dataset}",
            "tracking.system_metrics=false", *overrides]  # fmt: skip
-    _kill_after_epoch(cmd, env, runs, epoch=2)
+    _kill_after_epoch(
+        cmd, env, runs, epoch=2 // val_every
+    )  # validated epochs: 2 (every epoch) or 1 (epoch 2)
     client = _client(runs)
     (killed,) = client.search_runs([client.get_experiment_by_name("repro-smoke").experiment_id])
     assert killed.info.status == "RUNNING"  # SIGKILL leaves no chance to mark it
@@ -210,7 +214,11 @@ def test_resume_after_kill_gives_the_same_metrics_as_an_uninterrupted_run(tmp_pa
         a = _history(_client(tmp_path / "a"), straight.run_id, key)
         b = _history(_client(tmp_path / "b"), twin.run_id, key)
         c = _history(client, resumed.run_id, key)
-        assert sorted(a) == sorted(c) == [1, 2, 3, 4, 5, 6]
+        assert (
+            sorted(a)
+            == sorted(c)
+            == (list(range(val_every, 7, val_every)) if key.startswith("val/") else [1, 2, 3, 4, 5, 6])
+        )
         assert a == b, key
         assert a == pytest.approx(c, rel=1e-6, abs=1e-9), key
 

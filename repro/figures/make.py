@@ -49,14 +49,17 @@ from repro.grid.table import failure_reason
 
 REFERENCE_DIR = Path(__file__).resolve().parents[1] / "reference"
 FrameSource = Callable[[int], Any]  # image size (px) -> validation `SequenceDataset` over the frame cache
+CAPTURES = ("last", "best", "first")  # which hidden-state capture of each run the figures analyse
 
 
 @dataclasses.dataclass(frozen=True)
 class FigureOptions:
     """The figure stage's choices (docs/figures.md).
 
-    capture: "last" (the last epoch's hidden states and `last.pt` weights, like the paper's "epoch 250") or
-        "best" (the lowest-validation-loss epoch: `best.npz`, `best.pt`).
+    capture: "last" (the last epoch's hidden states and `last.pt` weights, like the paper's "epoch 250"),
+        "best" (the lowest-validation-loss epoch: `best.npz`, `best.pt`) or "first" (the earliest captured
+        epoch: a near-untrained baseline for the representational measures; Grad-CAM is left out, since runs
+        keep only the best and last weights).
     state_step: the state of a sequence for tuning curves, RSA and the terminal jPCA phase: "true_final" (the
         last real frame, step = ball_count) or "padded_last" (step 10, the official analysis's step-10 state).
     jpca_method: the variant drawn in Fig. 5h-k and the supplementary jPCA grids: "official" (what produced the
@@ -77,7 +80,7 @@ class FigureOptions:
 
     def __post_init__(self) -> None:
         checks = {
-            "capture": ("last", "best"),
+            "capture": CAPTURES,
             "state_step": table2.STATE_STEPS,
             "jpca_method": ("official", "churchland"),
             "pca_frames": ("final", "all"),
@@ -89,7 +92,7 @@ class FigureOptions:
 
 # --- reading the store -------------------------------------------------------------------------------
 class Captures:
-    """Hidden-state captures of the runs, loaded once (``capture`` "last" or "best")."""
+    """Hidden-state captures of the runs, loaded once (``capture`` "last", "best" or "first")."""
 
     def __init__(self, capture: str) -> None:
         self.capture = capture
@@ -98,6 +101,9 @@ class Captures:
     def name(self, run: RunRecord) -> str | None:
         if self.capture == "best":
             return "best" if "best" in run.hidden_state_names() else None
+        if self.capture == "first":
+            epochs = [n for n in run.hidden_state_names() if n.startswith("epoch_")]
+            return min(epochs) if epochs else None
         return run.last_capture()
 
     def get(self, run: RunRecord) -> dict[str, np.ndarray] | None:
@@ -516,6 +522,11 @@ def _gradcam(
         )
         model = fig2.GradCAMModel(label, row)
         models.append(model)
+        if options.capture == "first":
+            model.message = (
+                "capture=first: runs keep only best.pt and last.pt, not the first capture's weights"
+            )
+            continue
         if not options.gradcam or frames_source is None:
             model.message = "no validation frames given to the figure stage (frames_source)"
             continue

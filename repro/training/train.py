@@ -170,6 +170,11 @@ def _train_locked(
             mode="min",
             save_top_k=1,
             save_last=True,
+            # Saved at the end of the training epoch, after its validation, so that a resumed run starts from a
+            # clean epoch boundary. Lightning's default with `check_val_every_n_epoch` > 1 saves at validation
+            # end, mid-way through the epoch's end, and a run resumed from there diverges from an uninterrupted
+            # one (tests/test_training.py, validate-every-2).
+            save_on_train_epoch_end=True,
             auto_insert_metric_name=False,
             enable_version_counter=False,
         )
