@@ -224,7 +224,7 @@ def test_missing_reasons_name_failed_and_not_run_rows():
     assert "pretrained rows need ImageNet weights" in rows["V3"]
     assert cells[("E9", 0.1)] == "run failed: ImageNet weights missing"
     with pytest.raises(ValueError):
-        FigureOptions(capture="first")
+        FigureOptions(capture="middle")
 
 
 def test_coverage_status():
