@@ -24,7 +24,6 @@ from repro.analysis import VisualFeaturePCA
 from repro.figures.runs import RunRecord
 from repro.figures.style import (
     COUNT_CMAP,
-    FRACTIONS,
     PAPER_MARKER,
     PanelStatus,
     count_colours,
@@ -38,6 +37,7 @@ from repro.figures.style import (
     shades,
     suptitle,
 )
+from repro.reference import FRACTIONS
 
 ACC = "best/val/final_accuracy"
 MSE = "best/val/joint_mse_x100"

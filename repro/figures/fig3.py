@@ -14,7 +14,8 @@ from matplotlib.figure import Figure
 
 from repro.figures.fig2 import ACC, MSE, accuracy_bars, coverage_status, learning_curves
 from repro.figures.runs import RunRecord
-from repro.figures.style import FRACTIONS, PanelStatus, footer, missing_panel, new_figure, pct, suptitle
+from repro.figures.style import PanelStatus, footer, missing_panel, new_figure, pct, suptitle
+from repro.reference import FRACTIONS
 
 ROWS = ("E3", "E6", "E9", "E12")
 SHUFFLED = {"E6": "////", "E12": "////"}

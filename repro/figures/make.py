@@ -36,7 +36,6 @@ from repro.config import repo_root
 from repro.figures import fig2, fig3, fig4, fig5, supplementary, table2
 from repro.figures.runs import RunRecord, load_runs
 from repro.figures.style import (
-    FRACTIONS,
     ROW_INFO,
     ROW_ORDER,
     PanelStatus,
@@ -46,8 +45,8 @@ from repro.figures.style import (
     save_figure,
 )
 from repro.grid.table import failure_reason
+from repro.reference import FRACTIONS, REFERENCE_DIR
 
-REFERENCE_DIR = Path(__file__).resolve().parents[1] / "reference"
 FrameSource = Callable[[int], Any]  # image size (px) -> validation `SequenceDataset` over the frame cache
 CAPTURES = ("last", "best", "first")  # which hidden-state capture of each run the figures analyse
 

@@ -27,7 +27,6 @@ from matplotlib.figure import Figure  # noqa: E402
 DPI_PNG = 150
 COUNTS = tuple(range(1, 11))
 COUNT_CMAP = "viridis"  # numerosity 1 (purple) -> 10 (yellow), as the paper
-FRACTIONS = (0.1, 0.5, 1.0)
 
 _BLUES = plt.get_cmap("Blues")
 _REDS = plt.get_cmap("Reds")

@@ -25,9 +25,9 @@ import numpy as np
 import pandas as pd
 
 from repro.analysis import JPCA, RepresentationalSimilarity, condition_mean_trajectories
+from repro.reference import FRACTIONS, by_fraction
 
 TABLE2_ROWS = ("E3", "E6", "E9", "E12")
-FRACTIONS = (0.1, 0.5, 1.0)
 # paper layer name -> capture array (official naming: "Layer1" = top LSTM layer)
 PAPER_LAYERS: dict[str, str] = {"L1": "hidden_layer2", "L2": "hidden_layer1"}
 LAYER_LABELS = {"L1": "L1 (top LSTM layer)", "L2": "L2 (bottom LSTM layer)"}
@@ -159,23 +159,19 @@ def per_run_table(
 
 def paper_table2(path: str | Path) -> pd.DataFrame:
     """`paper_table2.csv` in long form: one line per (model, layer, fraction) with paper_rsa/r2/quality."""
-    wide = pd.read_csv(path)
-    out = []
-    for _, r in wide.iterrows():
-        for f, tag in zip(FRACTIONS, ("10", "50", "100"), strict=True):
-            out.append(
-                {
-                    "row": r["model"],
-                    "layer": r["layer"],
-                    "pretrain": int(r["pretrain"]),
-                    "shuffle": int(r["shuffle"]),
-                    "fraction": f,
-                    "paper_rsa": float(r[f"rsa{tag}"]),
-                    "paper_r2": float(r[f"r2_{tag}"]),
-                    "paper_quality": float(r[f"quality{tag}"]),
-                }
-            )
-    return pd.DataFrame(out)
+    return pd.DataFrame(
+        {
+            "row": r["model"],
+            "layer": r["layer"],
+            "pretrain": int(r["pretrain"]),
+            "shuffle": int(r["shuffle"]),
+            "fraction": f,
+            "paper_rsa": float(r[f"rsa{tag}"]),
+            "paper_r2": float(r[f"r2_{tag}"]),
+            "paper_quality": float(r[f"quality{tag}"]),
+        }
+        for r, f, tag in by_fraction(path)
+    )
 
 
 def table2(

@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from repro.reference import FRACTIONS, by_fraction
 from repro.training.tracking import RUN_KEY_TAG, Tracker
 
 ROW_ORDER = [
@@ -37,7 +38,6 @@ ROW_ORDER = [
     "V3",
     "V4",
 ]
-FRACTIONS = (0.1, 0.5, 1.0)
 ACC = "best/val/final_accuracy"
 MSE = "best/val/joint_mse_x100"
 CURRICULUM_NAMES = {"easy_to_hard": "Easy->Hard", "hard_to_easy": "Hard->Easy", "random": "Random"}
@@ -62,25 +62,21 @@ COMPARISONS: list[tuple[str, str, str]] = [
 
 def paper_table(path: str | Path) -> pd.DataFrame:
     """`paper_table1.csv` in long form: one row per (model, fraction)."""
-    wide = pd.read_csv(path)
-    rows = []
-    for _, r in wide.iterrows():
-        for f, tag in zip(FRACTIONS, ("10", "50", "100"), strict=True):
-            rows.append(
-                {
-                    "row": r["model"],
-                    "fraction": f,
-                    "pretrain": int(r["pretrain"]),
-                    "joint_shuffle": int(r["joint_shuffle"]),
-                    "curriculum": r["curriculum"],
-                    "baseline": r["baseline"] if isinstance(r["baseline"], str) else "",
-                    "paper_acc": r[f"acc{tag}_mean"],
-                    "paper_acc_std": r[f"acc{tag}_std"],
-                    "paper_mse": r[f"mse{tag}_mean"],
-                    "paper_mse_std": r[f"mse{tag}_std"],
-                }
-            )
-    return pd.DataFrame(rows)
+    return pd.DataFrame(
+        {
+            "row": r["model"],
+            "fraction": f,
+            "pretrain": int(r["pretrain"]),
+            "joint_shuffle": int(r["joint_shuffle"]),
+            "curriculum": r["curriculum"],
+            "baseline": r["baseline"] if isinstance(r["baseline"], str) else "",
+            "paper_acc": r[f"acc{tag}_mean"],
+            "paper_acc_std": r[f"acc{tag}_std"],
+            "paper_mse": r[f"mse{tag}_mean"],
+            "paper_mse_std": r[f"mse{tag}_std"],
+        }
+        for r, f, tag in by_fraction(path)
+    )
 
 
 def failure_reason(error: str) -> str:
