@@ -2,10 +2,14 @@
 
 MLflow 3 refuses the old `./mlruns` file store, so the default is `sqlite:///<runs>/mlflow.db` with an
 explicit artifact root `<runs>/mlartifacts/<experiment>`. Several training processes may write the same
-store: every write goes through `_retry`, which waits out SQLite's "database is locked".
+store: every write goes through `retry`, which waits out SQLite's "database is locked".
 
-A run is identified by its *run key*, a hash of its resolved configuration without output locations
-(`run_key`), stored as the tag `repro.run_key`. That is how a rerun finds the run it should resume or skip.
+A run is identified by its *run key* (`run_key`), a hash of its *identity* (`run_identity`): what defines
+the experiment (row, data fraction, seed, dataset condition, the training settings of the model, data,
+optimiser and trainer, the dataset's content hash and the training code's version), never where files are,
+how they are reported or how fast they are made. The key is stored as the tag `repro.run_key`; that is how a
+rerun finds the run it should resume or skip, and how the tables and figures find a grid's runs. Moving the
+clone, `REPRO_RUNS_DIR`, `grid.*`, `table.*`, `tracking.*`, the launcher or `run_name` keep every key.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ import os
 import random
 import subprocess
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from importlib import metadata
 from pathlib import Path
 from typing import Any, TypeVar
@@ -25,16 +29,26 @@ from typing import Any, TypeVar
 from mlflow.entities import Metric, Param, RunTag
 from mlflow.tracking import MlflowClient
 
+from repro.data.cache import CACHE_VERSION
+
 T = TypeVar("T")
 RUN_KEY_TAG = "repro.run_key"
-# Config sections and keys that say where outputs go or how fast they are made, not what is computed.
-NON_IDENTITY_KEYS = (
-    "tracking",
-    "trainer.enable_progress_bar",
-    "data.num_workers",
-    "data.cache_dir",
-    "dataset.out_dir",
+KEY_SCHEME_TAG = (
+    "repro.key_scheme"  # "2": keys from `run_identity`; runs without it predate it (`upgrade_run_keys`)
 )
+KEY_SCHEME = "2"
+# Bump when a change to the training code changes what a run computes (its losses, batches, metrics): every
+# run key changes with it, so the grid trains again and the tables use only the new runs.
+TRAINING_CODE_VERSION = 1
+# Tags a user groups runs by (the MLflow UI, `repro.store.load_runs`): row, fraction, seed and condition.
+CONDITION_TAG = "condition"
+DEFAULT_CONDITION = "as_recorded"
+# What a run's identity leaves out of the sections it takes: locations, reporting and speed, not the maths.
+NOT_IDENTITY = {
+    "data": ("root", "splits_dir", "cache_dir", "num_workers"),
+    "model": ("weights_path",),  # where the ImageNet weights are read from; `pretrained` says whether
+    "trainer": ("enable_progress_bar", "accelerator"),
+}
 TRACKED_PACKAGES = ("repro", "torch", "torchvision", "lightning", "mlflow", "numpy", "mujoco", "dm-control")
 
 
@@ -47,7 +61,8 @@ def _is_locked(err: BaseException) -> bool:
     return "database is locked" in text or "database table is locked" in text or "busy" in text
 
 
-def _retry(fn: Callable[..., T], *args: Any, attempts: int = 30, **kwargs: Any) -> T:
+def retry(fn: Callable[..., T], *args: Any, attempts: int = 30, **kwargs: Any) -> T:
+    """``fn(*args, **kwargs)``, retried while SQLite says the store is locked by another writer."""
     delay = 0.05
     for attempt in range(attempts):
         try:
@@ -60,23 +75,63 @@ def _retry(fn: Callable[..., T], *args: Any, attempts: int = 30, **kwargs: Any) 
     raise AssertionError("unreachable")
 
 
-def _drop(cfg: dict[str, Any], dotted: str) -> None:
-    head, _, rest = dotted.partition(".")
-    if head in cfg:
-        if rest:
-            if isinstance(cfg[head], dict):
-                _drop(cfg[head], rest)
-        else:
-            del cfg[head]
+def dataset_condition(cfg: Mapping[str, Any]) -> str:
+    """The dataset condition of a run's config (`dataset.conditions`: as_recorded | shuffled | fixed)."""
+    return str((cfg.get("dataset") or {}).get("conditions") or DEFAULT_CONDITION)
 
 
-def run_key(cfg: dict[str, Any], dataset_fingerprint: str) -> str:
-    """Hash of the resolved config without output settings, plus the dataset's content hash."""
-    identity = json.loads(json.dumps(cfg, sort_keys=True, default=str))
-    for key in NON_IDENTITY_KEYS:
-        _drop(identity, key)
-    blob = json.dumps({"config": identity, "dataset": dataset_fingerprint}, sort_keys=True)
+def _settings(section: Mapping[str, Any] | None, leave_out: tuple[str, ...] = ()) -> dict[str, Any]:
+    # `_target_` and the like name the class that builds a section, not a setting of the experiment.
+    return {k: v for k, v in (section or {}).items() if k not in leave_out and not str(k).startswith("_")}
+
+
+def run_identity(cfg: Mapping[str, Any], dataset_fingerprint: str) -> dict[str, Any]:
+    """What defines a run, from its resolved config (a plain dict) and its dataset's content hash.
+
+    The dataset enters through its content hash (`BallCountingDataset.fingerprint`: the simulated dataset's
+    manifest hash, or a hash of the real files), never its path; `dataset.max_count` sets the model's classes
+    and `dataset.conditions` is a factor of its own. Sections other than those below (tracking, table, grid,
+    hydra, profile and run names) say where and how results are reported and are left out.
+    """
+    data = _settings(cfg.get("data"), NOT_IDENTITY["data"])
+    return {
+        "row": str(cfg.get("row")),
+        "fraction": float(data.pop("fraction")),
+        "seed": int(cfg["seed"]),
+        "condition": dataset_condition(cfg),
+        "dataset": {
+            "fingerprint": str(dataset_fingerprint),
+            "max_count": int((cfg.get("dataset") or {}).get("max_count", 10)),
+        },
+        "data": data,
+        "model": _settings(cfg.get("model"), NOT_IDENTITY["model"]),
+        "optim": _settings(cfg.get("optim")),
+        "trainer": _settings(cfg.get("trainer"), NOT_IDENTITY["trainer"]),
+        "code": {"training": TRAINING_CODE_VERSION, "cache": CACHE_VERSION},
+    }
+
+
+def run_key(cfg: Mapping[str, Any], dataset_fingerprint: str) -> str:
+    """The run key: a hash of `run_identity` (20 hex digits)."""
+    identity = run_identity(cfg, dataset_fingerprint)
+    blob = json.dumps(identity, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def run_tags(cfg: Mapping[str, Any], dataset_fingerprint: str) -> dict[str, str]:
+    """The tags of a new run: its identity's factors (row, fraction, seed, condition) and what it ran on."""
+    data = cfg["data"]
+    return {
+        "row": str(cfg.get("row")),
+        "fraction": str(float(data["fraction"])),
+        "seed": str(cfg["seed"]),
+        CONDITION_TAG: dataset_condition(cfg),
+        "model_kind": str(cfg["model"]["kind"]),
+        "profile": str(cfg.get("profile_name")),
+        "dataset": str(cfg["dataset"]["name"]),
+        "dataset_fingerprint": str(dataset_fingerprint),
+        KEY_SCHEME_TAG: KEY_SCHEME,
+    }
 
 
 def flatten(cfg: dict[str, Any], prefix: str = "") -> dict[str, str]:
@@ -128,7 +183,7 @@ def open_store(uri: str) -> MlflowClient:
     with open(db.with_name(db.name + ".init.lock"), "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         client = MlflowClient(tracking_uri=uri)
-        _retry(client.search_experiments, max_results=1)  # creates the tables if needed
+        retry(client.search_experiments, max_results=1)  # creates the tables if needed
     return client
 
 
@@ -142,23 +197,23 @@ class Tracker:
         self.experiment_id = self._experiment(Path(artifact_root))
 
     def _experiment(self, artifact_root: Path) -> str:
-        exp = _retry(self.client.get_experiment_by_name, self.experiment_name)
+        exp = retry(self.client.get_experiment_by_name, self.experiment_name)
         if exp is not None:
             return exp.experiment_id
         location = (artifact_root / self.experiment_name).resolve()
         location.mkdir(parents=True, exist_ok=True)
         try:
-            return _retry(
+            return retry(
                 self.client.create_experiment, self.experiment_name, artifact_location=location.as_uri()
             )
         except Exception:  # created concurrently by another process
-            exp = _retry(self.client.get_experiment_by_name, self.experiment_name)
+            exp = retry(self.client.get_experiment_by_name, self.experiment_name)
             if exp is None:
                 raise
             return exp.experiment_id
 
     def find_runs(self, key: str) -> list[Any]:
-        return _retry(
+        return retry(
             self.client.search_runs,
             [self.experiment_id],
             filter_string=f"tags.`{RUN_KEY_TAG}` = '{key}'",
@@ -166,40 +221,91 @@ class Tracker:
         )
 
     def create_run(self, key: str, run_name: str, tags: dict[str, str], params: dict[str, str]) -> str:
-        run = _retry(
+        run = retry(
             self.client.create_run, self.experiment_id, run_name=run_name, tags={RUN_KEY_TAG: key, **tags}
         )
         items = [Param(k, v) for k, v in params.items()]
         for i in range(0, len(items), 90):
-            _retry(self.client.log_batch, run.info.run_id, params=items[i : i + 90])
+            retry(self.client.log_batch, run.info.run_id, params=items[i : i + 90])
         return run.info.run_id
 
     def log_metrics(self, run_id: str, metrics: dict[str, float], step: int) -> None:
         now = int(time.time() * 1000)
         items = [Metric(k, float(v), now, int(step)) for k, v in metrics.items()]
         for i in range(0, len(items), 500):
-            _retry(self.client.log_batch, run_id, metrics=items[i : i + 500])
+            retry(self.client.log_batch, run_id, metrics=items[i : i + 500])
+
+    def runs(self, filter_string: str = "") -> list[Any]:
+        """Every run of the experiment (newest first), read page by page."""
+        out: list[Any] = []
+        token = None
+        while True:
+            page = retry(
+                self.client.search_runs,
+                [self.experiment_id],
+                filter_string=filter_string,
+                max_results=5000,
+                order_by=["attributes.start_time DESC"],
+                page_token=token,
+            )
+            out += list(page)
+            token = page.token
+            if not token:
+                return out
+
+    def mark_running(self, run_id: str) -> None:
+        retry(self.client.update_run, run_id, status="RUNNING")
 
     def set_tags(self, run_id: str, tags: dict[str, str]) -> None:
-        _retry(self.client.log_batch, run_id, tags=[RunTag(k, str(v)[:5000]) for k, v in tags.items()])
+        retry(self.client.log_batch, run_id, tags=[RunTag(k, str(v)[:5000]) for k, v in tags.items()])
 
     def log_artifact(self, run_id: str, path: str | Path, artifact_path: str | None = None) -> None:
-        _retry(self.client.log_artifact, run_id, str(path), artifact_path)
+        retry(self.client.log_artifact, run_id, str(path), artifact_path)
 
     def log_dict(self, run_id: str, data: dict[str, Any], artifact_file: str) -> None:
-        _retry(self.client.log_dict, run_id, data, artifact_file)
+        retry(self.client.log_dict, run_id, data, artifact_file)
 
     def terminate(self, run_id: str, status: str) -> None:
-        _retry(self.client.set_terminated, run_id, status)
+        retry(self.client.set_terminated, run_id, status)
 
     def delete(self, run_id: str) -> None:
-        _retry(self.client.delete_run, run_id)
+        retry(self.client.delete_run, run_id)
 
     def run(self, run_id: str) -> Any:
-        return _retry(self.client.get_run, run_id)
+        return retry(self.client.get_run, run_id)
 
     def metric_history(self, run_id: str, key: str) -> list[Any]:
-        return _retry(self.client.get_metric_history, run_id, key)
+        return retry(self.client.get_metric_history, run_id, key)
 
     def download(self, run_id: str, path: str, dst: str | Path) -> Path:
-        return Path(_retry(self.client.download_artifacts, run_id, path, str(dst)))
+        return Path(retry(self.client.download_artifacts, run_id, path, str(dst)))
+
+
+def upgrade_run_keys(tracker: Tracker) -> int:
+    """Give the runs made before `run_identity` (no `repro.key_scheme` tag) their key under it, computed from
+    their `config.json` artifact and `dataset_fingerprint` tag; the old key is kept as `repro.run_key_v1`.
+    Such runs are taken as made by training code version 1. Returns how many runs were re-keyed; a run without
+    its config keeps its old key (and so matches no current cell)."""
+    import tempfile
+
+    n = 0
+    for run in tracker.runs():
+        tags = run.data.tags
+        if tags.get(KEY_SCHEME_TAG) == KEY_SCHEME or "row" not in tags or "dataset_fingerprint" not in tags:
+            continue
+        with tempfile.TemporaryDirectory() as tmp:
+            try:
+                cfg = json.loads(tracker.download(run.info.run_id, "config.json", tmp).read_text())
+            except Exception:  # noqa: BLE001 - no config artifact (or unreadable): leave the run as it is
+                continue
+        tracker.set_tags(
+            run.info.run_id,
+            {
+                RUN_KEY_TAG: run_key(cfg, tags["dataset_fingerprint"]),
+                "repro.run_key_v1": tags.get(RUN_KEY_TAG, ""),
+                KEY_SCHEME_TAG: KEY_SCHEME,
+                CONDITION_TAG: dataset_condition(cfg),
+            },
+        )
+        n += 1
+    return n

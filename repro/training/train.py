@@ -2,7 +2,8 @@
 
     repro train experiment=E9 data.fraction=0.1 seed=2048 profile=cpu
 
-A run's identity is its run key (config without output settings + dataset hash). Running the same
+A run's identity is its run key (`repro.training.tracking.run_identity`: row, fraction, seed, condition,
+training settings, the dataset's content hash, the code's version; no paths or output options). Running the same
 command again skips a FINISHED run, resumes an interrupted one from its last checkpoint into the same
 MLflow run, and restarts one that died before its first checkpoint (deleting the empty MLflow run).
 A run that raises is marked FAILED (KILLED on Ctrl-C), never FINISHED.
@@ -27,7 +28,16 @@ from repro.data.datamodule import CountingDataModule
 from repro.data.splits import split_for_fraction
 from repro.training.callbacks import AtomicModelCheckpoint, EpochMetricsLogger, HiddenStateCapture, RNGState
 from repro.training.modules import build_module
-from repro.training.tracking import Tracker, flatten, git_state, package_versions, run_key
+from repro.training.tracking import (
+    Tracker,
+    flatten,
+    git_state,
+    package_versions,
+    run_identity,
+    run_key,
+    run_tags,
+    upgrade_run_keys,
+)
 from repro.training.weights import export_from_checkpoint
 
 
@@ -85,6 +95,7 @@ def train(cfg: DictConfig) -> TrainResult:
     key = run_key(container, cache.meta["fingerprint"])
     t = cfg.tracking
     tracker = Tracker(str(t.uri), t.artifact_root, str(cfg.experiment_name))
+    upgrade_run_keys(tracker)  # a store written before the current run identity
     ckpt_dir = Path(t.checkpoint_dir) / key
     lock = _lock(Path(t.checkpoint_dir) / f"{key}.lock")
     if lock is None:
@@ -119,27 +130,23 @@ def _train_locked(
         run_id = unfinished[0].info.run_id
         for stale in unfinished[1:]:
             tracker.delete(stale.info.run_id)
-        _retry_update(tracker, run_id)
+        tracker.mark_running(run_id)
         print(f"[train] resuming {name} (run {run_id}) from {last_ckpt}", flush=True)
         resume_from: Path | None = last_ckpt
     else:
         for stale in unfinished:
             tracker.delete(stale.info.run_id)
         shutil.rmtree(ckpt_dir, ignore_errors=True)
+        fingerprint = str(dm.load_cache().meta["fingerprint"])
         tags = {
-            "row": str(cfg.row),
-            "model_kind": str(cfg.model.kind),
-            "fraction": str(float(cfg.data.fraction)),
+            **run_tags(container, fingerprint),
             "split": split_for_fraction(float(cfg.data.fraction)),
-            "seed": str(cfg.seed),
-            "profile": str(cfg.profile_name),
-            "dataset": str(cfg.dataset.name),
-            "dataset_fingerprint": str(dm.load_cache().meta["fingerprint"]),
             **git_state(repo_root()),
             **{f"pkg.{k}": v for k, v in package_versions().items()},
         }
         run_id = tracker.create_run(key, name, tags, flatten(container))
         tracker.log_dict(run_id, container, "config.json")
+        tracker.log_dict(run_id, run_identity(container, fingerprint), "identity.json")
         print(f"[train] {name}: new run {run_id} (key {key})", flush=True)
         resume_from = None
 
@@ -238,12 +245,6 @@ def _train_locked(
         if monitor is not None:
             monitor.finish()
         torch.set_grad_enabled(True)
-
-
-def _retry_update(tracker: Tracker, run_id: str) -> None:
-    from repro.training.tracking import _retry
-
-    _retry(tracker.client.update_run, run_id, status="RUNNING")
 
 
 def main(cfg: DictConfig) -> int:

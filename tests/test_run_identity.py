@@ -1,0 +1,142 @@
+"""The run identity: what keeps a run's key (locations, output and launch options) and what changes it (the
+data, a training setting, the dataset condition); and a store written before it gets its runs re-keyed."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from omegaconf import OmegaConf
+
+from repro.config import compose, conf_dir
+from repro.training.tracking import (
+    CONDITION_TAG,
+    KEY_SCHEME,
+    KEY_SCHEME_TAG,
+    RUN_KEY_TAG,
+    Tracker,
+    run_identity,
+    run_key,
+    run_tags,
+    upgrade_run_keys,
+)
+
+FINGERPRINT = "manifest:" + "ab" * 32
+CELL = ["profile=cpu", "experiment=E3", "data.fraction=0.1", "seed=2048"]
+
+
+def key_of(overrides: list[str], fingerprint: str = FINGERPRINT) -> str:
+    cfg = OmegaConf.to_container(compose("train", [*CELL, *overrides]), resolve=True)
+    return run_key(cfg, fingerprint)
+
+
+@pytest.fixture
+def base_key(monkeypatch) -> str:
+    monkeypatch.delenv("REPRO_RUNS_DIR", raising=False)
+    monkeypatch.delenv("REPRO_ROOT", raising=False)
+    return key_of([])
+
+
+def test_moving_the_clone_or_the_runs_folder_keeps_the_key(base_key, monkeypatch, tmp_path):
+    real_conf = conf_dir()
+    monkeypatch.setenv("REPRO_RUNS_DIR", str(tmp_path / "elsewhere" / "runs"))
+    moved = OmegaConf.to_container(compose("train", CELL), resolve=True)
+    assert moved["data"]["root"].startswith(str(tmp_path))  # the paths did move
+    assert run_key(moved, FINGERPRINT) == base_key
+    monkeypatch.setenv("REPRO_ROOT", str(tmp_path / "clone"))
+    monkeypatch.setenv("REPRO_CONF_DIR", str(real_conf))
+    assert key_of([]) == base_key
+
+
+@pytest.mark.parametrize(
+    "override",
+    [
+        "grid.parallel=7",
+        "grid.threads_per_job=4",
+        "grid.rows=[E3]",
+        "table.out_dir=/tmp/somewhere",
+        "table.paper_csv=/tmp/paper.csv",
+        "run_name=my-run",
+        "experiment_name=other",
+        "tracking.uri=sqlite:////tmp/x.db",
+        "tracking.capture_epochs=[2]",
+        "trainer.enable_progress_bar=false",
+        "trainer.accelerator=cpu",
+        "data.num_workers=3",
+        "data.cache_dir=/tmp/cache",
+        "dataset.out_dir=/tmp/data",
+        "model.weights_path=/tmp/alexnet.pth",
+        "hydra/launcher=submitit_local",
+    ],
+)
+def test_output_launch_and_location_options_keep_the_key(base_key, override):
+    assert key_of([override]) == base_key
+
+
+@pytest.mark.parametrize(
+    "override",
+    [
+        "optim.lr=0.001",
+        "optim.scheduler=cosine",
+        "trainer.max_epochs=7",
+        "trainer.check_val_every_n_epoch=1",
+        "model.joint_loss_weight=1.0",
+        "model.pretrained=true",
+        "data.image_size=128",
+        "data.batch_size=8",
+        "data.curriculum=easy_to_hard",
+        "data.joint_shuffle_mode=within_sequence",
+        "dataset.max_count=12",
+        "data.fraction=0.5",
+        "seed=4096",
+        "experiment=V1",
+    ],
+)
+def test_a_training_setting_or_cell_change_gives_a_new_key(base_key, override):
+    assert key_of([override]) != base_key
+
+
+def test_other_data_gives_a_new_key(base_key):
+    assert key_of([], "manifest:" + "cd" * 32) != base_key
+    assert key_of([], "content:" + "ab" * 32) != base_key
+
+
+def test_the_dataset_condition_is_a_factor_and_a_tag(base_key):
+    """`dataset.conditions` (as_recorded | shuffled | fixed): as_recorded is the default and keeps the key."""
+    assert key_of(["++dataset.conditions=as_recorded"]) == base_key
+    keys = {key_of([f"++dataset.conditions={c}"]) for c in ("as_recorded", "shuffled", "fixed")}
+    assert len(keys) == 3
+    cfg = OmegaConf.to_container(compose("train", [*CELL, "++dataset.conditions=shuffled"]), resolve=True)
+    tags = run_tags(cfg, FINGERPRINT)
+    assert (tags["row"], tags["fraction"], tags["seed"], tags[CONDITION_TAG]) == (
+        "E3",
+        "0.1",
+        "2048",
+        "shuffled",
+    )
+    assert tags[KEY_SCHEME_TAG] == KEY_SCHEME
+    identity = run_identity(cfg, FINGERPRINT)
+    assert identity["condition"] == "shuffled" and identity["dataset"]["fingerprint"] == FINGERPRINT
+    assert "/" not in json.dumps(identity["data"])  # no paths
+    default = run_tags(OmegaConf.to_container(compose("train", CELL), resolve=True), FINGERPRINT)
+    assert default[CONDITION_TAG] == "as_recorded"
+
+
+def test_a_store_from_before_the_identity_is_rekeyed_from_each_run_config(tmp_path: Path):
+    tracker = Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path / "art", "repro-cpu")
+    cfg = OmegaConf.to_container(compose("train", CELL), resolve=True)
+    old = tracker.create_run(
+        "oldkey0123456789abcd", "E3-10pct-s2048", {"row": "E3", "dataset_fingerprint": FINGERPRINT}, {}
+    )
+    tracker.log_dict(old, cfg, "config.json")
+    tracker.terminate(old, "FINISHED")
+    bare = tracker.create_run("bare", "no-config", {"row": "E3", "dataset_fingerprint": FINGERPRINT}, {})
+    assert tracker.find_runs(run_key(cfg, FINGERPRINT)) == []
+    assert upgrade_run_keys(tracker) == 1
+    found = tracker.find_runs(run_key(cfg, FINGERPRINT))
+    assert [r.info.run_id for r in found] == [old]
+    tags = found[0].data.tags
+    assert tags["repro.run_key_v1"] == "oldkey0123456789abcd" and tags[CONDITION_TAG] == "as_recorded"
+    assert tracker.run(bare).data.tags[RUN_KEY_TAG] == "bare"  # no config: left as it was
+    assert upgrade_run_keys(tracker) == 0  # once only
