@@ -14,7 +14,15 @@ from repro.analysis.geometry import (
     representational_dissimilarity,
     spearman_rho_a,
 )
-from repro.analysis.jpca import JPCA, condition_mean_trajectories, fit_skew_symmetric, rotation_quality
+from repro.analysis.jpca import (
+    JPCA,
+    JPCA_METHODS,
+    JPCASettings,
+    condition_mean_trajectories,
+    fit_hidden_states,
+    fit_skew_symmetric,
+    rotation_quality,
+)
 from repro.analysis.selectivity import (
     LineFit,
     MonotonicDetectors,
@@ -31,6 +39,8 @@ from repro.analysis.visual_pca import VisualFeaturePCA, curve_descriptors
 
 __all__ = [
     "JPCA",
+    "JPCA_METHODS",
+    "JPCASettings",
     "AdjacentDistances",
     "LineFit",
     "MonotonicDetectors",
@@ -41,6 +51,7 @@ __all__ = [
     "adjacent_distance_fits",
     "condition_mean_trajectories",
     "count_means",
+    "fit_hidden_states",
     "curve_descriptors",
     "fit_skew_symmetric",
     "linear_fit",

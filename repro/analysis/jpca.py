@@ -1,14 +1,18 @@
-"""jPCA of condition-mean trajectories (Churchland et al. 2012), with the official code's variant as an option.
+"""jPCA of condition-mean trajectories (Churchland et al. 2012): Churchland's method, a midpoint variant and the
+official code's variant, each a named preset of settings that can be overridden one by one.
 
 Paper: Methods "Rotational dynamics" (PCA to K dimensions, fit dx = M x, M_skew = (M - M^T)/2, eigenfrequencies,
 top jPC plane, rotation quality from position-velocity perpendicularity), Results "Rotational dynamics during
 counting", Fig. 5h-k (terminal phase vs count: r = 0.974, slope 30.6 deg/count; omega 0.6-0.8 rad/step) and
-Table 2 (R^2, quality). ``method="official"`` reproduces the released code (reference notes section 6, jPCA;
-section 7 item 9). Definitions and defaults: docs/analysis.md.
+Table 2 (R^2, quality). ``method="churchland"`` follows Churchland et al.'s MATLAB toolbox (``jPCA.m``,
+``skewSymRegress.m``, ``getPhase.m``), ``method="official"`` the released code of the paper (reference notes
+section 6, jPCA; section 7 item 9), ``method="midpoint"`` the package's earlier default. Settings and their
+sources: docs/analysis.md.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from typing import Literal
 
@@ -19,6 +23,92 @@ from sklearn.decomposition import PCA
 from repro.analysis.selectivity import MIN_COUNTS, check_states_and_counts
 
 _TINY = 1e-12
+
+
+@dataclasses.dataclass(frozen=True)
+class JPCASettings:
+    """Every choice of a jPCA fit (docs/analysis.md gives each one's source).
+
+    derivative: "forward" regresses dx_t = x_{t+1} - x_t on the state before the step, x_t (Churchland's
+        ``preState``); "midpoint" on (x_t + x_{t+1}) / 2, exact for a discrete rotation.
+    subtract_cross_condition_mean: subtract the mean over conditions at each step (after normalising).
+    soft_normalize: None (off) or c: each unit divided by its range over all conditions and steps + c.
+    pca_basis: "condition_means" (PCA on the condition-mean states) or "all_states" (on every single-sequence
+        state; needs the states, see :func:`fit_hidden_states` or ``JPCA.fit(pca_states=...)``).
+    frequency: "imag" reports |Im lambda| of M_skew; "cayley" 2 atan(|Im lambda| / 2), the exact per-step angle
+        of a discrete rotation under the midpoint regression.
+    skew_fit: "constrained" (least squares over skew-symmetric M, ``skewSymRegress``) or "antisymmetric_part"
+        ((M - M^T) / 2 of the unconstrained fit).
+    r2: "uncentred" (1 - SS(residual) / SS(dx)) or "pooled_variance" (1 - var(residual) / var(dx), elements
+        pooled).
+    plane: "orthonormal" (Im v, Re v of the +i omega eigenvector, orthonormalised: the flow runs jPC1 -> jPC2)
+        or "eigenvector_parts" (Re v, Im v of the top eigenvector, not normalised).
+    """
+
+    derivative: Literal["forward", "midpoint"]
+    subtract_cross_condition_mean: bool
+    soft_normalize: float | None
+    pca_basis: Literal["condition_means", "all_states"]
+    frequency: Literal["imag", "cayley"]
+    skew_fit: Literal["constrained", "antisymmetric_part"]
+    r2: Literal["uncentred", "pooled_variance"]
+    plane: Literal["orthonormal", "eigenvector_parts"]
+
+    def __post_init__(self) -> None:
+        choices = {
+            "derivative": ("forward", "midpoint"),
+            "pca_basis": ("condition_means", "all_states"),
+            "frequency": ("imag", "cayley"),
+            "skew_fit": ("constrained", "antisymmetric_part"),
+            "r2": ("uncentred", "pooled_variance"),
+            "plane": ("orthonormal", "eigenvector_parts"),
+        }
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}; got {getattr(self, name)!r}")
+        if not isinstance(self.subtract_cross_condition_mean, bool | np.bool_):
+            raise ValueError(
+                f"subtract_cross_condition_mean must be True or False; got {self.subtract_cross_condition_mean!r}"
+            )
+        c = self.soft_normalize
+        if c is not None and (isinstance(c, bool) or not np.isfinite(c) or c < 0):
+            raise ValueError(f"soft_normalize must be None (off) or a number >= 0; got {c!r}")
+
+
+# Named presets (docs/analysis.md, "jPCA settings"): Churchland et al. 2012's toolbox defaults, the package's
+# earlier midpoint default, and the paper's released analysis code.
+JPCA_METHODS: dict[str, JPCASettings] = {
+    "churchland": JPCASettings(
+        derivative="forward",
+        subtract_cross_condition_mean=True,
+        soft_normalize=10.0,
+        pca_basis="condition_means",
+        frequency="imag",
+        skew_fit="constrained",
+        r2="uncentred",
+        plane="orthonormal",
+    ),
+    "midpoint": JPCASettings(
+        derivative="midpoint",
+        subtract_cross_condition_mean=False,
+        soft_normalize=None,
+        pca_basis="condition_means",
+        frequency="cayley",
+        skew_fit="constrained",
+        r2="uncentred",
+        plane="orthonormal",
+    ),
+    "official": JPCASettings(
+        derivative="forward",
+        subtract_cross_condition_mean=False,
+        soft_normalize=None,
+        pca_basis="all_states",
+        frequency="imag",
+        skew_fit="antisymmetric_part",
+        r2="pooled_variance",
+        plane="eigenvector_parts",
+    ),
+}
 
 
 def condition_mean_trajectories(H: np.ndarray, ball_count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -65,9 +155,10 @@ def fit_skew_symmetric(x: np.ndarray, dx: np.ndarray) -> np.ndarray:
     return np.einsum("p,pij->ij", beta, basis)
 
 
-def _r2(dx: np.ndarray, pred: np.ndarray, pooled_var: bool) -> float:
-    """Churchland: 1 - SS(residual) / SS(dx), uncentred; official: 1 - var(residual) / var(dx), elements pooled."""
-    if pooled_var:
+def _r2(dx: np.ndarray, pred: np.ndarray, form: str) -> float:
+    """ "uncentred": 1 - SS(residual) / SS(dx) (Churchland's ``R2_Mskew_kD``); "pooled_variance": 1 -
+    var(residual) / var(dx) over all elements (official code)."""
+    if form == "pooled_variance":
         return float(1.0 - np.var(dx - pred) / np.var(dx))
     return float(1.0 - np.sum((dx - pred) ** 2) / np.sum(dx**2))
 
@@ -95,17 +186,20 @@ def rotation_quality(angles_deg: np.ndarray) -> tuple[float, float]:
     return float(np.clip(q_mean, 0.0, 1.0)), float(np.clip(q_mad, 0.0, 1.0))
 
 
-def _fit_core(y: np.ndarray, pair_mask: np.ndarray, method: str, derivative: str) -> dict:
+def _fit_core(y: np.ndarray, pair_mask: np.ndarray, settings: JPCASettings) -> dict:
     """Dynamics fit, jPC plane and rotation quality on reduced trajectories y (n_cond, n_steps, K)."""
     k = y.shape[2]
+    midpoint = settings.derivative == "midpoint"
     step = y[:, 1:] - y[:, :-1]
-    state = 0.5 * (y[:, 1:] + y[:, :-1]) if derivative == "midpoint" else y[:, :-1]
+    state = 0.5 * (y[:, 1:] + y[:, :-1]) if midpoint else y[:, :-1]
     x, dx = state[pair_mask], step[pair_mask]
     m_full = dx.T @ np.linalg.pinv(x.T)  # M = dX^T pinv(X^T): the unconstrained least-squares fit
-    official = method == "official"
-    m_skew = (m_full - m_full.T) / 2.0 if official else fit_skew_symmetric(x, dx)
-    r2_full = _r2(dx, x @ m_full.T, official)
-    r2_skew = _r2(dx, x @ m_skew.T, official)
+    if settings.skew_fit == "antisymmetric_part":
+        m_skew = (m_full - m_full.T) / 2.0
+    else:
+        m_skew = fit_skew_symmetric(x, dx)
+    r2_full = _r2(dx, x @ m_full.T, settings.r2)
+    r2_skew = _r2(dx, x @ m_skew.T, settings.r2)
     frac = float(np.var(x @ m_skew.T) / np.var(dx))
 
     eigvals, eigvecs = np.linalg.eig(m_skew)
@@ -113,19 +207,19 @@ def _fit_core(y: np.ndarray, pair_mask: np.ndarray, method: str, derivative: str
     eigvals, eigvecs = eigvals[order], eigvecs[:, order]
     if abs(eigvals[0].imag) <= _TINY:  # no rotation at all: fall back to the top two PCs
         plane = np.eye(k)[:2]
-    elif official:
+    elif settings.plane == "eigenvector_parts":
         # Official: jPC1 = Re, jPC2 = Im of the top eigenvector, not re-orthonormalised (notes section 6 (7)).
         plane = np.stack([eigvecs[:, 0].real, eigvecs[:, 0].imag])
     else:
         # Eigenvector v = a + ib of +i*omega: M a = -omega b, M b = omega a, so the orthonormalised basis
-        # (b, a) turns counter-clockwise (jPC1 -> jPC2) under M_skew, as Churchland et al. orient their plots.
+        # (b, a) turns counter-clockwise (jPC1 -> jPC2) under M_skew, as Churchland's getRealVs orients it.
         v = eigvecs[:, 0] if eigvals[0].imag > 0 else eigvecs[:, 0].conj()
         q, r = np.linalg.qr(np.stack([v.imag, v.real], axis=1))
         plane = (q * np.sign(np.diag(r))).T
 
     proj = y @ plane.T
     pstep = proj[:, 1:] - proj[:, :-1]
-    ppos = 0.5 * (proj[:, 1:] + proj[:, :-1]) if derivative == "midpoint" else proj[:, :-1]
+    ppos = 0.5 * (proj[:, 1:] + proj[:, :-1]) if midpoint else proj[:, :-1]
     pos, vel = ppos[pair_mask], pstep[pair_mask]
     angles = _angles_deg(pos, vel)
     q_mean, q_mad = rotation_quality(angles)
@@ -150,51 +244,62 @@ def _fit_core(y: np.ndarray, pair_mask: np.ndarray, method: str, derivative: str
 _NULL_STATS = ("r2_skew", "rotational_share", "rotation_quality", "rotation_quality_mad")
 
 
+_OFF = "off"  # soft_normalize=False or "off": no normalisation whatever the method
+
+
 class JPCA:
     """jPCA of condition-mean trajectories (Churchland et al. 2012; Methods "Rotational dynamics"; Fig. 5h-k).
 
     Parameters
     ----------
-    n_components : K, PCA dimensions before the dynamics fit (paper and official code: 6).
-    method : "churchland" (default) fits M_skew directly by constrained least squares, R^2 = 1 - SS_res / SS(dx)
-        (uncentred), orthonormal jPC plane oriented counter-clockwise. "official" reproduces the released code:
-        unconstrained M = dX^T pinv(X^T), M_skew = (M - M^T)/2 afterwards, R^2 from pooled-element variances,
-        jPC1/jPC2 = Re/Im of the top eigenvector of M_skew.
-    derivative : "midpoint" (default for "churchland"): dx_t = x_{t+1} - x_t regressed on (x_t + x_{t+1})/2, which
-        is exact for a discrete rotation (Cayley map; the omega reported is 2 atan(|Im lambda|/2) rad/step) and
-        makes quality 1 for it. "forward" (default for "official"): regressed on x_t, omega = |Im lambda|.
-    subtract_cross_condition_mean : subtract the mean over conditions at each step before PCA (Churchland et al.).
-        Off by default, as in the official code: the counting "clock" is shared by all counts, and removing the
-        condition-independent trajectory would remove the very rotation whose terminal phase encodes count.
-    fit_window : "all" uses every step of every condition (official); "terminal" only steps <= terminal_step.
-    soft_normalize : if set to c, each unit is divided by (its range + c) first (Churchland's soft normalisation).
+    n_components : K, PCA dimensions before the dynamics fit (paper, official code and Churchland: 6).
+    method : the preset of settings (:data:`JPCA_METHODS`; docs/analysis.md):
+        "churchland" (default) is Churchland et al.'s toolbox: forward difference on the state before the step
+        (``preState``), cross-condition mean subtracted, soft normalisation range + 10, PCA on the condition
+        means, constrained skew-symmetric fit, uncentred R^2, omega = Im lambda, orthonormal plane.
+        "midpoint" is the package's earlier default: dx regressed on the midpoint (x_t + x_{t+1})/2, which is
+        exact for a discrete rotation (omega reported as 2 atan(|Im lambda|/2)); nothing subtracted or normalised.
+        "official" reproduces the released code: forward difference, unconstrained M = dX^T pinv(X^T), M_skew =
+        (M - M^T)/2 afterwards, R^2 from pooled-element variances, jPC1/jPC2 = Re/Im of the top eigenvector,
+        PCA on all N*T states (pass them as ``pca_states``).
+    derivative, subtract_cross_condition_mean, soft_normalize, frequency, skew_fit, r2, plane : override one
+        setting of the preset (None keeps the method's; meanings in :class:`JPCASettings`). ``soft_normalize``
+        takes a number c (divide each unit by its range + c), or False / "off" to switch it off.
+    fit_window : "all" uses every step of every condition (official, Churchland: all analysed times);
+        "terminal" only steps <= terminal_step.
     n_null, null, random_state : surrogate tests on the reduced trajectories (PCA kept; ``n_null=0`` skips).
         "time_reversal" reverses time in each condition with probability 1/2: a rotation then turns both ways
-        and its skew fit collapses, while symmetric (decay/growth) dynamics stay symmetric and perpendicularity is
-        kept, so it is the null for R^2_skew and the rotational share. "time_shuffle" permutes the steps within each condition (inside
-        the fit window): it breaks temporal order, so it is the null for rotation quality. "both" (default) runs
-        both; p = (1 + #{null >= observed}) / (1 + n_null), one-sided. ``p_value_r2_skew_`` uses time reversal,
-        ``p_value_rotation_quality_`` (and ``_mad_``) time shuffling; ``p_values_[null][statistic]`` holds every
-        combination. Shuffled steps give angles spread around 90 deg, so the mean-angle quality is often near 1
-        under the null: read it with its p-value, or use the MAD form.
+        and its skew fit collapses, while symmetric (decay/growth) dynamics stay symmetric and perpendicularity
+        is kept, so it is the null for R^2_skew and the rotational share. "time_shuffle" permutes the steps
+        within each condition (inside the fit window): it breaks temporal order, so it is the null for rotation
+        quality. "both" (default) runs both; p = (1 + #{null >= observed}) / (1 + n_null), one-sided.
+        ``p_value_r2_skew_`` uses time reversal, ``p_value_rotation_quality_`` (and ``_mad_``) time shuffling;
+        ``p_values_[null][statistic]`` holds every combination. Shuffled steps give angles spread around 90 deg,
+        so the mean-angle quality is often near 1 under the null: read it with its p-value, or use the MAD form.
 
+    The settings used are ``settings_`` (a :class:`JPCASettings`; ``pca_basis`` says which states the PCA saw).
     Terminal phase: atan2(jPC2, jPC1) of each condition's state at ``terminal_step``, times
     ``rotation_direction_`` (so it increases along the flow whatever the plane's orientation), unwrapped in count
     order and regressed on count (``phase_slope_deg_per_count_``, ``phase_r_``). Phase is measured about the PCA
-    centre (the data mean), which is the rotation centre only if the trajectories cover whole cycles.
+    centre (the data mean; after mean subtraction, the cross-condition mean), which is the rotation centre only
+    if the trajectories cover whole cycles.
     """
 
     def __init__(
         self,
         n_components: int = 6,
-        method: Literal["churchland", "official"] = "churchland",
+        method: Literal["churchland", "midpoint", "official"] = "churchland",
         derivative: Literal["midpoint", "forward"] | None = None,
-        subtract_cross_condition_mean: bool = False,
+        subtract_cross_condition_mean: bool | None = None,
         fit_window: Literal["all", "terminal"] = "all",
-        soft_normalize: float | None = None,
+        soft_normalize: float | bool | str | None = None,
         n_null: int = 1000,
         null: Literal["both", "time_reversal", "time_shuffle"] = "both",
         random_state: int | None = 0,
+        frequency: Literal["imag", "cayley"] | None = None,
+        skew_fit: Literal["constrained", "antisymmetric_part"] | None = None,
+        r2: Literal["uncentred", "pooled_variance"] | None = None,
+        plane: Literal["orthonormal", "eigenvector_parts"] | None = None,
     ) -> None:
         self.n_components = n_components
         self.method = method
@@ -205,12 +310,41 @@ class JPCA:
         self.n_null = n_null
         self.null = null
         self.random_state = random_state
+        self.frequency = frequency
+        self.skew_fit = skew_fit
+        self.r2 = r2
+        self.plane = plane
+
+    def resolved_settings(self, pca_states_given: bool | None = None) -> JPCASettings:
+        """The method's preset with this estimator's overrides; ``pca_basis`` from whether states are given."""
+        if self.method not in JPCA_METHODS:
+            raise ValueError(f"method must be one of {tuple(JPCA_METHODS)}; got {self.method!r}")
+        preset = JPCA_METHODS[self.method]
+        changes: dict = {
+            name: getattr(self, name)
+            for name in (
+                "derivative",
+                "subtract_cross_condition_mean",
+                "frequency",
+                "skew_fit",
+                "r2",
+                "plane",
+            )
+            if getattr(self, name) is not None
+        }
+        if self.soft_normalize is False or self.soft_normalize == _OFF:
+            changes["soft_normalize"] = None
+        elif self.soft_normalize is not None:
+            if isinstance(self.soft_normalize, bool | str):
+                raise ValueError(
+                    f"soft_normalize must be a number, False or 'off'; got {self.soft_normalize!r}"
+                )
+            changes["soft_normalize"] = float(self.soft_normalize)
+        if pca_states_given is not None:
+            changes["pca_basis"] = "all_states" if pca_states_given else "condition_means"
+        return dataclasses.replace(preset, **changes)
 
     def _check_params(self) -> None:
-        if self.method not in ("churchland", "official"):
-            raise ValueError(f"method must be 'churchland' or 'official'; got {self.method!r}")
-        if self.derivative not in (None, "midpoint", "forward"):
-            raise ValueError(f"derivative must be 'midpoint', 'forward' or None; got {self.derivative!r}")
         if self.fit_window not in ("all", "terminal"):
             raise ValueError(f"fit_window must be 'all' or 'terminal'; got {self.fit_window!r}")
         if self.null not in ("both", "time_reversal", "time_shuffle"):
@@ -245,7 +379,9 @@ class JPCA:
         n_cond, n_steps, n_units = traj.shape
         if n_cond < MIN_COUNTS or n_steps < 3:
             raise ValueError(f"need >= {MIN_COUNTS} conditions and >= 3 steps; got {n_cond} and {n_steps}")
-        self.derivative_ = self.derivative or ("forward" if self.method == "official" else "midpoint")
+        settings = self.resolved_settings(pca_states_given=pca_states is not None)
+        self.settings_ = settings
+        self.derivative_ = settings.derivative
 
         terminal = np.full(n_cond, n_steps - 1) if terminal_step is None else np.asarray(terminal_step)
         if terminal.shape != (n_cond,) or np.any(terminal != np.round(terminal)):
@@ -260,13 +396,17 @@ class JPCA:
             raise ValueError(f"need at least {MIN_COUNTS} distinct ball counts for the phase regression")
         self.terminal_step_, self.ball_count_ = terminal, counts
 
+        # Churchland's jPCA.m: normFactors = range(bigA) + softenNorm over all conditions and times, applied
+        # before the cross-condition mean is computed and subtracted.
         self.scale_ = np.ones(n_units)
-        if self.soft_normalize is not None:
-            self.scale_ = np.ptp(traj.reshape(-1, n_units), axis=0) + self.soft_normalize
+        if settings.soft_normalize is not None:
+            self.scale_ = np.ptp(traj.reshape(-1, n_units), axis=0) + settings.soft_normalize
             if np.any(self.scale_ <= 0):
-                raise ValueError("soft_normalize must make every unit's scale positive")
+                raise ValueError(
+                    "soft_normalize=0 divides by each unit's range, and a unit is constant: give c > 0"
+                )
         self.cross_condition_mean_ = None
-        if self.subtract_cross_condition_mean:
+        if settings.subtract_cross_condition_mean:
             if pca_states is not None:
                 raise ValueError("pca_states cannot be combined with subtract_cross_condition_mean")
             self.cross_condition_mean_ = (traj / self.scale_).mean(axis=0)
@@ -294,7 +434,7 @@ class JPCA:
         self.explained_variance_ratio_ = self.pca_.explained_variance_ratio_
         self.trajectories_pca_ = self.pca_.transform(data.reshape(-1, n_units)).reshape(n_cond, n_steps, k)
 
-        core = _fit_core(self.trajectories_pca_, self.pair_mask_, self.method, self.derivative_)
+        core = _fit_core(self.trajectories_pca_, self.pair_mask_, settings)
         self.M_, self.M_skew_ = core["M"], core["M_skew"]
         self.r2_full_, self.r2_skew_ = core["r2_full"], core["r2_skew"]
         self.rotational_share_ = core["rotational_share"]
@@ -304,7 +444,7 @@ class JPCA:
         )
         self.eigenvalues_ = core["eigenvalues"]
         imag = np.sort(np.abs(self.eigenvalues_.imag[self.eigenvalues_.imag > _TINY]))[::-1]
-        rate = 2.0 * np.arctan(imag / 2.0) if self.derivative_ == "midpoint" else imag
+        rate = 2.0 * np.arctan(imag / 2.0) if settings.frequency == "cayley" else imag
         self.eigenfrequencies_rad_per_step_ = rate
         self.rotation_frequency_rad_per_step_ = float(rate[0]) if rate.size else 0.0
         self.rotation_period_steps_ = (
@@ -362,7 +502,7 @@ class JPCA:
                         surrogate[c, window] = y[c, rng.permutation(window)]
                     elif rng.random() < 0.5:
                         surrogate[c, window] = y[c, window[::-1]]
-                core = _fit_core(surrogate, self.pair_mask_, self.method, self.derivative_)
+                core = _fit_core(surrogate, self.pair_mask_, self.settings_)
                 for name in _NULL_STATS:
                     draws[name][i] = core[name]
             for name in _NULL_STATS:
@@ -390,3 +530,40 @@ class JPCA:
         data = self._preprocess(traj)
         reduced = self.pca_.transform(data.reshape(-1, traj.shape[2])).reshape(*traj.shape[:2], -1)
         return reduced @ self.jpc_plane_.T
+
+
+def fit_hidden_states(
+    H: np.ndarray,
+    ball_count: np.ndarray,
+    method: Literal["churchland", "midpoint", "official"] = "churchland",
+    *,
+    terminal: Literal["true_final", "padded_last"] = "true_final",
+    pca_basis: Literal["condition_means", "all_states"] | None = None,
+    n_null: int = 0,
+    **overrides: object,
+) -> JPCA:
+    """jPCA of the count-mean trajectories of hidden states ``H`` (n_sequences, n_steps, n_units).
+
+    One condition per count (:func:`condition_mean_trajectories`). ``terminal``: read the terminal phase at
+    step n for count n (the last real frame; "true_final") or at the last padded step ("padded_last").
+    ``pca_basis`` (default: the method's) fits the PCA on the condition means or on all n_sequences * n_steps
+    states (the official code). ``overrides`` are :class:`JPCA` settings (``derivative=...`` etc.).
+    """
+    if terminal not in ("true_final", "padded_last"):
+        raise ValueError(f"terminal must be 'true_final' or 'padded_last'; got {terminal!r}")
+    H = np.asarray(H, dtype=float)
+    counts, traj = condition_mean_trajectories(H, ball_count)
+    jp = JPCA(method=method, n_null=n_null, **overrides)  # type: ignore[arg-type]
+    basis = pca_basis or jp.resolved_settings().pca_basis
+    if basis not in ("condition_means", "all_states"):
+        raise ValueError(f"pca_basis must be 'condition_means' or 'all_states'; got {basis!r}")
+    if terminal == "true_final" and np.any((counts < 1) | (counts > H.shape[1] - 1)):
+        raise ValueError(
+            f"ball counts must lie in 1..{H.shape[1] - 1} to read the phase at step n; got {counts}"
+        )
+    return jp.fit(
+        traj,
+        terminal_step=counts.astype(int) if terminal == "true_final" else None,
+        ball_count=counts,
+        pca_states=H.reshape(-1, H.shape[2]) if basis == "all_states" else None,
+    )
