@@ -35,6 +35,7 @@ from repro.figures.style import PanelStatus, count_colours, footer, missing_pane
 from repro.figures.table2 import sequence_states
 
 EXAMPLE_PREFERRED = (2, 5, 8)  # the paper's example units prefer 2, 5 and 8 (Fig. 5a)
+BASELINE_GREY = "#8c8c8c"  # the near-untrained baseline in Fig. 5g and 5k
 
 
 # --- data -------------------------------------------------------------------------------------------
@@ -217,11 +218,12 @@ def conditions_panel(
     fractions: Sequence[float] = (0.1, 0.5, 1.0),
 ) -> None:
     """Fig. 5g: one group per condition x layer, one bar per data fraction (mean over seeds, std error bar),
-    the paper's Table 2 value as a black tick; "not run" where a condition has no runs."""
+    the paper's Table 2 value as a black tick, the near-untrained baseline (``<metric>_baseline``: the same
+    runs' earliest capture, seed mean) as a grey diamond; "not run" where a condition has no runs."""
     shades = {0.1: "#9ecae1", 0.5: "#4292c6", 1.0: "#08306b"}
     width = 0.8 / len(fractions)
     groups = [(r, lay) for r in rows for lay in layers]
-    shown_paper = False
+    shown_paper = shown_baseline = False
     for g, (row, layer) in enumerate(groups):
         for j, f in enumerate(fractions):
             x = g + (j - (len(fractions) - 1) / 2) * width
@@ -243,6 +245,11 @@ def conditions_panel(
                     x, p, marker="_", color="black", ms=7, mew=1.6, label=None if shown_paper else "paper"
                 )
                 shown_paper = True
+            b = t.get(f"{metric}_baseline", math.nan)
+            if b is not None and not math.isnan(b):
+                ax.plot(x, b, marker="D", color=BASELINE_GREY, ms=3.5, mec="white", mew=0.4, ls="none", zorder=4,
+                        label=None if shown_baseline else "baseline (first capture)")  # fmt: skip
+                shown_baseline = True
     ax.set_xticks(range(len(groups)), [f"{r}\n{lay}" for r, lay in groups], fontsize=7)
     ax.set_ylabel(ylabel)
     ax.set_ylim(min(0.0, float(np.nanmin(table[metric])) if table[metric].notna().any() else 0.0), 1.05)
@@ -296,6 +303,22 @@ def terminal_panel(ax: Axes, positions: np.ndarray, counts: np.ndarray) -> None:
     ax.set_aspect("equal", adjustable="datalim")
 
 
+@dataclasses.dataclass(frozen=True)
+class PhaseFit:
+    """A terminal-phase regression to draw: phases (deg, unwrapped) per count and the fitted line."""
+
+    counts: np.ndarray
+    phase_deg: np.ndarray
+    slope: float
+    intercept: float
+    r: float
+
+    @classmethod
+    def of(cls, jpca: JPCA) -> PhaseFit:
+        return cls(jpca.ball_count_, jpca.terminal_phase_deg_, jpca.phase_slope_deg_per_count_,
+                   jpca.phase_intercept_deg_, jpca.phase_r_)  # fmt: skip
+
+
 def phase_panel(
     ax: Axes,
     counts: np.ndarray,
@@ -304,12 +327,21 @@ def phase_panel(
     intercept: float,
     r: float,
     paper: Mapping[str, float] | None = None,
+    baseline: PhaseFit | None = None,
 ) -> None:
     """Terminal jPC phase (unwrapped, deg) against count with the regression line phase = intercept + slope x
-    count, its r and slope (Fig. 5k); the paper's r and slope in the title when given."""
+    count, its r and slope (Fig. 5k); the paper's r and slope in the title when given. ``baseline`` (the same
+    run's earliest capture) is drawn in grey, shifted by a constant so that its line starts where the trained
+    one does (a phase's zero is the arbitrary orientation of each fit's plane)."""
     counts = np.asarray(counts, dtype=float)
-    ax.scatter(counts, phase_deg, c=count_colours(counts), s=30, edgecolors="black", linewidths=0.5, zorder=3)
     grid = np.array([counts.min(), counts.max()])
+    if baseline is not None:
+        shift = intercept - baseline.intercept
+        bc = np.asarray(baseline.counts, dtype=float)
+        ax.scatter(bc, np.asarray(baseline.phase_deg) + shift, color=BASELINE_GREY, s=14, zorder=2)
+        ax.plot(grid, intercept + baseline.slope * grid, "--", color=BASELINE_GREY, lw=1.0,
+                label=f"baseline (first capture): r = {baseline.r:.3f}, slope = {baseline.slope:.1f}°/count")  # fmt: skip
+    ax.scatter(counts, phase_deg, c=count_colours(counts), s=30, edgecolors="black", linewidths=0.5, zorder=3)
     ax.plot(grid, intercept + slope * grid, "-", color="#333333", lw=1.2,
             label=f"r = {r:.3f}, slope = {slope:.1f}°/count")  # fmt: skip
     ax.set_xticks(counts)
@@ -321,9 +353,14 @@ def phase_panel(
 
 
 def dynamics_row(
-    axes: Sequence[Any], jpca: JPCA | None, message: str, paper: Mapping[str, float] | None = None
+    axes: Sequence[Any],
+    jpca: JPCA | None,
+    message: str,
+    paper: Mapping[str, float] | None = None,
+    baseline: JPCA | None = None,
 ) -> None:
-    """One fraction's h-k panels (3-D PCA, jPC trajectories, terminal positions, phase) or missing panels."""
+    """One fraction's h-k panels (3-D PCA, jPC trajectories, terminal positions, phase) or missing panels;
+    ``baseline`` (the same run's earliest capture, same settings) is drawn in grey in k."""
     ax_h, ax_i, ax_j, ax_k = axes
     if jpca is None:
         for ax in axes:
@@ -341,7 +378,7 @@ def dynamics_row(
     terminal_panel(ax_j, jpca.projections_[np.arange(counts.size), term], counts)
     phase_panel(
         ax_k, counts, jpca.terminal_phase_deg_, jpca.phase_slope_deg_per_count_, jpca.phase_intercept_deg_,
-        jpca.phase_r_, paper,
+        jpca.phase_r_, paper, PhaseFit.of(baseline) if baseline is not None else None,
     )  # fmt: skip
 
 
@@ -471,9 +508,11 @@ def dynamics_figure(
     method: str,
     footer_text: str,
     fractions: Sequence[float] = (1.0, 0.5, 0.1),
+    baselines: Mapping[float, JPCA | str] | None = None,
 ) -> tuple[Figure, dict[str, PanelStatus]]:
     """Fig. 5 h-k, one row per data fraction (100 %, 50 %, 10 % as the paper): 3-D PCA trajectories, jPC
-    plane trajectories, terminal positions, terminal phase vs count."""
+    plane trajectories, terminal positions, terminal phase vs count; ``baselines`` (per fraction, the same
+    run's earliest capture fitted alike, or why there is none) drawn in grey in k."""
     import matplotlib.pyplot as plt  # noqa: F401 - registers the 3-D projection
 
     present = [not isinstance(fits.get(f, ""), str) for f in fractions]
@@ -496,7 +535,8 @@ def dynamics_figure(
                 status[key].append(f"{pct(f)}: {fit}")
             continue
         axes = [sub.add_subplot(1, 4, 1, projection="3d")] + [sub.add_subplot(1, 4, k) for k in (2, 3, 4)]
-        dynamics_row(axes, fit, "", paper_phase.get(str(f)))
+        base = (baselines or {}).get(f)
+        dynamics_row(axes, fit, "", paper_phase.get(str(f)), base if isinstance(base, JPCA) else None)
         suptitle(sub, f"{pct(f)} training data: {sources.get(f, '')}", x=0.01, ha="left", fontsize=8.5)
         for ax, letter, title in zip(axes, "hijk", names, strict=True):
             current = ax.get_title()
