@@ -113,14 +113,14 @@ def _mlflow_ui(cfg: DictConfig) -> int:
     return subprocess.call(cmd, env=os.environ.copy())
 
 
-def _table(cfg: DictConfig) -> int:
+def _table(cfg: DictConfig, overrides: Sequence[str] = ()) -> int:
     from repro.grid.sweep import grid_cells
     from repro.grid.table import write_tables
     from repro.training.tracking import Tracker
 
     tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
-    # Only the runs of this profile's grid as configured now (runs made with other settings are left out).
-    keys = {cell.key for cell in grid_cells(cfg)}
+    # Only the runs of this profile's grid as configured now, overrides included (`repro.store.load_runs`).
+    keys = grid_cells(cfg, _cell_overrides(overrides))
     paths = write_tables(
         tracker,
         cfg.table.paper_csv,
@@ -134,13 +134,22 @@ def _table(cfg: DictConfig) -> int:
     return 0
 
 
-def _figures(cfg: DictConfig) -> int:
+def _figures(cfg: DictConfig, overrides: Sequence[str] = ()) -> int:
     import torch  # noqa: F401 - before the simulator's EGL context (repro/sim/__init__.py)
     import torchvision  # noqa: F401
 
     from repro.figures.make import main as figures_main
 
-    return figures_main(cfg)
+    return figures_main(cfg, _cell_overrides(overrides))
+
+
+def _cell_overrides(overrides: Sequence[str]) -> list[str]:
+    """The command line's overrides that every grid cell is composed with (the profile is given apart)."""
+    return [o for o in overrides if not o.startswith("profile=")]
+
+
+# Commands that read a grid's runs: they compose its cells with the command line's overrides.
+_GRID_READERS = ("table", "figures")
 
 
 def _grid(overrides: list[str]) -> int:
@@ -228,6 +237,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if show:
         print(OmegaConf.to_yaml(cfg, resolve=True))
         return 0
+    if name in _GRID_READERS:
+        return _guard(lambda: handler(cfg, overrides))
     return _guard(lambda: handler(cfg))
 
 

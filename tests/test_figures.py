@@ -216,12 +216,19 @@ def test_save_figure_writes_png_and_pdf(tmp_path):
 
 def test_missing_reasons_name_failed_and_not_run_rows():
     from repro.figures.make import FigureOptions, missing_reasons
+    from repro.store import Missing, StoreRuns
 
-    by_row = {"E3": [fake_run("E3", 0.1, 1, 0.5)]}
-    rows, cells = missing_reasons(by_row, {("E9", 0.1): "ImageNet weights missing"})
+    found = StoreRuns(
+        runs=[fake_run("E3", 0.1, 1, 0.5)],
+        missing=[Missing("E9", 0.1, 2048, "FAILED", "ImageNet weights missing"),
+                 Missing("E6", 0.1, 2048, "RUNNING", "running")],
+        attempts=[],
+    )  # fmt: skip
+    rows, cells = missing_reasons(found)
     assert "E3" not in rows and cells[("E3", 0.5)] == "not run"
     assert rows["E9"] == "no finished E9 runs (failed: ImageNet weights missing)"
-    assert "pretrained rows need ImageNet weights" in rows["V3"]
+    assert rows["V3"] == "no finished V3 runs (not run)"  # what the table says; no guess about weights
+    assert rows["E6"] == "no finished E6 runs (running)"
     assert cells[("E9", 0.1)] == "run failed: ImageNet weights missing"
     with pytest.raises(ValueError):
         FigureOptions(capture="middle")
@@ -266,12 +273,14 @@ def smoke_figures(tmp_path_factory):
     old = os.environ.get("REPRO_RUNS_DIR")
     os.environ["REPRO_RUNS_DIR"] = str(root / "runs")
     try:
-        base = ["profile=smoke", f"dataset.out_dir={dataset}", "tracking.system_metrics=false"]
+        # the grid the figures read: E3, E6, V1 at 10 %, 3 epochs (E6 and V1 with one of its two seeds)
+        grid = [f"dataset.out_dir={dataset}", "tracking.system_metrics=false", "trainer.max_epochs=3",
+                "grid.rows=[E3,E6,V1]"]  # fmt: skip
         for row, seed in (("E3", 2048), ("E3", 4096), ("E6", 2048), ("V1", 2048)):
-            train(compose("train", [*base, f"experiment={row}", "data.fraction=0.1", "trainer.max_epochs=3",
+            train(compose("train", ["profile=smoke", *grid, f"experiment={row}", "data.fraction=0.1",
                                     f"seed={seed}"]))  # fmt: skip
         out = root / "paper_figures"
-        rc = main(compose("train", [*base, f"table.out_dir={out}"]))
+        rc = main(compose("train", ["profile=smoke", *grid, f"table.out_dir={out}"]), grid)
     finally:
         if old is None:
             os.environ.pop("REPRO_RUNS_DIR", None)
@@ -308,7 +317,7 @@ def test_missing_rows_say_so_and_present_rows_are_drawn(smoke_figures):
         assert panels[key]["status"] == "partial", key
         for row in rows:
             assert f"no finished {row} runs" in panels[key]["message"], (key, row)
-    assert "ImageNet weights" in panels["fig2a"]["message"]
+    assert "no finished E9 runs (not run)" in panels["fig2a"]["message"]  # not in the grid, as the table says
     # what was run is drawn: E3 at 10 % feeds Fig. 5, Grad-CAM has the E3 and V1 rows
     for key in ("fig5a", "fig5b", "fig5c", "fig5e", "fig5f", "supp_learning_curves", "supp_jpca_10pct_L1"):
         assert panels[key]["status"] == "ok", (key, panels[key])

@@ -139,4 +139,4 @@ def test_a_store_from_before_the_identity_is_rekeyed_from_each_run_config(tmp_pa
     tags = found[0].data.tags
     assert tags["repro.run_key_v1"] == "oldkey0123456789abcd" and tags[CONDITION_TAG] == "as_recorded"
     assert tracker.run(bare).data.tags[RUN_KEY_TAG] == "bare"  # no config: left as it was
-    assert upgrade_run_keys(tracker) == 0  # once only
+    assert upgrade_run_keys(Tracker(tracker.uri, tmp_path / "art", "repro-cpu")) == 0  # once only

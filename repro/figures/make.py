@@ -34,9 +34,7 @@ import torchvision  # noqa: F401
 
 from repro.config import repo_root
 from repro.figures import fig2, fig3, fig4, fig5, supplementary, table2
-from repro.figures.runs import RunRecord, load_runs
 from repro.figures.style import (
-    ROW_INFO,
     ROW_ORDER,
     PanelStatus,
     missing_panel,
@@ -44,8 +42,8 @@ from repro.figures.style import (
     pct,
     save_figure,
 )
-from repro.grid.table import failure_reason
 from repro.reference import FRACTIONS, REFERENCE_DIR
+from repro.store import RunRecord, StoreRuns, load_runs
 
 FrameSource = Callable[[int], Any]  # image size (px) -> validation `SequenceDataset` over the frame cache
 CAPTURES = ("last", "best", "first")  # which hidden-state capture of each run the figures analyse
@@ -121,36 +119,23 @@ class Captures:
         return self._cache[run.run_id]
 
 
-def failed_runs(tracker: Any) -> dict[tuple[str, float], str]:
-    """(row, fraction) -> why its last FAILED / KILLED run did not finish (from the run's `error` tag)."""
-    out: dict[tuple[str, float], str] = {}
-    for run in tracker.client.search_runs([tracker.experiment_id], max_results=10000):
-        tags = run.data.tags
-        if run.info.status in ("FAILED", "KILLED") and "row" in tags and "fraction" in tags:
-            out.setdefault((tags["row"], float(tags["fraction"])), failure_reason(tags.get("error", "")))
-    return out
-
-
-def missing_reasons(
-    by_row: Mapping[str, Sequence[RunRecord]], failed: Mapping[tuple[str, float], str]
-) -> tuple[dict[str, str], dict[tuple[str, float], str]]:
-    """Why a row (no finished run at any fraction) or a (row, fraction) cell has nothing to show."""
+def missing_reasons(found: StoreRuns) -> tuple[dict[str, str], dict[tuple[str, float], str]]:
+    """Why a row (no finished run at any fraction) or a (row, fraction) cell has nothing to show, in the store
+    reader's words (`repro.store.Missing`), as the tables say it."""
     rows: dict[str, str] = {}
     cells: dict[tuple[str, float], str] = {}
     for row in ROW_ORDER:
-        pretrained = ROW_INFO[row]["pretrained"]
-        for f in FRACTIONS:
-            if not any(math.isclose(r.fraction, f) for r in by_row.get(row, [])):
-                why = failed.get((row, f))
-                cells[(row, f)] = f"run failed: {why}" if why else "not run"
-        if not by_row.get(row):
-            whys = sorted({failed[(row, f)] for f in FRACTIONS if (row, f) in failed})
-            if whys:
-                rows[row] = f"no finished {row} runs (failed: {'; '.join(whys)})"
-            elif pretrained:
-                rows[row] = f"no finished {row} runs (pretrained rows need ImageNet weights)"
-            else:
-                rows[row] = f"no finished {row} runs (not run)"
+        at = {f: found.missing_at(row, f) for f in FRACTIONS if found.reason(row, f) is not None}
+        for f, m in at.items():
+            cells[(row, f)] = m.text if m else "not run"
+        if len(at) < len(FRACTIONS):
+            continue
+        failed = sorted({m.reason for m in at.values() if m and m.status == "FAILED"})
+        other = [m.reason for m in at.values() if m and m.status in ("RUNNING", "KILLED")]
+        if failed:
+            rows[row] = f"no finished {row} runs (failed: {'; '.join(failed)})"
+        else:
+            rows[row] = f"no finished {row} runs ({other[0] if other else 'not run'})"
     return rows, cells
 
 
@@ -231,6 +216,7 @@ def make_figures(
     frames_source: FrameSource | None,
     profile: str,
     options: FigureOptions | None = None,
+    cells: Iterable[Any] | None = None,
 ) -> dict[str, Path]:
     """Regenerate every figure and Table 2 from the finished runs of ``tracker``'s experiment.
 
@@ -240,6 +226,8 @@ def make_figures(
     frames_source: image size -> validation `SequenceDataset` (frames for Grad-CAM and the split counts of the
         dataset distribution); None draws those panels as missing.
     profile: the profile name, for captions.
+    cells: the grid's cells (`repro.grid.sweep.grid_cells`): only their runs count, as in the tables; None:
+        every finished run, the newest per (row, fraction, seed).
     Returns file name -> path (PNG and PDF of every figure, tables, headline.csv, manifest.json, README.md);
     `manifest.json` holds every panel's status ("ok", "partial", "missing", "failed") and message.
     """
@@ -249,24 +237,25 @@ def make_figures(
     # contention there (measured: a 143 x 512 SVD took 3 s with 2 OpenBLAS threads on a loaded machine, 0.01 s
     # with one).
     with threadpool_limits(limits=1, user_api="blas"):
-        return _make_figures(tracker, out_dir, cache_dir, frames_source, profile, options or FigureOptions())
+        found = load_runs(tracker, cells, cache_dir=cache_dir)
+        return _make_figures(tracker, found, out_dir, frames_source, profile, options or FigureOptions())
 
 
 def _make_figures(
     tracker: Any,
+    found: StoreRuns,
     out_dir: Path,
-    cache_dir: Path,
     frames_source: FrameSource | None,
     profile: str,
     options: FigureOptions,
 ) -> dict[str, Path]:
-    out_dir, cache_dir = Path(out_dir), Path(cache_dir)
+    out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    runs = sorted(load_runs(tracker, cache_dir), key=_sort_key)
+    runs = sorted(found.runs, key=_sort_key)
     by_row: dict[str, list[RunRecord]] = {}
     for r in runs:
         by_row.setdefault(r.row, []).append(r)
-    missing, cells = missing_reasons(by_row, failed_runs(tracker))
+    missing, cells = missing_reasons(found)
     captures = Captures(options.capture)
     paper_acc, paper_mse = _paper_table1()
     headline_paper = json.loads((REFERENCE_DIR / "headline.json").read_text())
@@ -319,7 +308,7 @@ def _make_figures(
     w.guarded(
         "fig2c_gradcam",
         ["fig2c"],
-        lambda: _gradcam(by_row, missing, frames_source, options, captures, tracker),
+        lambda: _gradcam(by_row, missing, frames_source, options, captures),
     )
 
     # Figures 3 and 4.
@@ -495,7 +484,6 @@ def _gradcam(
     frames_source: FrameSource | None,
     options: FigureOptions,
     captures: Captures,
-    tracker: Any,
 ) -> tuple[Any, dict[str, PanelStatus]]:
     from repro.training.weights import load_network
 
@@ -534,14 +522,14 @@ def _gradcam(
             if size not in val_sets:
                 val_sets[size] = frames_source(size)
             val_set = val_sets[size]
-            fingerprint = tracker.run(run.run_id).data.tags.get("dataset_fingerprint")
+            fingerprint = run.tags.get("dataset_fingerprint")
             cached = val_set.cache.meta.get("fingerprint")
             if fingerprint and cached and fingerprint != cached:
                 model.message = (
                     f"the frame cache ({cached[:20]}) is not the run's dataset ({fingerprint[:20]})"
                 )
                 continue
-            net, _ = load_network(run._download(f"checkpoints/{weights}.pt"))
+            net, _ = load_network(run.artifact_file(f"checkpoints/{weights}.pt"))
             picks = fig2.gradcam_sequences(val_set, fig2.GRADCAM_COUNTS)
             overlays, preds, fr, sid = fig2.compute_gradcam(net, run.model_kind, val_set, picks)
         except Exception as err:  # noqa: BLE001 - one model's failure is shown in its row
@@ -886,7 +874,7 @@ def options_from_config(cfg: Any) -> FigureOptions:
     return FigureOptions(**{k: v for k, v in dict(section).items() if k in names})
 
 
-def main(cfg: Any) -> int:
+def main(cfg: Any, overrides: Sequence[str] = ()) -> int:
     """`repro figures [profile=...] [figures.capture=best ...]`: the figure stage from a composed train config.
 
     Uses `cfg.tracking.uri`, `cfg.tracking.artifact_root`, `cfg.experiment_name` (the store and experiment),
@@ -896,6 +884,7 @@ def main(cfg: Any) -> int:
     """
     from omegaconf import OmegaConf, open_dict
 
+    from repro.grid.sweep import grid_cells
     from repro.training.tracking import Tracker
     from repro.training.train import build_datamodule
 
@@ -911,8 +900,10 @@ def main(cfg: Any) -> int:
 
     out_dir = Path(str(cfg.table.out_dir))
     cache_dir = Path(str(cfg.tracking.artifact_root)).parent / "figure_cache" / str(cfg.experiment_name)
+    # The runs of the profile's grid as configured now, as `repro table` counts them.
+    cells = grid_cells(cfg, overrides)
     files = make_figures(
-        tracker, out_dir, cache_dir, frames_source, str(cfg.profile_name), options_from_config(cfg)
+        tracker, out_dir, cache_dir, frames_source, str(cfg.profile_name), options_from_config(cfg), cells
     )
     manifest = json.loads(files["manifest.json"].read_text())
     failed = {k: v for k, v in manifest["panels"].items() if v["status"] == "failed"}

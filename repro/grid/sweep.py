@@ -25,7 +25,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from repro.config import compose, conf_dir
-from repro.training.tracking import RUN_KEY_TAG, Tracker, run_key
+from repro.training.tracking import Tracker, run_key
 
 LAUNCHERS = ("local", "slurm", "submitit_local")
 
@@ -68,26 +68,17 @@ def grid_cells(cfg: DictConfig, overrides: Sequence[str] = ()) -> list[Cell]:
 
 
 def grid_status(tracker: Tracker, cells: list[Cell]) -> dict[str, Any]:
-    """Counts of done / running / failed / left cells, and the wall times of finished runs."""
-    runs = tracker.client.search_runs([tracker.experiment_id], max_results=5000)
-    by_key: dict[str, list[Any]] = {}
-    for run in runs:
-        by_key.setdefault(run.data.tags.get(RUN_KEY_TAG, ""), []).append(run)
-    status = {"done": 0, "running": 0, "failed": 0, "left": 0, "wall_s": []}
-    for cell in cells:
-        states = {r.info.status for r in by_key.get(cell.key, [])}
-        if "FINISHED" in states:
-            status["done"] += 1
-            walls = [
-                float(r.data.tags["train_wall_s"]) for r in by_key[cell.key] if "train_wall_s" in r.data.tags
-            ]
-            status["wall_s"] += walls[:1]
-        elif "RUNNING" in states:
-            status["running"] += 1
-        elif states & {"FAILED", "KILLED"}:
-            status["failed"] += 1
-        else:
-            status["left"] += 1
+    """Counts of done / running / failed / left cells, and the wall times of finished runs, as the store
+    reader counts them (`repro.store.load_runs`, the same reader as the tables' and the figures')."""
+    from repro.store import load_runs
+
+    found = load_runs(tracker, cells)
+    status: dict[str, Any] = {"done": len(found.runs), "running": 0, "failed": 0, "left": 0}
+    status["wall_s"] = [float(r.tags["train_wall_s"]) for r in found.runs if "train_wall_s" in r.tags]
+    for missing in found.missing:
+        status[
+            {"RUNNING": "running", "FAILED": "failed", "KILLED": "failed"}.get(missing.status, "left")
+        ] += 1
     return status
 
 

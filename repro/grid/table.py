@@ -17,59 +17,32 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from repro.experiments import (
+    ACC,
+    COMPARISONS,
+    CURRICULUM_TABLE_NAMES,
+    MSE,
+    ROW_ORDER,
+)
+from repro.experiments import row as catalogue_row
 from repro.reference import FRACTIONS, by_fraction
-from repro.training.tracking import RUN_KEY_TAG, Tracker
+from repro.store import CellLike, StoreRuns, failure_reason, load_runs
+from repro.training.tracking import Tracker
 
-ROW_ORDER = [
-    "E1",
-    "E2",
-    "E3",
-    "E4",
-    "E5",
-    "E6",
-    "V1",
-    "V2",
-    "E7",
-    "E8",
-    "E9",
-    "E10",
-    "E11",
-    "E12",
-    "V3",
-    "V4",
-]
-ACC = "best/val/final_accuracy"
-MSE = "best/val/joint_mse_x100"
-CURRICULUM_NAMES = {"easy_to_hard": "Easy->Hard", "hard_to_easy": "Hard->Easy", "random": "Random"}
-
-# (label, a, b): the paper's comparisons (Results sections A-C); differences are a - b.
-COMPARISONS: list[tuple[str, str, str]] = [
-    ("embodied vs single-image, no pretraining", "E3", "V1"),
-    ("embodied vs sequence pooling, no pretraining", "E3", "V2"),
-    ("embodied vs single-image, pretrained", "E9", "V3"),
-    ("embodied vs sequence pooling, pretrained", "E9", "V4"),
-    ("intact vs shuffled joints, no pretraining", "E3", "E6"),
-    ("intact vs shuffled joints, pretrained", "E9", "E12"),
-    ("random vs easy-to-hard, no pretraining", "E3", "E1"),
-    ("random vs hard-to-easy, no pretraining", "E3", "E2"),
-    ("easy-to-hard vs hard-to-easy, no pretraining", "E1", "E2"),
-    ("random vs easy-to-hard, pretrained", "E9", "E7"),
-    ("random vs hard-to-easy, pretrained", "E9", "E8"),
-    ("pretrained vs not, embodied", "E9", "E3"),
-    ("pretrained vs not, single-image", "V3", "V1"),
-]
+__all__ = ["ACC", "COMPARISONS", "MSE", "ROW_ORDER", "failure_reason", "paper_table", "write_tables"]
+CURRICULUM_NAMES = CURRICULUM_TABLE_NAMES
 
 
 def paper_table(path: str | Path) -> pd.DataFrame:
-    """`paper_table1.csv` in long form: one row per (model, fraction)."""
+    """`paper_table1.csv` in long form: one row per (model, fraction), the design from the catalogue."""
     return pd.DataFrame(
         {
             "row": r["model"],
             "fraction": f,
-            "pretrain": int(r["pretrain"]),
-            "joint_shuffle": int(r["joint_shuffle"]),
-            "curriculum": r["curriculum"],
-            "baseline": r["baseline"] if isinstance(r["baseline"], str) else "",
+            "pretrain": int(catalogue_row(r["model"]).pretrained),
+            "joint_shuffle": int(catalogue_row(r["model"]).joint_shuffle),
+            "curriculum": catalogue_row(r["model"]).curriculum,
+            "baseline": catalogue_row(r["model"]).baseline,
             "paper_acc": r[f"acc{tag}_mean"],
             "paper_acc_std": r[f"acc{tag}_std"],
             "paper_mse": r[f"mse{tag}_mean"],
@@ -79,53 +52,9 @@ def paper_table(path: str | Path) -> pd.DataFrame:
     )
 
 
-def failure_reason(error: str) -> str:
-    """A short reason for a FAILED run, from its `error` tag."""
-    if "PretrainedWeightsMissing" in error or "ImageNet AlexNet weights" in error or "alexnet-owt" in error:
-        return "ImageNet weights missing"
-    return error.split("\n")[0][:80] or "failed"
-
-
-def collect_runs(tracker: Tracker, keys: set[str] | None = None) -> pd.DataFrame:
-    """One line per run of the experiment (only runs whose run key is in `keys`, when given): row, fraction,
-    seed, status, best metrics, settings."""
-    runs = tracker.client.search_runs([tracker.experiment_id], max_results=10000)
-    lines = []
-    for run in runs:
-        tags, metrics, params = run.data.tags, run.data.metrics, run.data.params
-        if "row" not in tags or "fraction" not in tags:
-            continue
-        if keys is not None and tags.get(RUN_KEY_TAG) not in keys:
-            continue
-        lines.append(
-            {
-                "row": tags["row"],
-                "fraction": float(tags["fraction"]),
-                "seed": int(tags.get("seed", -1)),
-                "status": run.info.status,
-                "run_id": run.info.run_id,
-                "acc": 100.0 * metrics[ACC] if ACC in metrics else math.nan,
-                "mse": metrics.get(MSE, math.nan),
-                "best_epoch": metrics.get("best/epoch", math.nan),
-                "epochs": int(params.get("trainer.max_epochs", -1)),
-                "image_size": int(params.get("data.image_size", -1)),
-                "error": tags.get("error", ""),
-            }
-        )
-    columns = [
-        "row",
-        "fraction",
-        "seed",
-        "status",
-        "run_id",
-        "acc",
-        "mse",
-        "best_epoch",
-        "epochs",
-        "image_size",
-        "error",
-    ]
-    return pd.DataFrame(lines, columns=columns)
+def collect_runs(tracker: Tracker, keys: Iterable[CellLike] | None = None) -> StoreRuns:
+    """The runs that count (`repro.store.load_runs`: only the cells ``keys`` when given)."""
+    return load_runs(tracker, keys)
 
 
 def _sd(values: Iterable[float]) -> float:
@@ -133,17 +62,13 @@ def _sd(values: Iterable[float]) -> float:
     return float(np.std(v, ddof=1)) if len(v) > 1 else math.nan
 
 
-def table1(runs: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:
-    """Long table: every (row, fraction) of the paper with our mean/std, n seeds, paper values, differences."""
+def table1(found: StoreRuns, paper: pd.DataFrame) -> pd.DataFrame:
+    """Long table: every (row, fraction) of the paper with our mean/std, n seeds, paper values, differences,
+    and for a cell without a finished run the store's reason (`StoreRuns.reason`)."""
     out = []
-    finished = runs[runs["status"] == "FINISHED"]
+    finished = found.frame(finished=True)
     for _, p in paper.iterrows():
         mine = finished[(finished["row"] == p["row"]) & np.isclose(finished["fraction"], p["fraction"])]
-        failed = runs[
-            (runs["row"] == p["row"])
-            & np.isclose(runs["fraction"], p["fraction"])
-            & (runs["status"] == "FAILED")
-        ]
         line = dict(p)
         line["n_seeds"] = len(mine)
         line["seeds"] = ",".join(str(s) for s in sorted(mine["seed"]))
@@ -153,12 +78,7 @@ def table1(runs: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:
         line["mse_std"] = _sd(mine["mse"])
         line["acc_diff"] = line["acc"] - p["paper_acc"]
         line["mse_diff"] = line["mse"] - p["paper_mse"] if not math.isnan(line["mse"]) else math.nan
-        if len(mine):
-            line["note"] = ""
-        elif len(failed):
-            line["note"] = failure_reason(failed.iloc[0]["error"])
-        else:
-            line["note"] = "not run"
+        line["note"] = found.reason(p["row"], p["fraction"]) or ""
         out.append(line)
     return pd.DataFrame(out)
 
@@ -183,10 +103,10 @@ def _bootstrap_ci(a: np.ndarray, b: np.ndarray, n: int = 10000, seed: int = 0) -
     return float(lo), float(hi)
 
 
-def comparisons(runs: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:
+def comparisons(found: StoreRuns, paper: pd.DataFrame) -> pd.DataFrame:
     """The paper's pairwise comparisons per fraction and metric: difference of means over seeds, Welch's t
     test, Hedges' g and a bootstrap 95% interval of the difference (seeds resampled within each arm)."""
-    finished = runs[runs["status"] == "FINISHED"]
+    finished = found.frame(finished=True)
     out = []
     for label, a, b in COMPARISONS:
         for f in FRACTIONS:
@@ -269,7 +189,7 @@ def render_markdown(table: pd.DataFrame, caption: str) -> str:
             row,
             "yes" if first["pretrain"] else "no",
             "yes" if first["joint_shuffle"] else "no",
-            CURRICULUM_NAMES.get(first["curriculum"], first["curriculum"])
+            CURRICULUM_TABLE_NAMES.get(first["curriculum"], first["curriculum"])
             + (f" ({first['baseline'].replace('_', ' ')})" if first["baseline"] else ""),
         ]
         for f in FRACTIONS:
@@ -304,7 +224,9 @@ def render_latex(table: pd.DataFrame, caption: str) -> str:
             r"\checkmark" if first["joint_shuffle"] else r"$\times$",
         ]
         cells.append(
-            CURRICULUM_NAMES.get(first["curriculum"], first["curriculum"]).replace("->", r"$\rightarrow$")
+            CURRICULUM_TABLE_NAMES.get(first["curriculum"], first["curriculum"]).replace(
+                "->", r"$\rightarrow$"
+            )
         )
         for f in FRACTIONS:
             line = sub[np.isclose(sub["fraction"], f)].iloc[0]
@@ -359,8 +281,8 @@ def render_comparisons(comp: pd.DataFrame, caption: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def caption_for(runs: pd.DataFrame, profile: str, dataset: str) -> str:
-    done = runs[runs["status"] == "FINISHED"]
+def caption_for(found: StoreRuns, profile: str, dataset: str) -> str:
+    done = found.frame(finished=True)
     seeds = sorted(set(done["seed"]))
     epochs = sorted(set(done["epochs"]))
     sizes = sorted(set(done["image_size"]))
@@ -380,15 +302,19 @@ def write_tables(
     out_dir: str | Path,
     profile: str,
     dataset: str,
-    keys: set[str] | None = None,
+    keys: Iterable[CellLike] | None = None,
+    found: StoreRuns | None = None,
 ) -> dict[str, Path]:
+    """Table 1 and the comparisons into ``out_dir``, from the runs of the cells ``keys`` (every run when None),
+    or from ``found`` when the caller has read the store already."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    runs = collect_runs(tracker, keys)
+    found = found if found is not None else collect_runs(tracker, keys)
+    runs = found.frame()
     paper = paper_table(paper_csv)
-    table = table1(runs, paper)
-    comp = comparisons(runs, paper)
-    caption = caption_for(runs, profile, dataset)
+    table = table1(found, paper)
+    comp = comparisons(found, paper)
+    caption = caption_for(found, profile, dataset)
     paths = {
         "md": out_dir / "table1.md",
         "csv": out_dir / "table1.csv",

@@ -195,6 +195,7 @@ class Tracker:
         self.client = open_store(uri)
         self.experiment_name = experiment_name
         self.experiment_id = self._experiment(Path(artifact_root))
+        self._keys_upgraded = False  # `upgrade_run_keys` has run on this store
 
     def _experiment(self, artifact_root: Path) -> str:
         exp = retry(self.client.get_experiment_by_name, self.experiment_name)
@@ -288,6 +289,8 @@ def upgrade_run_keys(tracker: Tracker) -> int:
     its config keeps its old key (and so matches no current cell)."""
     import tempfile
 
+    if getattr(tracker, "_keys_upgraded", False):  # runs written since then have the current scheme
+        return 0
     n = 0
     for run in tracker.runs():
         tags = run.data.tags
@@ -308,4 +311,5 @@ def upgrade_run_keys(tracker: Tracker) -> int:
             },
         )
         n += 1
+    tracker._keys_upgraded = True
     return n

@@ -1,0 +1,333 @@
+"""The one reader of the MLflow store: which runs count, and why a cell has none.
+
+    found = load_runs(tracker, keys=cells)      # cells: a grid's (row, fraction, seed, key)
+    found.runs                                  # one FINISHED run per cell (the newest), Table 1's order
+    found.missing                               # one `Missing` per cell without one: its status and reason
+    found.reason("E9", 0.1)                     # why a (row, fraction) has no finished run, or None
+
+The grid's progress (`repro.grid.sweep`), the tables (`repro.grid.table`) and the figures (`repro.figures`)
+all read the store through `load_runs`, so they agree on which runs count and on what a missing cell says.
+With `keys`, only runs whose run key (`repro.training.tracking.run_key`) is a wanted cell's count; a store
+written before the current run identity is re-keyed first (`upgrade_run_keys`). Without `keys`, every run
+with a `row` tag counts, the newest FINISHED one per (row, fraction, seed).
+
+Records are read lazily: a run's metric history and artifact list are fetched when first used, so the tables
+cost one query, and the figures fetch what their panels need.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import tempfile
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import pandas as pd
+
+from repro.experiments import row_index
+from repro.training.tracking import CONDITION_TAG, DEFAULT_CONDITION, RUN_KEY_TAG, Tracker, upgrade_run_keys
+
+# The figure stage downloads hundreds of small artifacts; MLflow's per-file progress bar would bury its own log.
+os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
+
+# A missing cell's status, most telling first: a cell with several unfinished runs reports the first found.
+MISSING_ORDER = ("RUNNING", "FAILED", "KILLED", "not run")
+
+
+class CellLike(Protocol):
+    row: str
+    fraction: float
+    seed: int
+    key: str
+
+
+def failure_reason(error: str) -> str:
+    """A short reason for a FAILED run, from its `error` tag."""
+    if "PretrainedWeightsMissing" in error or "ImageNet AlexNet weights" in error or "alexnet-owt" in error:
+        return "ImageNet weights missing"
+    return error.split("\n")[0][:80] or "failed"
+
+
+@dataclasses.dataclass(frozen=True)
+class Missing:
+    """A wanted cell without a FINISHED run: the status of its latest attempt and a one-line reason."""
+
+    row: str
+    fraction: float
+    seed: int
+    status: str  # RUNNING | FAILED | KILLED | "not run"
+    reason: (
+        str  # what tables and figures print: "not run", "running", "killed", "ImageNet weights missing", ...
+    )
+
+    @property
+    def text(self) -> str:
+        """The reason as a sentence fragment: "run failed: ImageNet weights missing", "not run", ..."""
+        return f"run failed: {self.reason}" if self.status == "FAILED" else self.reason
+
+
+@dataclasses.dataclass
+class RunRecord:
+    """One run: what it is (row, fraction, seed, condition, ...) and what it produced.
+
+    ``history`` (index: epoch, 1-based; columns: metric names) and ``artifacts`` (artifact paths, e.g.
+    `hidden_states/epoch_010.npz`, `checkpoints/best.pt`) are read from the store on first use unless given.
+    """
+
+    run_id: str
+    row: str  # Table 1 row: E1..E12, V1..V4 (or "custom")
+    fraction: float  # 0.1, 0.5, 1.0
+    seed: int
+    model_kind: str = ""  # embodied | single_image | sequence_pooling
+    profile: str = ""
+    params: dict[str, str] = dataclasses.field(default_factory=dict)
+    best: dict[str, float] = dataclasses.field(
+        default_factory=dict
+    )  # best/* metrics (lowest validation loss)
+    history: pd.DataFrame | None = dataclasses.field(default=None, repr=False, compare=False)
+    artifacts: list[str] | None = dataclasses.field(default=None, repr=False, compare=False)
+    status: str = "FINISHED"
+    tags: dict[str, str] = dataclasses.field(default_factory=dict, repr=False)
+    metric_keys: list[str] = dataclasses.field(default_factory=list, repr=False)
+    tracker: Tracker | None = dataclasses.field(default=None, repr=False, compare=False)
+    cache_dir: Path | None = dataclasses.field(default=None, repr=False, compare=False)
+
+    @property
+    def condition(self) -> str:
+        return self.tags.get(CONDITION_TAG, DEFAULT_CONDITION)
+
+    @property
+    def pretrained(self) -> bool:
+        return self.params.get("model.pretrained", "False") == "True"
+
+    @property
+    def label(self) -> str:
+        return f"{self.row} {round(100 * self.fraction)}% s{self.seed}"
+
+    @property
+    def error(self) -> str:
+        return self.tags.get("error", "")
+
+    def hidden_state_names(self) -> list[str]:
+        """Captured epochs: ["epoch_001", ..., "best"]."""
+        return sorted(Path(a).stem for a in self.artifacts if a.startswith("hidden_states/"))
+
+    def last_capture(self) -> str | None:
+        epochs = [n for n in self.hidden_state_names() if n.startswith("epoch_")]
+        return max(epochs) if epochs else None
+
+    def hidden_states(self, name: str) -> dict[str, np.ndarray]:
+        """One capture (see docs/training.md for its arrays), downloaded once into the cache folder."""
+        return dict(np.load(self.artifact_file(f"hidden_states/{name}.npz")))
+
+    def network(self, which: str = "best") -> tuple[Any, dict[str, Any]]:
+        """The exported network (`checkpoints/<which>.pt`), rebuilt and in eval mode."""
+        from repro.training.weights import load_network
+
+        return load_network(self.artifact_file(f"checkpoints/{which}.pt"))
+
+    def artifact_file(self, path: str) -> Path:
+        """A local copy of the run's artifact ``path``, downloaded once into the cache folder."""
+        tracker = self._store()
+        if self.cache_dir is None:
+            raise RuntimeError(f"run {self.run_id} was loaded without a cache folder; cannot fetch {path}")
+        if path not in self.artifacts:
+            raise FileNotFoundError(f"run {self.label} ({self.run_id}) has no artifact {path}")
+        local = Path(self.cache_dir) / self.run_id / path
+        if not local.is_file():
+            local.parent.mkdir(parents=True, exist_ok=True)
+            # MLflow writes `dst/<file name>` for a file artifact; download into a scratch folder, then move.
+            with tempfile.TemporaryDirectory(dir=local.parent) as tmp:
+                got = tracker.download(self.run_id, path, tmp)
+                os.replace(got if got.is_file() else Path(tmp) / path, local)
+        return local
+
+    def _store(self) -> Tracker:
+        if self.tracker is None:
+            raise RuntimeError(f"run {self.run_id} was not loaded from a store")
+        return self.tracker
+
+
+def _lazy(name: str, load: Any) -> property:
+    """A dataclass field read from the store on first use when it was not given (None)."""
+    private = f"_{name}_value"
+
+    def get(self: RunRecord) -> Any:
+        if getattr(self, private, None) is None:
+            setattr(self, private, load(self))
+        return getattr(self, private)
+
+    def put(self: RunRecord, value: Any) -> None:
+        setattr(self, private, value)
+
+    return property(get, put)
+
+
+RunRecord.history = _lazy("history", lambda r: _history(r._store(), r.run_id, r.metric_keys))  # type: ignore[assignment]
+RunRecord.artifacts = _lazy("artifacts", lambda r: _artifacts(r._store(), r.run_id))  # type: ignore[assignment]
+
+
+@dataclasses.dataclass
+class StoreRuns:
+    """What `load_runs` found."""
+
+    runs: list[RunRecord]  # one FINISHED run per cell, the newest; Table 1's order, then fraction, seed
+    missing: list[Missing]  # one per wanted cell without a FINISHED run
+    attempts: list[RunRecord]  # every run of a wanted cell, any status, newest first
+
+    def reason(self, row: str, fraction: float) -> str | None:
+        """Why (row, fraction) has no finished run (None when it has one): the most telling of its missing
+        seeds' reasons (`MISSING_ORDER`), or "not run"."""
+        if any(r.row == row and math.isclose(r.fraction, fraction) for r in self.runs):
+            return None
+        found = self.missing_at(row, fraction)
+        return found.reason if found else "not run"
+
+    def missing_at(self, row: str, fraction: float) -> Missing | None:
+        """The most telling `Missing` of (row, fraction), or None."""
+        at = [m for m in self.missing if m.row == row and math.isclose(m.fraction, fraction)]
+        return min(at, key=lambda m: MISSING_ORDER.index(m.status)) if at else None
+
+    def frame(self, finished: bool = False) -> pd.DataFrame:
+        """One line per attempt (per counted run with ``finished``): row, fraction, seed, condition, status,
+        run id, best metrics (accuracy in %), epochs, image size and error."""
+        from repro.experiments import ACC, MSE
+
+        lines = [
+            {
+                "row": r.row,
+                "fraction": r.fraction,
+                "seed": r.seed,
+                "condition": r.condition,
+                "status": r.status,
+                "run_id": r.run_id,
+                "acc": 100.0 * r.best[ACC] if ACC in r.best else math.nan,
+                "mse": r.best.get(MSE, math.nan),
+                "best_epoch": r.best.get("best/epoch", math.nan),
+                "epochs": int(r.params.get("trainer.max_epochs", -1)),
+                "image_size": int(r.params.get("data.image_size", -1)),
+                "error": r.error,
+            }
+            for r in (self.runs if finished else self.attempts)
+        ]
+        columns = ["row", "fraction", "seed", "condition", "status", "run_id", "acc", "mse", "best_epoch"]
+        return pd.DataFrame(lines, columns=[*columns, "epochs", "image_size", "error"])
+
+
+def _record(run: Any, tracker: Tracker, cache_dir: Path | None) -> RunRecord:
+    tags, metrics = run.data.tags, run.data.metrics
+    return RunRecord(
+        run_id=run.info.run_id,
+        row=tags["row"],
+        fraction=float(tags.get("fraction", "nan")),
+        seed=int(tags.get("seed", -1)),
+        model_kind=tags.get("model_kind", ""),
+        profile=tags.get("profile", ""),
+        params=dict(run.data.params),
+        best={k: v for k, v in metrics.items() if k.startswith("best/")},
+        status=run.info.status,
+        tags=dict(tags),
+        metric_keys=list(metrics),
+        tracker=tracker,
+        cache_dir=cache_dir,
+    )
+
+
+def _missing(row: str, fraction: float, seed: int, attempts: list[RunRecord]) -> Missing:
+    if not attempts:
+        return Missing(row, fraction, seed, "not run", "not run")
+    latest = min(attempts, key=lambda r: MISSING_ORDER.index(r.status) if r.status in MISSING_ORDER else 3)
+    status = latest.status if latest.status in MISSING_ORDER else "not run"
+    reason = {"RUNNING": "running", "KILLED": "killed", "not run": "not run"}.get(status)
+    return Missing(row, fraction, seed, status, reason or failure_reason(latest.error))
+
+
+def _sort_key(r: RunRecord | Missing) -> tuple[int, float, int]:
+    return (row_index(r.row), r.fraction, r.seed)
+
+
+def load_runs(
+    tracker: Tracker,
+    keys: Iterable[CellLike] | None = None,
+    *,
+    cache_dir: str | Path | None = None,
+    rows: Iterable[str] | None = None,
+) -> StoreRuns:
+    """The runs of ``tracker``'s experiment that count, and why each wanted cell without one has none.
+
+    keys: the wanted cells (objects with row, fraction, seed and key, e.g. `repro.grid.sweep.Cell`); None:
+        every run with a `row` tag, each (row, fraction, seed) seen being a cell.
+    cache_dir: where `RunRecord.artifact_file` downloads artifacts to (the figure stage's cache).
+    rows: only these Table 1 rows.
+    """
+    cache = Path(cache_dir) if cache_dir is not None else None
+    wanted_rows = set(rows) if rows is not None else None
+    cells = list(keys) if keys is not None else None
+    if cells is not None:
+        upgrade_run_keys(tracker)
+    by_key = {c.key: c for c in cells} if cells is not None else None
+    groups: dict[tuple[str, float, int], list[RunRecord]] = {}
+    attempts: list[RunRecord] = []
+    for run in tracker.runs():  # newest first
+        tags = run.data.tags
+        if "row" not in tags or "fraction" not in tags:
+            continue
+        if by_key is not None:
+            cell = by_key.get(tags.get(RUN_KEY_TAG, ""))
+            if cell is None:
+                continue
+            where = (str(cell.row), float(cell.fraction), int(cell.seed))
+        else:
+            where = (tags["row"], float(tags["fraction"]), int(tags.get("seed", -1)))
+        if wanted_rows is not None and where[0] not in wanted_rows:
+            continue
+        record = _record(run, tracker, cache)
+        groups.setdefault(where, []).append(record)
+        attempts.append(record)
+    if cells is not None:
+        for c in cells:
+            if wanted_rows is None or c.row in wanted_rows:
+                groups.setdefault((str(c.row), float(c.fraction), int(c.seed)), [])
+    runs, missing = [], []
+    for where, group in groups.items():
+        finished = [r for r in group if r.status == "FINISHED"]
+        if finished:
+            runs.append(finished[0])
+        else:
+            missing.append(_missing(*where, group))
+    return StoreRuns(sorted(runs, key=_sort_key), sorted(missing, key=_sort_key), attempts)
+
+
+def _artifacts(tracker: Tracker, run_id: str, path: str | None = None) -> list[str]:
+    out = []
+    for item in tracker.client.list_artifacts(run_id, path):
+        if item.is_dir:
+            out += _artifacts(tracker, run_id, item.path)
+        else:
+            out.append(item.path)
+    return out
+
+
+def _history(tracker: Tracker, run_id: str, keys: Iterable[str]) -> pd.DataFrame:
+    columns: dict[str, dict[int, float]] = {}
+    for key in keys:
+        if key.startswith(("system/", "best/")):
+            continue
+        columns[key] = {m.step: m.value for m in tracker.metric_history(run_id, key)}
+    frame = pd.DataFrame(columns).sort_index()
+    frame.index.name = "epoch"
+    return frame
+
+
+def select(
+    runs: Iterable[RunRecord], row: str | None = None, fraction: float | None = None
+) -> list[RunRecord]:
+    return [
+        r
+        for r in runs
+        if (row is None or r.row == row) and (fraction is None or math.isclose(r.fraction, fraction))
+    ]

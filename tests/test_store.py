@@ -1,0 +1,118 @@
+"""The one reader of the MLflow store (`repro.store.load_runs`) on a constructed store: which runs count, one
+reason per missing cell, and the grid's progress, the tables and the figures saying the same."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from repro.grid.sweep import Cell, grid_status
+from repro.grid.table import write_tables
+from repro.store import load_runs
+from repro.training.tracking import Tracker
+
+PAPER_CSV = Path(__file__).resolve().parents[1] / "repro" / "reference" / "paper_table1.csv"
+WEIGHTS_ERROR = "PretrainedWeightsMissing: ImageNet AlexNet weights not found at /x"
+
+
+def _run(tracker: Tracker, cell: Cell, status: str, acc: float | None = None, error: str = "") -> str:
+    tags = {"row": cell.row, "fraction": str(cell.fraction), "seed": str(cell.seed), "repro.key_scheme": "2"}
+    run_id = tracker.create_run(
+        cell.key, cell.name, tags, {"trainer.max_epochs": "4", "data.image_size": "64"}
+    )
+    if acc is not None:
+        tracker.log_metrics(run_id, {"best/val/final_accuracy": acc, "best/val/joint_mse_x100": 1.5}, step=4)
+        tracker.set_tags(run_id, {"train_wall_s": "12.5"})
+    if error:
+        tracker.set_tags(run_id, {"error": error})
+    if status != "RUNNING":
+        tracker.terminate(run_id, status)
+    time.sleep(0.01)  # distinct start times: "newest" is well defined
+    return run_id
+
+
+@pytest.fixture
+def store(tmp_path: Path):
+    tracker = Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path / "art", "repro-cpu")
+    cells = {
+        "e3a": Cell("E3", 0.1, 2048, "k-e3a"),
+        "e3b": Cell("E3", 0.1, 4096, "k-e3b"),
+        "e6": Cell("E6", 0.1, 2048, "k-e6"),
+        "v1a": Cell("V1", 0.1, 2048, "k-v1a"),
+        "v1b": Cell("V1", 0.1, 4096, "k-v1b"),
+        "e9a": Cell("E9", 0.1, 2048, "k-e9a"),
+        "e9b": Cell("E9", 0.1, 4096, "k-e9b"),
+    }
+    ids = {
+        "e3a_old": _run(tracker, cells["e3a"], "FINISHED", 0.50),
+        "e3a_new": _run(tracker, cells["e3a"], "FINISHED", 0.70),
+        "e3b": _run(tracker, cells["e3b"], "FINISHED", 0.90),
+        "e3_other": _run(tracker, Cell("E3", 0.1, 2048, "k-other-settings"), "FINISHED", 0.10),
+        "e6": _run(tracker, cells["e6"], "KILLED", error="KeyboardInterrupt: SIGTERM"),
+        "v1a": _run(tracker, cells["v1a"], "RUNNING"),
+        "e9a": _run(tracker, cells["e9a"], "FAILED", error=WEIGHTS_ERROR),
+    }  # v1b and e9b: never run
+    return tracker, cells, ids
+
+
+def test_only_the_cells_runs_count_newest_first_with_one_reason_per_missing_cell(store):
+    tracker, cells, ids = store
+    found = load_runs(tracker, cells.values())
+    assert [r.run_id for r in found.runs] == [ids["e3a_new"], ids["e3b"]]  # not the other settings' run
+    assert found.runs[0].best["best/val/final_accuracy"] == pytest.approx(0.70)
+    missing = {(m.row, m.seed): (m.status, m.reason) for m in found.missing}
+    assert missing == {
+        ("E6", 2048): ("KILLED", "killed"),
+        ("V1", 2048): ("RUNNING", "running"),
+        ("V1", 4096): ("not run", "not run"),
+        ("E9", 2048): ("FAILED", "ImageNet weights missing"),
+        ("E9", 4096): ("not run", "not run"),
+    }
+    assert found.reason("E3", 0.1) is None
+    assert found.reason("E9", 0.1) == "ImageNet weights missing"  # the telling seed, not the unrun one
+    assert found.reason("V1", 0.1) == "running"
+    assert found.reason("E3", 0.5) == "not run"  # outside the cells
+    assert ids["e3_other"] not in {r.run_id for r in found.attempts}
+
+
+def test_without_keys_every_tagged_run_counts_newest_per_cell(store):
+    tracker, _, ids = store
+    found = load_runs(tracker)
+    e3 = [r for r in found.runs if r.row == "E3" and r.seed == 2048]
+    assert [r.run_id for r in e3] == [ids["e3_other"]]  # the newest finished run of the cell
+    assert {(m.row, m.status) for m in found.missing} == {
+        ("E6", "KILLED"),
+        ("V1", "RUNNING"),
+        ("E9", "FAILED"),
+    }
+
+
+def test_the_grid_the_table_and_the_figures_agree(store, tmp_path):
+    from repro.figures.make import missing_reasons
+
+    tracker, cells, _ = store
+    status = grid_status(tracker, list(cells.values()))
+    assert {k: status[k] for k in ("done", "running", "failed", "left")} == {
+        "done": 2,
+        "running": 1,
+        "failed": 2,
+        "left": 2,
+    }
+    assert status["wall_s"] == [12.5, 12.5]
+    paths = write_tables(tracker, PAPER_CSV, tmp_path / "pf", "cpu", "paper", keys=cells.values())
+    table = pd.read_csv(paths["csv"], keep_default_na=False)
+    note = {
+        r: table[(table["row"] == r) & (table["fraction"] == 0.1)].iloc[0]["note"] for r in ("E3", "E6", "E9")
+    }
+    assert note == {"E3": "", "E6": "killed", "E9": "ImageNet weights missing"}
+    e3 = table[(table["row"] == "E3") & (table["fraction"] == 0.1)].iloc[0]
+    assert float(e3["acc"]) == pytest.approx(80.0) and int(e3["n_seeds"]) == 2
+    rows, by_cell = missing_reasons(load_runs(tracker, cells.values()))
+    assert by_cell[("E9", 0.1)] == "run failed: ImageNet weights missing"
+    assert by_cell[("E6", 0.1)] == "killed" and rows["E6"] == "no finished E6 runs (killed)"
+    assert rows["V3"] == "no finished V3 runs (not run)" and "E3" not in rows
+    runs_csv = pd.read_csv(paths["runs_csv"])
+    assert len(runs_csv) == 6 and set(runs_csv["status"]) == {"FINISHED", "KILLED", "RUNNING", "FAILED"}
