@@ -33,7 +33,7 @@ import torch  # noqa: F401 - before anything that could import repro.sim (EGL vs
 import torchvision  # noqa: F401
 
 from repro.config import repo_root
-from repro.figures import fig2, fig3, fig4, fig5, supplementary, table2
+from repro.figures import baselines, fig2, fig3, fig4, fig5, supplementary, table2
 from repro.figures.style import (
     ROW_ORDER,
     PanelStatus,
@@ -60,7 +60,8 @@ class FigureOptions:
     state_step: the state of a sequence for tuning curves, RSA and the terminal jPCA phase: "true_final" (the
         last real frame, step = ball_count) or "padded_last" (step 10, the official analysis's step-10 state).
     jpca_method: the variant drawn in Fig. 5h-k and the supplementary jPCA grids: "official" (what produced the
-        paper's Table 2) or "churchland"; Table 2 and headline.csv always report both.
+        paper's Table 2), "churchland" (Churchland et al. 2012's method) or "midpoint" (docs/analysis.md);
+        Table 2 and headline.csv report all three.
     pca_frames: Fig. 2d features: "final" (the final real frame of each sequence, every model kind) or "all".
     fraction: the data fraction of Fig. 2 and Fig. 4c (the paper: 10 %).
     gradcam / render_setup: compute Grad-CAM (needs `frames_source`) / render the simulated set-up (a
@@ -79,7 +80,7 @@ class FigureOptions:
         checks = {
             "capture": CAPTURES,
             "state_step": table2.STATE_STEPS,
-            "jpca_method": ("official", "churchland"),
+            "jpca_method": table2.JPCA_VARIANTS,
             "pca_frames": ("final", "all"),
         }
         for name, allowed in checks.items():
@@ -269,6 +270,13 @@ def _make_figures(
     # Table 2 first: Fig. 5g draws its numbers.
     entries = [(r, captures.get(r)) for r in rows(*table2.TABLE2_ROWS)]
     per_run = table2.per_run_table([(r, c) for r, c in entries if c is not None], options.state_step)
+    # Beside every number: each run's earliest capture and the padded step (docs/analysis.md, "Baselines").
+    first = Captures("first")
+    extra = table2.baseline_tables(
+        [(r, c) for r, c in entries if c is not None],
+        [(r, first.get(r)) for r, c in entries if c is not None],
+        options.state_step,
+    )
     table, table_paths = table2.write_table2(
         per_run,
         REFERENCE_DIR / "paper_table2.csv",
@@ -277,6 +285,7 @@ def _make_figures(
         options.capture,
         options.state_step,
         cells,
+        baselines=extra,
     )
     w.files.update(table_paths)
     w.panels["table2"] = _table2_status(table)
@@ -371,6 +380,7 @@ def _make_figures(
 
     def build_dynamics():
         fits: dict[float, Any] = {}
+        base_fits: dict[float, Any] = {}
         sources: dict[float, str] = {}
         used = []
         for frac in FRACTIONS:
@@ -387,9 +397,13 @@ def _make_figures(
                 )
             except ValueError as err:
                 fits[frac] = f"{at[0].label}: {err}"
+            base_fits[frac] = baselines.jpca_or_reason(
+                first.get(at[0]), "hidden_layer2", options.jpca_method, options.state_step
+            )
         return fig5.dynamics_figure(
             fits, sources, headline_paper["phase_vs_count"], options.jpca_method,
-            describe_runs(used, captures, "first seed of E3 at each fraction"),
+            describe_runs(used, captures, "first seed of E3 at each fraction; grey in k: its earliest capture"),
+            baselines=base_fits,
         )  # fmt: skip
 
     w.guarded("fig5_units", ["fig5a", "fig5b", "fig5c"], build_units)
@@ -431,7 +445,9 @@ def _make_figures(
             )
 
     try:
-        headline = headline_numbers(table, per_run, runs, captures, options, headline_paper, e3, paper_acc)
+        headline = headline_numbers(
+            table, per_run, runs, captures, options, headline_paper, e3, paper_acc, extra, first
+        )
     except Exception as err:  # noqa: BLE001 - the figures are written; say what is missing
         print(f"[figures] headline numbers: {type(err).__name__}: {err}", file=sys.stderr)
         traceback.print_exc(file=sys.stderr)
@@ -672,107 +688,20 @@ def headline_numbers(
     paper: Mapping[str, Any],
     e3: Sequence[RunRecord],
     paper_acc: Mapping[tuple[str, float], float],
+    baseline_runs: Mapping[str, pd.DataFrame] | None = None,
+    first: Captures | None = None,
 ) -> pd.DataFrame:
-    """The numbers the paper states in its text, ours beside them (mean, std over seeds, n seeds)."""
-    lines: list[dict[str, Any]] = []
-
-    def add(quantity: str, paper_value: Any, values: Iterable[float], where: str, digits: int = 3) -> None:
-        m, s, n = _mean_over(values)
-        lines.append({"quantity": quantity, "paper": paper_value, "ours": m, "ours_std": s, "n_seeds": n,
-                      "where": where, "digits": digits})  # fmt: skip
-
-    have = table[table["n_seeds"] > 0]
-    cells_where = (
-        f"lowest / highest seed mean over the {len(have)} Table 2 cells run (condition x layer x fraction)"
-    )
-    add("RSA ρ, lowest condition", 0.66, [have["rsa_rho"].min()] if len(have) else [], cells_where, 2)
-    add("RSA ρ, highest condition", 0.76, [have["rsa_rho"].max()] if len(have) else [], cells_where, 2)
-    lines[-1]["n_seeds"] = lines[-2]["n_seeds"] = int(have["n_seeds"].max()) if len(have) else 0
-    l1 = per_run[(per_run["row"] == "E3") & (per_run["layer"] == "L1")]
-    for frac in (1.0, 0.5, 0.1):
-        sub = l1[np.isclose(l1["fraction"], frac)]
-        ref = paper["phase_vs_count"][str(frac)]
-        for method in ("official", "churchland"):
-            where = f"E3 {pct(frac)}, top layer, {method} jPCA, phase at the {options.state_step.replace('_', ' ')} step"
-            add(f"phase vs count r ({pct(frac)}, {method})", ref["r"], sub[f"phase_r_{method}"], where)
-            add(f"phase slope deg/count ({pct(frac)}, {method})", ref["slope_deg_per_count"], sub[f"phase_slope_{method}"], where, 1)  # fmt: skip
-    for method in ("official", "churchland"):
-        add(f"rotation frequency ω rad/step (E3, top layer, {method})", "0.6-0.8", l1[f"omega_{method}"],
-            "E3, all fractions run, top layer", 2)  # fmt: skip
-    # Detector shares, log fits (top layer) and the geometry fits (bottom layer): E3 at the largest fraction.
-    frac = max((r.fraction for r in e3), default=None)
-    shares: dict[str, list[float]] = {k: [] for k in ("positive", "negative", "non_selective", "log_pos", "log_neg",
-                                                       "lin_pos", "lin_neg", "adj_log", "adj_lin", "ratio_lin", "ratio_weber")}  # fmt: skip
-    for run in [r for r in e3 if frac is not None and math.isclose(r.fraction, frac)]:
-        cap = captures.get(run)
-        try:
-            unit = fig5.unit_analysis(cap, "hidden_layer2", options.state_step)
-            for k in ("positive", "negative", "non_selective"):
-                shares[k].append(unit.detectors.shares_[k])
-            shares["log_pos"].append(unit.detectors.fits_["positive"]["log"].r2)
-            shares["log_neg"].append(unit.detectors.fits_["negative"]["log"].r2)
-            shares["lin_pos"].append(unit.detectors.fits_["positive"]["linear"].r2)
-            shares["lin_neg"].append(unit.detectors.fits_["negative"]["linear"].r2)
-            geom = fig5.geometry_analysis(cap, "hidden_layer1", options.state_step)
-            if geom.adjacent is not None:
-                shares["adj_log"].append(geom.adjacent.log_fit.r2)
-                shares["adj_lin"].append(geom.adjacent.linear_fit.r2)
-            shares["ratio_lin"].append(geom.ratio.linear_fit.r2)
-            shares["ratio_weber"].append(geom.ratio.weber_fit.r2)
-        except ValueError:
-            continue
-    where = f"E3 {pct(frac) if frac else '-'} (paper: 100 %), top layer" if frac else "no E3 run"
-    u = paper["number_selective_units"]
-    add("positive detector share", u["positive_share"], shares["positive"], where)
-    add("negative detector share", u["negative_share"], shares["negative"], where)
-    add("non-selective share", u["non_selective_share"], shares["non_selective"], where)
-    add("positive detectors: log-fit R²", u["log_fit_r2_positive"], shares["log_pos"], where, 2)
-    add("positive detectors: linear-fit R²", "-", shares["lin_pos"], where, 2)
-    add("negative detectors: log-fit R²", u["log_fit_r2_negative"], shares["log_neg"], where, 2)
-    add("negative detectors: linear-fit R²", "-", shares["lin_neg"], where, 2)
-    where2 = where.replace("top layer", 'bottom layer (paper "Layer2")')
-    add(
-        "adjacent distance: log-fit R²",
-        paper["adjacent_distance_fit_r2"]["log"],
-        shares["adj_log"],
-        where2,
-        2,
-    )
-    add(
-        "adjacent distance: linear-fit R²",
-        paper["adjacent_distance_fit_r2"]["linear"],
-        shares["adj_lin"],
-        where2,
-        2,
-    )
-    add(
-        "distance vs ratio: linear R²",
-        paper["ratio_distance_fit_r2"]["linear"],
-        shares["ratio_lin"],
-        where2,
-        2,
-    )
-    add(
-        "distance vs ratio: Weber R²",
-        paper["ratio_distance_fit_r2"]["weber"],
-        shares["ratio_weber"],
-        where2,
-        2,
-    )
-    for row in ("E9", "V3", "E3", "V1"):
-        vals = [
-            100 * r.best[fig2.ACC]
-            for r in runs
-            if r.row == row and math.isclose(r.fraction, 0.1) and fig2.ACC in r.best
-        ]
-        add(
-            f"accuracy at 10 % data, {row} (%)",
-            paper_acc.get((row, 0.1)),
-            vals,
-            "best checkpoint, final padded step",
-            1,
-        )
-    return pd.DataFrame(lines)
+    """The numbers the paper states in its text, ours beside them (mean, std over seeds, n seeds), each with the
+    near-untrained baseline and the step-matched value (`repro.figures.baselines`, docs/analysis.md)."""
+    first = first or Captures("first")
+    capture_of = {"trained": captures.get, "baseline": first.get}
+    rows = baselines.HeadlineRows()
+    baselines.representational_rows(
+        rows, table, {"trained": per_run, **(baseline_runs or {})}, e3, capture_of, options.state_step, paper,
+        table2.JPCA_VARIANTS,
+    )  # fmt: skip
+    baselines.accuracy_rows(rows, runs, capture_of, paper_acc, fig2.ACC, fig2.CURVE)
+    return rows.frame()
 
 
 FIGURE_DOCS: dict[str, str] = {
@@ -846,15 +775,21 @@ def render_readme(
         "",
         "## Headline numbers (paper vs ours)",
         "",
-        "Ours: mean (std over seeds) and the number of seeds; `-` where the runs are missing.",
+        "Ours: mean (std over seeds) and the number of seeds; `-` where the runs are missing. Baseline: the same "
+        "runs' earliest hidden-state capture (a near-untrained network: what a network that learned nothing "
+        "gets); step-matched: ours at the padded step 10, where every count has had the same number of steps "
+        '(docs/analysis.md, "Baselines").',
         "",
-        "| quantity | paper | ours | n | where |",
-        "|---|---|---|---|---|",
+        "| quantity | paper | ours | n | baseline | step-matched | where |",
+        "|---|---|---|---|---|---|---|",
     ]
     for h in headline.itertuples():
         d = int(h.digits)
         ours = _fmt(h.ours, d) + (f" ({h.ours_std:.{d}f})" if not math.isnan(h.ours_std) else "")
-        lines.append(f"| {h.quantity} | {_fmt(h.paper, d)} | {ours} | {h.n_seeds} | {h.where} |")
+        base, step = _fmt(getattr(h, "baseline", None), d), _fmt(getattr(h, "step_matched", None), d)
+        lines.append(
+            f"| {h.quantity} | {_fmt(h.paper, d)} | {ours} | {h.n_seeds} | {base} | {step} | {h.where} |"
+        )
     lines += [
         "",
         "Smoke or short CPU runs are far from trained: their numbers are near chance and only show that the "
