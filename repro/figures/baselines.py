@@ -193,6 +193,34 @@ def representational_rows(
     rows.add("distance vs ratio: Weber R²", ratio["weber"], of("ratio_weber"), where2, 2)
 
 
+def jpca_or_reason(capture: Capture | None, layer: str, method: str, step: str) -> Any:
+    """The jPCA fit of a baseline capture (`table2.fit_jpca`), or why there is none (a string)."""
+    from repro.figures import table2
+
+    if capture is None:
+        return "no earliest capture"
+    try:
+        return table2.fit_jpca(capture, layer, method, step)
+    except ValueError as err:
+        return str(err)
+
+
+def accuracy_rows(rows: HeadlineRows, runs: Sequence[Any], capture_of: Mapping[str, CaptureOf],
+                  paper_acc: Mapping[tuple[str, float], float], best_metric: str, curve_metric: str) -> None:  # fmt: skip
+    """Accuracy at 10 % data of E9, V3, E3, V1 (%): the best checkpoint, and as baseline the validation accuracy
+    at the epoch of each run's earliest capture."""
+    for row in ("E9", "V3", "E3", "V1"):
+        at = [r for r in runs if r.row == row and math.isclose(r.fraction, 0.1)]
+        values = {
+            "trained": [100 * r.best[best_metric] for r in at if best_metric in r.best],
+            "baseline": [
+                100 * first_capture_accuracy(r, capture_of["baseline"](r), curve_metric) for r in at
+            ],
+        }
+        rows.add(f"accuracy at 10 % data, {row} (%)", paper_acc.get((row, 0.1)), values,
+                 "best checkpoint, final padded step; baseline: the epoch of the earliest capture", 1)  # fmt: skip
+
+
 def first_capture_accuracy(run: Any, capture: Capture | None, metric: str) -> float:
     """``metric`` (e.g. val/final_accuracy, a fraction) at the epoch of ``capture`` (the baseline's epoch), from
     the run's logged history; NaN when either is missing."""
