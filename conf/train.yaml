@@ -50,7 +50,7 @@ table:                          # `repro table`: Table 1 from the MLflow store
   out_dir: ${repo_root:}/paper_figures
 
 grid:                           # what `repro grid` sweeps (each profile sets its own)
-  rows: [E1, E2, E3, E4, E5, E6, V1, V2, E7, E8, E9, E10, E11, E12, V3, V4]
+  rows: ${experiment_rows:}       # every Table 1 row, from the catalogue (repro/experiments.py)
   fractions: [0.1, 0.5, 1.0]
   seeds: [2048, 4096, 8192]
   parallel: null                # local processes at a time; null: cores / threads_per_job

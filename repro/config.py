@@ -42,11 +42,18 @@ def runs_dir() -> Path:
     return Path(os.environ.get("REPRO_RUNS_DIR", repo_root() / "runs")).resolve()
 
 
+def _experiment_rows() -> list[str]:
+    from repro.experiments import ROW_ORDER
+
+    return list(ROW_ORDER)
+
+
 def _register_resolvers() -> None:
     resolvers = {
         "runs_dir": lambda: str(runs_dir()),
         "repo_root": lambda: str(repo_root()),
         "add": lambda *xs: sum(int(x) for x in xs),
+        "experiment_rows": _experiment_rows,  # Table 1's rows, from the catalogue (repro.experiments)
     }
     for name, fn in resolvers.items():
         if not OmegaConf.has_resolver(name):

@@ -21,6 +21,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure, SubFigure
 
 from repro.analysis import VisualFeaturePCA
+from repro.experiments import ACC, MSE  # noqa: F401 - Table 1's metric keys, one definition
 from repro.figures.runs import RunRecord
 from repro.figures.style import (
     COUNT_CMAP,
@@ -39,8 +40,6 @@ from repro.figures.style import (
 )
 from repro.reference import FRACTIONS
 
-ACC = "best/val/final_accuracy"
-MSE = "best/val/joint_mse_x100"
 CURVE = "val/final_accuracy"
 GRADCAM_COUNTS = (1, 2, 4, 8)
 GRADCAM_LAYERS = ("conv1", "conv3", "conv5")

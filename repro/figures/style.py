@@ -24,6 +24,9 @@ from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.colors import Colormap, to_hex  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+# The rows, their order and labels come from the one catalogue (re-exported for the panel modules).
+from repro.experiments import CURRICULUM_LABELS, KIND_LABELS, ROW_ORDER, ROWS, row_label  # noqa: E402, F401
+
 DPI_PNG = 150
 COUNTS = tuple(range(1, 11))
 COUNT_CMAP = "viridis"  # numerosity 1 (purple) -> 10 (yellow), as the paper
@@ -52,41 +55,16 @@ ROW_COLOURS: dict[str, str] = {
 }
 PAPER_MARKER = {"marker": "_", "color": "black", "markersize": 14, "markeredgewidth": 2.0, "zorder": 5}
 
-# Table 1's design (paper_table1.csv): what each row is.
+# Table 1's design, from the catalogue (`repro.experiments`): what each row is, in Table 1's order.
 ROW_INFO: dict[str, dict[str, Any]] = {
-    "E1": {"pretrained": False, "shuffle": False, "curriculum": "easy_to_hard", "kind": "embodied"},
-    "E2": {"pretrained": False, "shuffle": False, "curriculum": "hard_to_easy", "kind": "embodied"},
-    "E3": {"pretrained": False, "shuffle": False, "curriculum": "random", "kind": "embodied"},
-    "E4": {"pretrained": False, "shuffle": True, "curriculum": "easy_to_hard", "kind": "embodied"},
-    "E5": {"pretrained": False, "shuffle": True, "curriculum": "hard_to_easy", "kind": "embodied"},
-    "E6": {"pretrained": False, "shuffle": True, "curriculum": "random", "kind": "embodied"},
-    "V1": {"pretrained": False, "shuffle": False, "curriculum": "random", "kind": "single_image"},
-    "V2": {"pretrained": False, "shuffle": False, "curriculum": "random", "kind": "sequence_pooling"},
-    "E7": {"pretrained": True, "shuffle": False, "curriculum": "easy_to_hard", "kind": "embodied"},
-    "E8": {"pretrained": True, "shuffle": False, "curriculum": "hard_to_easy", "kind": "embodied"},
-    "E9": {"pretrained": True, "shuffle": False, "curriculum": "random", "kind": "embodied"},
-    "E10": {"pretrained": True, "shuffle": True, "curriculum": "easy_to_hard", "kind": "embodied"},
-    "E11": {"pretrained": True, "shuffle": True, "curriculum": "hard_to_easy", "kind": "embodied"},
-    "E12": {"pretrained": True, "shuffle": True, "curriculum": "random", "kind": "embodied"},
-    "V3": {"pretrained": True, "shuffle": False, "curriculum": "random", "kind": "single_image"},
-    "V4": {"pretrained": True, "shuffle": False, "curriculum": "random", "kind": "sequence_pooling"},
+    r.name: {
+        "pretrained": r.pretrained,
+        "shuffle": r.joint_shuffle,
+        "curriculum": r.curriculum,
+        "kind": r.model_kind,
+    }
+    for r in ROWS
 }
-ROW_ORDER = tuple(ROW_INFO)
-CURRICULUM_LABELS = {"easy_to_hard": "easy→hard", "hard_to_easy": "hard→easy", "random": "random"}
-KIND_LABELS = {"embodied": "embodied", "single_image": "single image", "sequence_pooling": "sequence pooling"}
-
-
-def row_label(row: str) -> str:
-    """ "E9 (embodied, pretrained)" and the like, for legends."""
-    info = ROW_INFO.get(row)
-    if info is None:
-        return row
-    bits = [KIND_LABELS[info["kind"]], "pretrained" if info["pretrained"] else "random init"]
-    if info["shuffle"]:
-        bits.append("shuffled joints")
-    if info["curriculum"] != "random":
-        bits.append(CURRICULUM_LABELS[info["curriculum"]])
-    return f"{row} ({', '.join(bits)})"
 
 
 def row_colour(row: str) -> str:
