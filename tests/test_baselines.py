@@ -72,7 +72,7 @@ def test_table2_has_baseline_and_step_matched_columns(tmp_path):
     assert e3["rsa_rho_step_matched"] == pytest.approx(step["rsa_rho"].mean())
     assert e3["phase_r_official_step_matched"] == pytest.approx(step["phase_r_official"].mean())
     assert "r2_official_step_matched" not in table.columns  # not step-dependent: no duplicate column
-    assert e3["baseline_epochs"] == "1"
+    assert e3["baseline_epochs"] == "1" and e3["baseline_n_seeds"] == 2
     # the step-matched lines are the trained captures at the padded step
     np.testing.assert_allclose(
         step["rsa_rho"], table2.per_run_table(trained, "padded_last", 0).query("layer == 'L1'")["rsa_rho"]
@@ -148,6 +148,7 @@ def test_headline_rows_give_trained_baseline_and_step_matched_values():
     assert head.loc["positive detector share", "baseline"] == pytest.approx(np.mean(shares))
     padded = [baselines.unit_geometry_values(trained[r.run_id], "padded_last")["ratio_weber"] for r in runs]
     assert head.loc["distance vs ratio: Weber R²", "step_matched"] == pytest.approx(np.mean(padded))
+    assert head.loc["RSA ρ, highest condition", "baseline_n"] == 2
     assert head.loc["RSA ρ, highest condition", "baseline"] == pytest.approx(
         table.loc[table["n_seeds"] > 0, "rsa_rho_baseline"].max()
     )

@@ -128,6 +128,8 @@ def representational_rows(
         }  # fmt: skip
         line = rows.add(f"RSA ρ, {label} condition", ref, values, cells_where, 2)
         line["n_seeds"] = int(have["n_seeds"].max()) if len(have) else 0
+        if "baseline_n_seeds" in have and len(have):
+            line["baseline_n"] = int(have["baseline_n_seeds"].max())
 
     def e3_l1(kind: str) -> pd.DataFrame:
         frame = per_run.get(kind)

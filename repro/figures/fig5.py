@@ -247,7 +247,7 @@ def conditions_panel(
                 shown_paper = True
             b = t.get(f"{metric}_baseline", math.nan)
             if b is not None and not math.isnan(b):
-                ax.plot(x, b, marker="D", color=BASELINE_GREY, ms=3.5, mec="white", mew=0.4, ls="none", zorder=4,
+                ax.plot(x, b, marker="D", color=BASELINE_GREY, ms=5, mec="black", mew=0.5, ls="none", zorder=4,
                         label=None if shown_baseline else "baseline (first capture)")  # fmt: skip
                 shown_baseline = True
     ax.set_xticks(range(len(groups)), [f"{r}\n{lay}" for r, lay in groups], fontsize=7)

@@ -210,7 +210,7 @@ def table2(
 
     ``baselines`` ("baseline", "step_matched": per-run tables of the same runs, `baseline_tables`) add the seed
     mean of every value as ``<column>_baseline`` and of the step-dependent ones as ``<column>_step_matched``,
-    and ``baseline_epochs`` (the epochs of the baseline captures)."""
+    and ``baseline_n_seeds``, ``baseline_epochs`` (the seeds and epochs of the baseline captures)."""
     reasons = reasons or {}
     baselines = baselines or {}
     out = []
@@ -232,6 +232,7 @@ def table2(
                 vals = theirs[col].astype(float).dropna()
                 line[f"{col}_{kind}"] = float(vals.mean()) if len(vals) else math.nan
             if kind == "baseline":
+                line["baseline_n_seeds"] = len(theirs)
                 line["baseline_epochs"] = ",".join(str(e) for e in sorted(set(theirs["epoch"])))
         for short, col in PAPER_METRICS.items():
             line[f"{short}_diff"] = line[col] - line[f"paper_{short}"]
