@@ -56,6 +56,7 @@ grid:                           # what `repro grid` sweeps (each profile sets it
   parallel: null                # local processes at a time; null: cores / threads_per_job
   threads_per_job: null         # torch CPU threads per process; null: torch's default
   progress_every_s: 30
+  estimate_steps: 5             # training steps of the slowest cell timed for the wall-time estimate; 0: none
 
 hydra:
   run:

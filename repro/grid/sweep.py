@@ -5,20 +5,31 @@
 
 A cell is one (row, data fraction, seed). Each Hydra job calls `repro.training.train.train`, which skips a
 FINISHED run and resumes an unfinished one (run keys, see `repro.training.tracking`), so killing the sweep and
-starting it again completes the grid without duplicate runs. While the sweep runs, the driver prints how many
-cells are done, running and left, and an estimate of the time left, from the MLflow store.
+starting it again completes the grid without duplicate runs. Before the sweep starts, the driver measures a few
+training steps of the slowest cell and prints an estimate of the grid's wall time on this machine; while it runs,
+it prints how many cells are done, running and left, and an estimate of the time left, from the MLflow store.
+
+Stopping (local launcher): SIGINT (Ctrl-C) or SIGTERM (`timeout`, `kill`, a service manager) to the driver, or
+to its whole process group, stops the running jobs gracefully: each marks its MLflow run KILLED, keeps its
+checkpoints and removes its lock file, then the driver prints one line and exits (130 / 143). A job whose
+driver is gone (killed with SIGKILL) stops the same way by itself (parent-death signal and a parent watchdog).
+Running the same command again resumes.
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import dataclasses
 import math
 import os
+import signal
 import statistics
 import sys
 import threading
 import time
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import hydra
@@ -36,6 +47,9 @@ class Cell:
     fraction: float
     seed: int
     key: str
+    cfg: DictConfig | None = dataclasses.field(
+        default=None, compare=False, repr=False
+    )  # the cell's composed config
 
     @property
     def name(self) -> str:
@@ -63,7 +77,9 @@ def grid_cells(cfg: DictConfig, overrides: Sequence[str] = ()) -> list[Cell]:
                     ],
                 )
                 container = OmegaConf.to_container(cell_cfg, resolve=True)
-                cells.append(Cell(str(row), float(fraction), int(seed), run_key(container, fingerprint)))
+                cells.append(
+                    Cell(str(row), float(fraction), int(seed), run_key(container, fingerprint), cell_cfg)
+                )
     return cells
 
 
@@ -121,11 +137,138 @@ class ProgressReporter(threading.Thread):
             self.report()
 
 
+# --- stopping: the driver's signals and the jobs' --------------------------------------------------
+# The driver puts its pid here before the sweep; a job process whose parent has this pid is a local (joblib/loky)
+# worker and installs the handlers below. Submitit and SLURM jobs keep submitit's own signal handling.
+WORKER_PARENT_ENV = "REPRO_GRID_DRIVER_PID"
+EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
+_STOP = threading.Event()  # in a job process: a stop was asked; no new cell starts
+_IN_JOB = threading.Event()  # in a job process: a cell is training now
+_WATCHING = threading.Event()
+
+
+def _parent_gone(parent: int) -> bool:
+    return os.getppid() != parent
+
+
+def _job_signal(signum: int, _frame: Any) -> None:
+    """SIGINT / SIGTERM in a local job: the first one interrupts the cell being trained (`train` marks its run
+    KILLED and keeps its checkpoints); later ones are ignored so that the clean-up is not interrupted."""
+    first = not _STOP.is_set()
+    _STOP.set()
+    if first and _IN_JOB.is_set():
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+    if not _IN_JOB.is_set() and _parent_gone(int(os.environ.get(WORKER_PARENT_ENV, "0") or 0)):
+        os._exit(EXIT_CODES.get(signum, 1))  # an idle worker whose driver is gone: nothing to clean up
+
+
+def _watch_parent(parent: int, every_s: float = 1.0) -> None:
+    """Stop this job when its driver is gone: a parent-death signal (Linux), and a watchdog thread for the case
+    where the signal is not delivered (the parent thread that spawned this process is not the one that died)."""
+    if _WATCHING.is_set():
+        return
+    _WATCHING.set()
+    if sys.platform.startswith("linux"):
+        try:
+            pr_set_pdeathsig = 1
+            ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGTERM), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+    if _parent_gone(parent):  # the driver died before the signal was armed
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    def watch() -> None:
+        while not _parent_gone(parent):
+            time.sleep(every_s)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, name="repro-parent-watch", daemon=True).start()
+
+
+def _install_job_handlers() -> None:
+    parent = os.environ.get(WORKER_PARENT_ENV)
+    if not parent or int(parent) != os.getppid() or threading.current_thread() is not threading.main_thread():
+        return
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _job_signal)
+    _watch_parent(int(parent))
+
+
+def _children(pid: int) -> list[int]:
+    """Process ids whose parent is `pid` (from /proc; empty where there is no /proc)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+class GridInterrupted(KeyboardInterrupt):  # not an Exception: Hydra would print it with a traceback
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class DriverStop:
+    """The driver's SIGINT / SIGTERM handler while the sweep runs: pass SIGTERM on to the job processes, wait
+    until their cells have released their locks (runs marked KILLED, checkpoints kept), then stop the sweep."""
+
+    def __init__(self, lock_paths: list[Path], grace_s: float = 120.0) -> None:
+        self.lock_paths, self.grace_s = lock_paths, grace_s
+        self.signum: int | None = None
+        self._saved: dict[int, Any] = {}
+
+    def __enter__(self) -> DriverStop:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._saved[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._saved.items():
+            signal.signal(sig, handler)
+
+    def _handle(self, signum: int, _frame: Any) -> None:
+        if self.signum is not None:
+            return  # already stopping
+        self.signum = signum
+        _STOP.set()  # jobs run in this process (one at a time) start no new cell
+        print(
+            f"[grid] {signal.Signals(signum).name}: stopping the running jobs (their runs are marked KILLED and keep "
+            "their checkpoints) ...",
+            flush=True,
+        )
+        children = _children(os.getpid())
+        for pid in children:
+            try:
+                os.kill(pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+        deadline = time.time() + self.grace_s
+        while children and time.time() < deadline and any(p.exists() for p in self.lock_paths):
+            time.sleep(0.2)
+        raise GridInterrupted(signum)
+
+
 # --- the Hydra job ---------------------------------------------------------------------------------
 @hydra.main(config_path=str(conf_dir()), config_name="train", version_base="1.3")
 def grid_job(cfg: DictConfig) -> str:
     """One cell. Returns its status; errors that are about the machine (e.g. ImageNet weights missing) are
-    recorded in MLflow (FAILED, with the reason) and do not stop the other cells."""
+    recorded in MLflow (FAILED, with the reason) and do not stop the other cells. A cell stopped by a signal
+    returns "killed" (its run is KILLED, its checkpoints kept)."""
+    return run_cell(
+        cfg
+    )  # a module-level function: the job is pickled by reference, without this module's state
+
+
+def run_cell(cfg: DictConfig) -> str:
+    _install_job_handlers()
+    if _STOP.is_set():
+        return "killed"
     import torch
 
     threads = cfg.grid.get("threads_per_job")
@@ -133,28 +276,203 @@ def grid_job(cfg: DictConfig) -> str:
         torch.set_num_threads(int(threads))
     from repro.training.train import train
 
+    _IN_JOB.set()
     try:
         return train(cfg).status
+    except (KeyboardInterrupt, SystemExit):
+        if not _STOP.is_set():
+            raise
+        return "killed"  # Lightning turns the interrupt into SystemExit(1) after its graceful shutdown
     except Exception as err:  # noqa: BLE001 - the run is already marked FAILED with the error
         print(
             f"[grid] {cfg.row} fraction {cfg.data.fraction} seed {cfg.seed} failed: {type(err).__name__}: {err}"
         )
         return "failed"
+    finally:
+        _IN_JOB.clear()
+        parent = os.environ.get(WORKER_PARENT_ENV)
+        if _STOP.is_set() and parent and int(parent) != os.getpid() and _parent_gone(int(parent)):
+            os._exit(EXIT_CODES[signal.SIGTERM])  # the driver is gone: nobody to return the result to
+
+
+# --- the wall-time estimate ------------------------------------------------------------------------
+MODEL_COST = {"single_image": 1, "sequence_pooling": 2, "embodied": 3}  # ranks rows by cost per step
+
+
+def slowest_cell(cells: Sequence[Cell]) -> Cell:
+    """The cell expected to take longest: the largest data fraction, then the costliest model."""
+    return max(
+        cells,
+        key=lambda c: (c.fraction, MODEL_COST.get(str(c.cfg.model.kind) if c.cfg else "", 3), c.row, c.seed),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class WallTimeEstimate:
+    cell: Cell
+    steps_measured: int
+    train_step_s: float
+    val_step_s: float
+    train_batches: int
+    val_batches: int
+    epochs: int
+    val_epochs: int
+
+    @property
+    def run_s(self) -> float:
+        return (
+            self.epochs * self.train_batches * self.train_step_s
+            + self.val_epochs * self.val_batches * self.val_step_s
+        )
+
+    def total_s(self, runs: int, parallel: int) -> float:
+        return self.run_s * math.ceil(runs / max(1, parallel))
+
+    def line(self, runs: int, parallel: int) -> str:
+        def minutes(seconds: float) -> str:
+            return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.1f} min"
+
+        return (
+            f"[grid] estimate on this machine: {self.cell.name} (the slowest cell) takes {self.train_step_s:.2f} s "
+            f"per training step (median of {self.steps_measured} steps) x {self.train_batches} steps x "
+            f"{self.epochs} epochs, plus {self.val_epochs} validations = about {minutes(self.run_s)} per run; "
+            f"{runs} runs left, {parallel} at a time: at most about {minutes(self.total_s(runs, parallel))}"
+        )
+
+
+class _StepTimer:
+    """Lightning callback hooks timing each training and validation batch."""
+
+    def __init__(self) -> None:
+        import lightning as L
+
+        class Timer(L.Callback):
+            def __init__(self) -> None:
+                self.train: list[float] = []
+                self.val: list[float] = []
+                self.t0 = 0.0
+
+            def on_train_batch_start(self, *args: Any) -> None:
+                self.t0 = time.perf_counter()
+
+            def on_train_batch_end(self, *args: Any) -> None:
+                self.train.append(time.perf_counter() - self.t0)
+
+            def on_validation_batch_start(self, *args: Any) -> None:
+                self.t0 = time.perf_counter()
+
+            def on_validation_batch_end(self, *args: Any) -> None:
+                self.val.append(time.perf_counter() - self.t0)
+
+        self.callback = Timer()
+
+
+def estimate_wall_time(cell: Cell, steps: int = 5) -> WallTimeEstimate:
+    """Time `steps` training steps (after one warm-up step) and two validation steps of `cell`, with the torch
+    threads its job will have, and scale them to the whole run (every epoch's batches, every validation)."""
+    import lightning as L
+    import torch
+    from omegaconf import OmegaConf
+
+    from repro.training.modules import build_module
+    from repro.training.train import build_datamodule
+
+    cfg = cell.cfg
+    assert cfg is not None
+    threads_before = torch.get_num_threads()
+    if cfg.grid.get("threads_per_job"):
+        torch.set_num_threads(int(cfg.grid.threads_per_job))
+    try:
+        dm = build_datamodule(cfg)
+        module = build_module(
+            str(cfg.model.kind),
+            model=OmegaConf.to_container(cfg.model, resolve=True),
+            optim=OmegaConf.to_container(cfg.optim, resolve=True),
+            max_epochs=int(cfg.trainer.max_epochs),
+            max_count=int(cfg.dataset.max_count),
+            joint_dim=len(cfg.data.joint_indices),
+        )
+        timer = _StepTimer().callback
+        trainer = L.Trainer(
+            max_epochs=1,
+            limit_train_batches=steps + 1,
+            limit_val_batches=2,
+            accelerator=str(cfg.trainer.accelerator),
+            devices=cfg.trainer.devices,
+            precision=cfg.trainer.precision,
+            logger=False,
+            enable_checkpointing=False,
+            enable_progress_bar=False,
+            enable_model_summary=False,
+            num_sanity_val_steps=0,
+            callbacks=[timer],
+        )
+        trainer.fit(module, datamodule=dm)
+        train_batches, val_batches = len(dm.train_dataloader()), len(dm.val_dataloader())
+    finally:
+        torch.set_num_threads(threads_before)
+    epochs = int(cfg.trainer.max_epochs)
+    every = int(cfg.trainer.get("check_val_every_n_epoch", 1))
+    measured = timer.train[1:] or timer.train
+    return WallTimeEstimate(
+        cell=cell,
+        steps_measured=len(measured),
+        train_step_s=statistics.median(measured),
+        val_step_s=statistics.median(timer.val) if timer.val else 0.0,
+        train_batches=train_batches,
+        val_batches=val_batches,
+        epochs=epochs,
+        val_epochs=epochs // every + (1 if epochs % every else 0),  # the last epoch is always validated
+    )
+
+
+# --- the driver ------------------------------------------------------------------------------------
+def launcher_overrides(launcher: str, parallel: int, parallel_given: bool) -> list[str]:
+    """Hydra overrides that pick the launcher. Local processes at a time come from `grid.parallel`; a SLURM
+    array's `array_parallelism` belongs to the launcher config (conf/hydra/launcher/slurm.yaml) and is
+    changed only by an explicit `parallel=N` on the command line."""
+    if launcher == "local":
+        return ["hydra/launcher=local", f"hydra.launcher.n_jobs={parallel}"]
+    if launcher == "slurm":
+        return [
+            "hydra/launcher=slurm",
+            *([f"hydra.launcher.array_parallelism={parallel}"] if parallel_given else []),
+        ]
+    return ["hydra/launcher=submitit_local"]
 
 
 def run_grid(overrides: Sequence[str]) -> int:
-    """Compose the profile's grid, report what is left, run the sweep, report the outcome."""
-    own = {"launcher": "local", "parallel": None}
+    """Compose the profile's grid, estimate its wall time, report what is left, run the sweep, report the
+    outcome. `--cfg` prints the composed config instead."""
+    own: dict[str, Any] = {"launcher": "local", "parallel": None}
     rest = []
+    show = False
     for o in overrides:
         k, _, v = o.partition("=")
-        if k in own:
+        if o == "--cfg":
+            show = True
+        elif k in own:
             own[k] = v
         else:
             rest.append(o)
     if own["launcher"] not in LAUNCHERS:
         raise ValueError(f"launcher={own['launcher']!r}: choose one of {LAUNCHERS}")
     cfg = compose("train", rest)
+    if show:
+        print(OmegaConf.to_yaml(cfg, resolve=True))
+        return 0
+    from repro.training.runlog import route_to_file
+
+    log_path = Path(cfg.tracking.checkpoint_dir).parent / "logs" / f"grid-{cfg.profile_name}.log"
+    try:
+        with route_to_file(log_path):
+            return _run_grid(cfg, own, rest, log_path)
+    except KeyboardInterrupt:  # before the sweep started (while composing or estimating): no run to stop
+        print("[grid] interrupted before the sweep started", flush=True)
+        return EXIT_CODES[signal.SIGINT]
+
+
+def _run_grid(cfg: DictConfig, own: dict[str, Any], rest: list[str], log_path: Path) -> int:
     g = cfg.grid
     parallel = int(
         own["parallel"]
@@ -163,19 +481,25 @@ def run_grid(overrides: Sequence[str]) -> int:
     )
     tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
     cells = grid_cells(cfg, [o for o in rest if not o.startswith("profile=")])
+    at_a_time = (
+        f"{parallel} at a time"
+        if own["launcher"] != "slurm" or own["parallel"]
+        else "array_parallelism of the launcher config"
+    )
     print(
         f"[grid] profile {cfg.profile_name}: {len(g.rows)} rows x {len(g.fractions)} fractions x {len(g.seeds)} seeds "
         f"= {len(cells)} runs, {cfg.trainer.max_epochs} epochs at {cfg.data.image_size} px; launcher {own['launcher']}, "
-        f"{parallel} at a time; MLflow {cfg.tracking.uri} experiment {cfg.experiment_name}",
+        f"{at_a_time}; MLflow {cfg.tracking.uri} experiment {cfg.experiment_name}; library log {log_path}",
         flush=True,
     )
     reporter = ProgressReporter(tracker, cells, parallel, float(g.get("progress_every_s", 30)))
+    status = grid_status(tracker, cells)
+    todo = status["running"] + status["failed"] + status["left"]
+    steps = int(g.get("estimate_steps", 5) or 0)
+    if todo and steps and own["launcher"] != "slurm":
+        estimate = estimate_wall_time(slowest_cell(_cells_left(tracker, cells)), steps)
+        print(estimate.line(todo, parallel), flush=True)
     reporter.report()
-    launcher_overrides = {
-        "local": ["hydra/launcher=local", f"hydra.launcher.n_jobs={parallel}"],
-        "submitit_local": ["hydra/launcher=submitit_local"],
-        "slurm": ["hydra/launcher=slurm", f"hydra.launcher.array_parallelism={parallel}"],
-    }[own["launcher"]]
     quiet = (
         []
         if any(o.startswith("trainer.enable_progress_bar=") for o in rest)
@@ -187,24 +511,51 @@ def run_grid(overrides: Sequence[str]) -> int:
         f"experiment={','.join(str(r) for r in g.rows)}",
         f"data.fraction={','.join(str(f) for f in g.fractions)}",
         f"seed={','.join(str(s) for s in g.seeds)}",
-        *launcher_overrides,
+        *launcher_overrides(own["launcher"], parallel, bool(own["parallel"])),
+        "hydra/hydra_logging=none",  # the driver prints its own [grid] lines
         *quiet,  # progress bars of parallel jobs interleave; the driver reports progress instead
         *rest,
     ]
     reporter.start()
     saved = sys.argv
+    locks = [Path(cfg.tracking.checkpoint_dir) / f"{c.key}.lock" for c in cells]
+    local = own["launcher"] == "local"
+    if local:
+        os.environ[WORKER_PARENT_ENV] = str(os.getpid())
+    stopper = DriverStop(locks)
     try:
-        sys.argv = argv
-        grid_job()
+        with stopper if local else contextlib.nullcontext():
+            sys.argv = argv
+            grid_job()
     except SystemExit as exit_:  # Hydra exits on bad overrides
-        if exit_.code not in (0, None):
+        if exit_.code not in (0, None) and stopper.signum is None:
             raise
+    except KeyboardInterrupt:
+        stopper.signum = stopper.signum or signal.SIGINT
     finally:
         sys.argv = saved
         reporter.stop.set()
+        os.environ.pop(WORKER_PARENT_ENV, None)
+    if stopper.signum is not None:
+        status = grid_status(tracker, cells)
+        print(
+            f"[grid] stopped by {signal.Signals(stopper.signum).name}: {status['done']}/{len(cells)} done, "
+            f"{status['failed']} killed or failed (checkpoints kept), {status['running'] + status['left']} left; "
+            "run the same command again to resume",
+            flush=True,
+        )
+        return EXIT_CODES.get(stopper.signum, 1)
     status = grid_status(tracker, cells)
     print(progress_line(status, len(cells), parallel, time.time() - reporter.t0), flush=True)
     return 0 if status["done"] + status["failed"] == len(cells) else 1
+
+
+def _cells_left(tracker: Tracker, cells: list[Cell]) -> list[Cell]:
+    """The cells without a FINISHED run (the store reader's `missing`)."""
+    from repro.store import load_runs
+
+    missing = {(m.row, round(m.fraction, 6), m.seed) for m in load_runs(tracker, cells).missing}
+    return [c for c in cells if (c.row, round(c.fraction, 6), c.seed) in missing]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

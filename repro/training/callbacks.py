@@ -10,6 +10,8 @@
   and renamed, so a run killed while saving still has an intact `last.ckpt` to resume from.
 - `RNGState`: saves and restores the global RNGs in checkpoints, so that a resumed run draws the same
   dropout masks as an uninterrupted one.
+- `ValidateLastEpoch`: the last epoch is always validated (and so captured as `epoch_<max>.npz`, the epoch of
+  `last.pt`), also when `max_epochs` is not a multiple of `check_val_every_n_epoch`.
 """
 
 from __future__ import annotations
@@ -169,3 +171,24 @@ class AtomicModelCheckpoint(ModelCheckpoint):
         if trainer.is_global_zero:
             os.replace(tmp, filepath)
         self._last_checkpoint_saved = filepath
+
+
+class ValidateLastEpoch(L.Callback):
+    """Validate the last epoch whatever `check_val_every_n_epoch` is.
+
+    Lightning validates after epochs that are multiples of `check_val_every_n_epoch` and does not add a final
+    validation, so with 180 epochs validated every 7 the last validated epoch would be 175: the `last` capture
+    and the last validation metrics would describe an earlier network than `last.pt`. Lightning reads the
+    trainer's attribute at every epoch end, so it is set to 1 for the last epoch only (the other epochs keep the
+    configured interval, and a resumed run does the same as an uninterrupted one)."""
+
+    def __init__(self) -> None:
+        self.every: int | None = None
+
+    def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if self.every is None:
+            self.every = trainer.check_val_every_n_epoch
+        if self.every is None or trainer.max_epochs is None or trainer.max_epochs < 1:
+            return
+        last = trainer.current_epoch + 1 == trainer.max_epochs
+        trainer.check_val_every_n_epoch = 1 if last else self.every

@@ -15,6 +15,7 @@ import dataclasses
 import fcntl
 import json
 import shutil
+import signal
 import time
 from pathlib import Path
 from typing import Any
@@ -26,8 +27,15 @@ from omegaconf import DictConfig, OmegaConf
 from repro.config import repo_root
 from repro.data.datamodule import CountingDataModule
 from repro.data.splits import split_for_fraction
-from repro.training.callbacks import AtomicModelCheckpoint, EpochMetricsLogger, HiddenStateCapture, RNGState
+from repro.training.callbacks import (
+    AtomicModelCheckpoint,
+    EpochMetricsLogger,
+    HiddenStateCapture,
+    RNGState,
+    ValidateLastEpoch,
+)
 from repro.training.modules import build_module
+from repro.training.runlog import route_to_file
 from repro.training.tracking import (
     Tracker,
     flatten,
@@ -94,18 +102,36 @@ def train(cfg: DictConfig) -> TrainResult:
     cache = dm.load_cache()
     key = run_key(container, cache.meta["fingerprint"])
     t = cfg.tracking
-    tracker = Tracker(str(t.uri), t.artifact_root, str(cfg.experiment_name))
-    upgrade_run_keys(tracker)  # a store written before the current run identity
-    ckpt_dir = Path(t.checkpoint_dir) / key
-    lock = _lock(Path(t.checkpoint_dir) / f"{key}.lock")
-    if lock is None:
-        print(f"[train] {run_name(cfg)} ({key}) is being trained by another process; skipping", flush=True)
-        return TrainResult("busy", None, key, {})
+    # Lightning's, PyTorch's and MLflow's log lines and warnings go to the run's log file (artifact logs/train.log)
+    with route_to_file(run_log_path(cfg, key)):
+        tracker = Tracker(str(t.uri), t.artifact_root, str(cfg.experiment_name))
+        upgrade_run_keys(tracker)  # a store written before the current run identity
+        ckpt_dir = Path(t.checkpoint_dir) / key
+        lock = _lock(Path(t.checkpoint_dir) / f"{key}.lock")
+        if lock is None:
+            print(
+                f"[train] {run_name(cfg)} ({key}) is being trained by another process; skipping", flush=True
+            )
+            return TrainResult("busy", None, key, {})
+        try:
+            return _train_locked(cfg, container, dm, key, tracker, ckpt_dir)
+        finally:
+            Path(lock.name).unlink(missing_ok=True)  # still held: nobody else can take it in between
+            lock.close()
+
+
+def run_log_path(cfg: DictConfig, key: str) -> Path:
+    """The run's library log (`repro.training.runlog`), beside its checkpoints; logged as `logs/train.log`."""
+    return Path(cfg.tracking.checkpoint_dir) / "logs" / key / "train.log"
+
+
+def _log_run_log(tracker: Tracker, run_id: str, cfg: DictConfig, key: str) -> None:
+    path = run_log_path(cfg, key)
     try:
-        return _train_locked(cfg, container, dm, key, tracker, ckpt_dir)
-    finally:
-        Path(lock.name).unlink(missing_ok=True)  # still held: nobody else can take it in between
-        lock.close()
+        if path.is_file():
+            tracker.log_artifact(run_id, path, "logs")
+    except Exception as err:  # noqa: BLE001 - the log is a convenience; never fail a run for it
+        print(f"[train] could not log {path} to run {run_id}: {err}", flush=True)
 
 
 def _train_locked(
@@ -196,6 +222,7 @@ def _train_locked(
                 bool(t.capture_last),
             ),
             RNGState(),
+            ValidateLastEpoch(),
             checkpoint,
         ]
         tc = cfg.trainer
@@ -224,9 +251,11 @@ def _train_locked(
             export_from_checkpoint(path, out, str(cfg.model.kind))
             tracker.log_artifact(run_id, out, "checkpoints")
         best = dict(callbacks[0].best)
+        _log_run_log(tracker, run_id, cfg, key)
         tracker.terminate(run_id, "FINISHED")
         if not t.keep_checkpoints:  # everything needed later is now in MLflow's artifact store
             shutil.rmtree(ckpt_dir, ignore_errors=True)
+            shutil.rmtree(run_log_path(cfg, key).parent, ignore_errors=True)
         print(
             f"[train] {name} finished: best epoch {callbacks[0].best_epoch}, "
             f"val final accuracy {best.get('best/val/final_accuracy', float('nan')):.3f}",
@@ -236,7 +265,10 @@ def _train_locked(
     except BaseException as err:
         status = "KILLED" if isinstance(err, (KeyboardInterrupt, SystemExit)) else "FAILED"
         try:
-            tracker.set_tags(run_id, {"error": f"{type(err).__name__}: {err}"[:4000]})
+            # Lightning ends its graceful shutdown after an interrupt with SystemExit(1): name the interrupt
+            cause = err.__context__ if isinstance(err, SystemExit) and err.__context__ is not None else err
+            tracker.set_tags(run_id, {"error": f"{type(cause).__name__}: {cause}"[:4000]})
+            _log_run_log(tracker, run_id, cfg, key)
             tracker.terminate(run_id, status)
         except Exception as track_err:  # noqa: BLE001 - never hide the training error behind this one
             print(f"[train] could not mark run {run_id} {status}: {track_err}", flush=True)
@@ -248,7 +280,29 @@ def _train_locked(
 
 
 def main(cfg: DictConfig) -> int:
-    result = train(cfg)
+    """`repro train`: SIGTERM stops the run like Ctrl-C (KILLED, checkpoints kept); one line says so."""
+    stopped: list[int] = []
+
+    def stop(signum: int, _frame: Any) -> None:
+        if not stopped:
+            stopped.append(signum)
+            raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    saved = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        result = train(cfg)
+    except (KeyboardInterrupt, SystemExit):
+        if not stopped:
+            raise
+        print(
+            f"[train] stopped by {signal.Signals(stopped[0]).name}: the run is marked KILLED and keeps its "
+            "checkpoints; run the same command again to resume",
+            flush=True,
+        )
+        return 128 + stopped[0]
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
     print(
         json.dumps({"status": result.status, "run_id": result.run_id, "run_key": result.run_key}), flush=True
     )

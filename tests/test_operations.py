@@ -1,0 +1,235 @@
+"""Operating the package as a user does: stopping and resuming a grid with each signal, the console, the
+wall-time estimate, the launcher's own parallelism, the last epoch always validated, `repro grid --cfg`."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from repro.training.tracking import open_store
+from tests.conftest import write_fake_dataset
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_fake_dataset(tmp_path_factory.mktemp("ops") / "tiny", total=40)
+
+
+def _grid_cmd(dataset: Path, *extra: str) -> list[str]:
+    # long enough (200 epochs) that nothing finishes before the signal
+    return [sys.executable, "-m", "repro.cli", "grid", "profile=smoke", f"dataset.out_dir={dataset}",
+            "grid.rows=[E3]", "trainer.max_epochs=200", "tracking.system_metrics=false", *extra]  # fmt: skip
+
+
+def _runs(runs_dir: Path) -> list:
+    if not (runs_dir / "mlflow.db").exists():
+        return []
+    client = open_store(f"sqlite:///{runs_dir / 'mlflow.db'}")
+    exp = client.get_experiment_by_name("repro-smoke")
+    return client.search_runs([exp.experiment_id]) if exp else []
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            if int(stat.read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(stat.parent.name))
+        except (OSError, IndexError, ValueError):
+            continue
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def _start(cmd: list[str], env: dict[str, str], log: Path) -> subprocess.Popen:
+    return subprocess.Popen(
+        cmd, env=env, stdout=log.open("w"), stderr=subprocess.STDOUT, start_new_session=True, cwd=REPO
+    )
+
+
+def _wait_for_checkpoints(runs_dir: Path, proc: subprocess.Popen, n: int, log: Path, timeout_s: float = 300):
+    deadline = time.time() + timeout_s
+    while time.time() < deadline:
+        if len(list((runs_dir / "checkpoints").glob("*/last.ckpt"))) >= n:
+            return
+        if proc.poll() is not None:
+            pytest.fail(f"the grid ended before it could be interrupted:\n{log.read_text()[-3000:]}")
+        time.sleep(0.5)
+    pytest.fail("no checkpoint written in time")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("sig", "target"),
+    [("SIGINT", "group"), ("SIGTERM", "group"), ("SIGTERM", "driver"), ("SIGKILL", "driver")],
+)
+def test_stopped_grid_marks_runs_killed_leaves_no_workers_and_resumes(
+    tmp_path: Path, tiny_data: Path, sig: str, target: str
+):
+    runs_dir = tmp_path / "runs"
+    env = {**os.environ, "REPRO_RUNS_DIR": str(runs_dir)}
+    log = tmp_path / "grid.log"
+    proc = _start(_grid_cmd(tiny_data), env, log)
+    _wait_for_checkpoints(runs_dir, proc, 2, log)
+    workers = _children(proc.pid)
+    assert len(workers) >= 2
+    signum = getattr(signal, sig)
+    if target == "group":
+        os.killpg(proc.pid, signum)
+    else:
+        os.kill(proc.pid, signum)
+    proc.wait(timeout=180)
+    deadline = time.time() + 60
+    while time.time() < deadline and any(_alive(p) for p in workers):
+        time.sleep(0.5)
+    out = log.read_text()
+    assert not [p for p in workers if _alive(p)], f"workers left running after {sig} to the {target}:\n{out}"
+    if sig != "SIGKILL":  # the driver itself handled the signal: one line, no traceback, the shell's status
+        assert proc.returncode == 128 + signum, out
+        assert f"[grid] stopped by {sig}" in out and "Traceback" not in out, out
+    runs = _runs(runs_dir)
+    assert len(runs) == 2 and {r.info.status for r in runs} == {"KILLED"}, out
+    assert not list((runs_dir / "checkpoints").glob("*.lock"))  # lock files removed
+    assert len(list((runs_dir / "checkpoints").glob("*/last.ckpt"))) == 2  # checkpoints kept
+    if sig == "SIGTERM" and target == "group":
+        # the same command again resumes both runs into the same MLflow runs (stopped again once they have)
+        log2 = tmp_path / "again.log"
+        again = _start(_grid_cmd(tiny_data), env, log2)
+        deadline = time.time() + 300
+        while time.time() < deadline and log2.read_text().count("[train] resuming") < 2:
+            assert again.poll() is None, log2.read_text()
+            time.sleep(0.5)
+        os.killpg(again.pid, signal.SIGTERM)
+        again.wait(timeout=180)
+        assert {r.info.run_id for r in _runs(runs_dir)} == {r.info.run_id for r in runs}
+        assert log2.read_text().count("[train] resuming") == 2
+
+
+def test_last_epoch_is_validated_and_captured_and_library_lines_go_to_the_run_log(tmp_path, tiny_data, capfd):
+    """3 epochs validated every 2: Lightning alone validates epoch 2 only; the last epoch (3) is validated too
+    and captured (the epoch of last.pt). Lightning's tip and warnings and MLflow's INFO lines are in the run's
+    log artifact, not on the console, where the [train] lines stay."""
+    from mlflow.tracking import MlflowClient
+
+    from repro.config import compose
+    from repro.training.train import train
+
+    os.environ["REPRO_RUNS_DIR"] = str(tmp_path / "runs")
+    cfg = compose(
+        "train",
+        [
+            "profile=smoke",
+            f"dataset.out_dir={tiny_data}",
+            "experiment=V1",
+            "trainer.max_epochs=3",
+            "trainer.check_val_every_n_epoch=2",
+            "tracking.capture_epochs=[]",
+            "tracking.system_metrics=true",
+            "tracking.system_metrics_interval_s=1",
+        ],  # fmt: skip
+    )
+    result = train(cfg)
+    console = capfd.readouterr()
+    client = MlflowClient(str(cfg.tracking.uri))
+    steps = sorted(m.step for m in client.get_metric_history(result.run_id, "val/loss"))
+    assert steps == [2, 3]
+    captured = {a.path for a in client.list_artifacts(result.run_id, "hidden_states")}
+    assert "hidden_states/epoch_003.npz" in captured
+    assert "[train] V1-100pct-s2048 finished" in console.out
+    noise = ("litlogger", "LeafSpec", "could not find the monitored key", "INFO mlflow", "GPU available")
+    assert not [n for n in noise if n in console.out + console.err], console.out + console.err
+    log = Path(client.download_artifacts(result.run_id, "logs/train.log", str(tmp_path / "dl"))).read_text()
+    assert "litlogger" in log and "GPU available" in log and "mlflow.system_metrics" in log
+
+
+def test_route_to_file_keeps_errors_on_the_console_and_restores_logging(tmp_path, capfd):
+    import logging
+    import warnings
+
+    from repro.training.runlog import route_to_file
+
+    mlflow_logger = logging.getLogger("mlflow")
+    before = (list(mlflow_logger.handlers), mlflow_logger.propagate)
+    with route_to_file(tmp_path / "x.log") as path:
+        logging.getLogger("mlflow.store").info("store created")
+        logging.getLogger("lightning.pytorch.callbacks").error("checkpoint broken")
+        warnings.warn("a deprecation", DeprecationWarning, stacklevel=1)
+    err = capfd.readouterr().err
+    text = path.read_text()
+    assert "store created" in text and "a deprecation" in text and "checkpoint broken" in text
+    assert "checkpoint broken" in err and "store created" not in err and "a deprecation" not in err
+    assert (list(mlflow_logger.handlers), mlflow_logger.propagate) == before
+
+
+def test_slurm_array_parallelism_stays_the_launchers(monkeypatch):
+    """The paper profile sets grid.parallel=1 (local processes); SLURM keeps array_parallelism from
+    conf/hydra/launcher/slurm.yaml unless `parallel=N` is given for the grid."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from repro.config import conf_dir
+    from repro.grid.sweep import launcher_overrides
+
+    def composed(*overrides: str):
+        GlobalHydra.instance().clear()
+        with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+            return hydra_compose("train", ["profile=paper", *overrides], return_hydra_config=True)
+
+    cfg = composed(*launcher_overrides("slurm", 1, parallel_given=False))
+    assert cfg.grid.parallel == 1
+    assert (
+        cfg.hydra.launcher._target_.endswith("SlurmLauncher") and cfg.hydra.launcher.array_parallelism == 32
+    )
+    assert (
+        composed(*launcher_overrides("slurm", 4, parallel_given=True)).hydra.launcher.array_parallelism == 4
+    )
+    assert composed(*launcher_overrides("local", 2, parallel_given=False)).hydra.launcher.n_jobs == 2
+    GlobalHydra.instance().clear()
+
+
+def test_grid_cfg_prints_the_composed_config_and_runs_nothing(tmp_path, capsys, monkeypatch):
+    from repro.cli import main
+
+    monkeypatch.setenv("REPRO_RUNS_DIR", str(tmp_path / "runs"))
+    assert main(["grid", "profile=smoke", "seed=7", "--cfg"]) == 0
+    out = capsys.readouterr().out
+    assert "profile_name: smoke" in out and "seed: 7" in out and "rows:" in out
+    assert not (tmp_path / "runs" / "mlflow.db").exists()
+
+
+def test_wall_time_estimate_times_the_slowest_cell(tmp_path, tiny_data, monkeypatch):
+    from repro.config import compose
+    from repro.grid.sweep import WallTimeEstimate, estimate_wall_time, grid_cells, slowest_cell
+
+    monkeypatch.setenv("REPRO_RUNS_DIR", str(tmp_path / "runs"))
+    over = [f"dataset.out_dir={tiny_data}", "grid.fractions=[0.1,0.5]", "trainer.max_epochs=7",
+            "trainer.check_val_every_n_epoch=3"]  # fmt: skip
+    cells = grid_cells(compose("train", ["profile=smoke", *over]), over)
+    slowest = slowest_cell(cells)
+    assert (slowest.row, slowest.fraction) == ("E3", 0.5)  # the embodied row at the largest fraction
+    est = estimate_wall_time(slowest, steps=2)
+    assert est.train_step_s > 0 and est.val_step_s > 0 and est.epochs == 7
+    assert est.val_epochs == 3  # epochs 3, 6 and the last one, 7
+    assert est.run_s == pytest.approx(
+        7 * est.train_batches * est.train_step_s + 3 * est.val_batches * est.val_step_s
+    )
+    fake = WallTimeEstimate(slowest, 5, 0.5, 0.1, 6, 2, 180, 36)
+    assert fake.run_s == pytest.approx(180 * 6 * 0.5 + 36 * 2 * 0.1)
+    assert fake.total_s(runs=5, parallel=2) == pytest.approx(3 * fake.run_s)
+    assert "9.1 min per run" in fake.line(5, 2) and "at most about 27.4 min" in fake.line(5, 2)
