@@ -28,6 +28,10 @@ class FakeRecord:
     ball_positions_m: np.ndarray
     ball_rgb: np.ndarray
     visited_ball_px: np.ndarray
+    visible_balls: np.ndarray
+    visited_ball_diameter_px: np.ndarray
+    layout: str = "scattered"
+    exposure_gain: np.ndarray | None = None
 
 
 def fake_record(ball_count: int, seed: tuple[int, ...], height: int = 48, width: int = 64) -> FakeRecord:
@@ -51,20 +55,28 @@ def fake_record(ball_count: int, seed: tuple[int, ...], height: int = 48, width:
         ball_positions_m=rng.uniform(0.2, 0.8, size=(n, 3)),
         ball_rgb=rng.uniform(0, 1, size=(n, 3)),
         visited_ball_px=px,
+        visible_balls=np.full(n + 1, n),
+        visited_ball_diameter_px=np.concatenate([[np.nan], np.full(n, 40.0)]),
     )
 
 
 def write_fake_dataset(out_dir: Path, total: int = 24, seed: int = 0) -> Path:
     """A dataset in the real format with fake frames; returns `out_dir`."""
     from repro.data.format import DATA_DIR_NAME, SPLITS_DIR_NAME
-    from repro.data.generate import SimulateConfig, plan_jobs, write_sequence, write_split_csvs
+    from repro.data.generate import (
+        SimulateConfig,
+        collection_log,
+        plan_jobs,
+        write_sequence,
+        write_split_csvs,
+    )
 
     cfg = SimulateConfig(out_dir=out_dir, seed=seed, total=total, width=64, height=48)
-    jobs = plan_jobs(cfg)
+    log = collection_log(cfg)
     data_root = out_dir / DATA_DIR_NAME
-    for job in jobs:
+    for job in plan_jobs(cfg, log):
         write_sequence(job, fake_record(job.ball_count, job.seed), data_root)
-    write_split_csvs(jobs, out_dir / SPLITS_DIR_NAME, data_root)
+    write_split_csvs(log, out_dir / SPLITS_DIR_NAME, data_root)
     return out_dir
 
 

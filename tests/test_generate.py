@@ -87,3 +87,53 @@ def test_other_settings_in_an_existing_folder_are_refused_and_nothing_is_touched
     assert "seed" in str(info.value)
     assert _tree(copy) == before
     assert json.loads((copy / "generation.json").read_text())["seed"] == 5
+
+
+def test_a_recording_regenerated_alone_has_the_same_bytes(generated, tmp_path):
+    out, _ = generated
+    logged = json.loads((out / "manifest.json").read_text())["files"]
+    some = sorted({p.split("/")[-1].split("_metadata")[0] for p in logged if p.endswith("_metadata.json")})[3]
+    alone = tmp_path / "alone"
+    result = simulate(_cfg(alone, workers=1, sample_ids=(some,)))
+    assert result["missing"] > 0  # the rest of the log is not there, so no CSVs or manifest yet
+    assert not (alone / "Tools_script").exists()
+    written = {k: v for k, v in _tree(alone).items() if k != "generation.json"}
+    assert written and all(some in k for k in written)
+    original = _tree(out)
+    assert all(original[k] == v for k, v in written.items())
+
+
+def test_conditions_change_the_frames_but_not_the_log(generated, tmp_path):
+    out, _ = generated
+    other = tmp_path / "shuffled"
+    simulate(_cfg(other, workers=2, conditions="shuffled"))
+    a, b = _tree(out), _tree(other)
+    csvs = [k for k in a if k.startswith("Tools_script/")]
+    assert csvs and all(a[k] == b[k] for k in csvs)  # same recordings, counts, times and splits
+    frames = [k for k in a if k.endswith(".jpg")]
+    assert sum(a[k] != b[k] for k in frames) > 0.9 * len(frames)
+    sim_a = json.loads(next(v for k, v in a.items() if k.endswith("_sim.json")))
+    sim_b = json.loads(b[next(k for k in a if k.endswith("_sim.json"))])
+    assert sim_a["conditions_from"] == sim_a["sample_id"] != sim_b["conditions_from"]
+    assert json.loads(b["generation.json"])["conditions"] == "shuffled"
+
+
+def test_official_log_replayed_through_the_writer_gives_the_official_csvs(tmp_path):
+    from repro.data.collection_log import official_csv_bytes
+    from repro.data.format import SPLITS_DIR_NAME
+    from repro.data.generate import collection_log, plan_jobs, write_sequence, write_split_csvs
+    from repro.data.splits import WRITTEN_SPLITS, split_csv_name
+    from tests.conftest import fake_record
+
+    cfg = SimulateConfig(out_dir=tmp_path, width=32, height=24)
+    log = collection_log(cfg)
+    assert log.source == "official"
+    data_root = tmp_path / DATA_DIR_NAME
+    for job in plan_jobs(cfg, log):
+        write_sequence(job, fake_record(job.ball_count, job.seed, 8, 8), data_root)
+    write_split_csvs(log, tmp_path / SPLITS_DIR_NAME, data_root)
+    official = official_csv_bytes()
+    for split in WRITTEN_SPLITS:
+        assert (tmp_path / SPLITS_DIR_NAME / split_csv_name(split)).read_bytes() == official[split]
+    ds = read_dataset(data_root)
+    assert len(ds.sequences) == 1188

@@ -16,6 +16,7 @@ from repro.data.errors import DatasetError
 from repro.data.format import CSV_COLUMNS, DATA_DIR_NAME, SPLITS_DIR_NAME, resolve_image_path
 from repro.data.generate import SimulateConfig, plan_jobs
 from repro.data.reader import read_dataset
+from repro.data.splits import SPLITS
 from tests.conftest import fake_record
 
 
@@ -45,7 +46,7 @@ def test_round_trip_gives_back_what_was_written(fake_dataset: Path):
         np.testing.assert_array_equal(seq.joints, rec.joints)  # JSON floats round-trip exactly
         image = cv2.cvtColor(cv2.imread(str(seq.image_paths[-1])), cv2.COLOR_BGR2RGB)
         assert np.abs(image.astype(int) - rec.frames[-1].astype(int)).mean() < 3  # JPEG q95
-        for split in job.splits:
+        for split in set(job.splits) & set(SPLITS):  # the splits training reads (train_5 is written too)
             assert job.sample_id in ds.splits[split]
     csv = pd.read_csv(
         fake_dataset / SPLITS_DIR_NAME / "ball_counting_dataset_val.csv", dtype={"sample_id": str}

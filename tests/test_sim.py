@@ -13,7 +13,13 @@ from repro.sim import D435I_COLOR, CountingRecorder, EpisodeRecord, project_poin
 from repro.sim.arena import WORKSPACE
 from repro.sim.balls import BALL_RADIUS_M
 from repro.sim.robot import ARM_JOINT_NAMES, MenagerieModelError, panda_mjcf
-from repro.sim.task import HOME_JOINT_JITTER_RAD, HOME_QPOS, MIN_BALL_DISTANCE_M, visiting_order
+from repro.sim.task import (
+    HOME_JOINT_JITTER_RAD,
+    HOME_QPOS,
+    MIN_BALL_DISTANCE_M,
+    VIEW_DISTANCE_RANGE_M,
+    visiting_order,
+)
 
 W, H = 160, 120
 
@@ -97,7 +103,8 @@ def test_visited_ball_is_centred_in_projection_and_image(recorder, ball_count, s
         _, depth = project_points(
             recorder.physics, recorder.task.robot.wrist_camera, rec.ball_positions_m[k - 1], W, H
         )
-        assert 0.24 < depth[0] < 0.36  # viewing distance 0.25-0.35 m, minus the centring error
+        lo, hi = VIEW_DISTANCE_RANGE_M
+        assert lo - 0.01 < depth[0] < hi + 0.01  # the drawn viewing distance, give or take the centring error
         px = rec.visited_ball_px[k]
         assert np.all(np.abs(px - centre) <= 0.1 * np.array([W, H])), (k, px)
         mask = ball_mask(rec.frames[k], rec.ball_rgb[k - 1])
@@ -189,3 +196,59 @@ def test_missing_menagerie_model_says_to_set_menagerie_root(monkeypatch, tmp_pat
     monkeypatch.setenv("MENAGERIE_ROOT", str(tmp_path))
     with pytest.raises(MenagerieModelError, match="MENAGERIE_ROOT"):
         panda_mjcf()
+
+
+def _conditions(hour: float, epoch: int = 0, **placement):
+    import dataclasses
+    import datetime as dt
+
+    from repro.sim.lab import LabWeek
+
+    t = dt.datetime(2025, 6, 21) + dt.timedelta(hours=hour)
+    c = LabWeek(seed=0).conditions(t, epoch, dt.datetime(2025, 6, 21))
+    if placement:
+        c = dataclasses.replace(c, placement=dataclasses.replace(c.placement, **placement))
+    return c
+
+
+def test_the_lab_at_another_time_looks_different_and_the_same_time_looks_the_same():
+    with CountingRecorder(W, H, camera_response=None) as raw:
+        night = raw.record(4, 7, _conditions(2.0)).frames
+        noon = raw.record(4, 7, _conditions(13.0)).frames
+        again = raw.record(4, 7, _conditions(13.0)).frames
+    assert np.array_equal(noon, again)
+    # Without the camera's auto exposure, daylight on top of the lamps is plainly brighter.
+    assert noon.mean() > night.mean() + 5
+
+
+def test_a_reseated_camera_sees_the_visited_ball_off_centre():
+    straight = _conditions(13.0, camera_mount_rotation_deg=(0.0, 0.0, 0.0))
+    tilted = _conditions(13.0, camera_mount_rotation_deg=(1.5, 0.0, 0.0))
+    with CountingRecorder(W, H) as rec:
+        a = rec.record(3, 11, straight).visited_ball_px[1:]
+        b = rec.record(3, 11, tilted).visited_ball_px[1:]
+    shift = np.linalg.norm(b - a, axis=1)
+    expected = D435I_COLOR.at_size(W, H).fy * np.tan(np.deg2rad(1.5))  # about 4 px at 160 x 120
+    assert np.allclose(shift, expected, rtol=0.25)
+
+
+def test_balls_come_from_the_handful_at_hand_and_the_wide_view_shows_several():
+    conditions = _conditions(13.0)
+    with CountingRecorder(W, H, layouts={"cluster": 1.0}) as rec:
+        out = rec.record(8, 3, conditions)
+    at_hand = conditions.placement.balls_at_hand_rgb
+    assert all(np.isclose(at_hand, c).all(axis=1).any() for c in out.ball_rgb)
+    assert out.layout == "cluster"
+    assert out.visible_balls[0] == 8  # the home view shows every ball
+    assert out.visible_balls[1:].max() >= 3  # a visit shows the visited ball among its neighbours
+    lo, hi = VIEW_DISTANCE_RANGE_M
+    f = D435I_COLOR.at_size(W, H).fy
+    assert np.all(out.visited_ball_diameter_px[1:] > 0.04 * f / (hi + 0.02))
+    assert np.all(out.visited_ball_diameter_px[1:] < 0.04 * f / (lo - 0.02))
+
+
+def test_view_distance_and_layouts_are_checked():
+    with pytest.raises(ValueError, match="view_distance_m"):
+        CountingRecorder(W, H, view_distance_m=(0.8, 0.5))
+    with pytest.raises(ValueError, match="layouts"):
+        CountingRecorder(W, H, layouts={"spiral": 1.0})

@@ -9,3 +9,4 @@ distribution: zipf
 max_count: 10
 total: 40
 jpeg_quality: 95
+conditions: as_recorded   # the lab's light and placements follow a synthetic log's clock (docs/simulation.md)

@@ -1,7 +1,12 @@
 """`repro simulate`: record the counting dataset in simulation and write it in the real data's format.
 
-Determinism: every sequence has its own seed, `[seed, ball_count, index]`, so the output is the same
-byte for byte whatever the number of worker processes and in whatever order they finish. Writes are
+The dataset replays a collection log (`repro.data.collection_log`): for `dataset=paper`, one simulated twin of
+every real recording (same sample_id, count, start and end time, splits), in a lab whose light and placements
+follow the clock of the real week (`repro.sim.lab`, `dataset.conditions`).
+
+Determinism: every recording has its own seed, `[seed, date, time, microseconds]` of its sample_id, so the output
+is the same byte for byte whatever the number of worker processes, in whatever order they finish, and for a
+recording regenerated alone (`dataset.sample_ids=[...]`). Writes are
 atomic (temporary file, then rename) and the sequence JSON is written last, so an interrupted run is
 resumed by running the same command again: finished sequences are kept, the rest are recorded.
 """
@@ -16,7 +21,6 @@ import multiprocessing
 import os
 import platform
 import time
-from collections.abc import Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from importlib import metadata
 from pathlib import Path
@@ -25,23 +29,34 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
+from repro.data.collection_log import (
+    CollectionLog,
+    LogEntry,
+    csv_text,
+    official_log,
+    read_documents,
+    select,
+    synthetic_log,
+)
 from repro.data.errors import DatasetError
 from repro.data.format import (
-    CSV_COLUMNS,
     DATA_DIR_NAME,
     SPLITS_DIR_NAME,
-    csv_row,
     image_relpath,
     metadata_relpath,
-    sample_id_for,
     sequence_document,
 )
-from repro.data.splits import SPLITS, plan_splits, sequence_counts, split_csv_name, split_sizes
+from repro.data.splits import WRITTEN_SPLITS, sequence_counts, split_csv_name
 
-COLLECTION_START = dt.datetime(2025, 6, 20, 9, 0, 0)  # the real recordings are dated 2025-06-20..26
-SECONDS_PER_SEQUENCE = 60.0
 GENERATION_FILE = "generation.json"
 MANIFEST_FILE = "manifest.json"
+# Version of the simulated lab (scene, lab model, camera response, layouts). Part of a dataset's identity, so a
+# dataset made by another version is never mistaken for this one.
+SIM_VERSION = 2
+CONDITIONS = ("as_recorded", "shuffled", "fixed")
+# The real log's clock is the lab's local time, British Summer Time; frame timestamps are POSIX seconds of it.
+LAB_TIMEZONE = dt.timezone(dt.timedelta(hours=1), "BST")
+FRAME_TAIL_S = 0.5  # from the last frame to the end of a recording (the log's collection_time), at most
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,9 +71,35 @@ class SimulateConfig:
     total: int | None = None
     jpeg_quality: int = 95
     progress: bool = True
+    conditions: str = (
+        "as_recorded"  # as_recorded | shuffled | fixed (docs/simulation.md, "The lab over the week")
+    )
+    fixed_sample_id: str | None = (
+        None  # `fixed`: whose conditions every recording gets (None: the middle one)
+    )
+    # None: the simulator's defaults (repro.sim.task.VIEW_DISTANCE_RANGE_M, every layout family equally likely);
+    # conf/dataset/*.yaml spell them out.
+    view_distance_m: tuple[float, float] | None = None
+    layouts: tuple[tuple[str, float], ...] | None = None
+    sample_ids: tuple[str, ...] = ()  # record only these recordings of the log (regenerate one alone)
+
+    def __post_init__(self) -> None:
+        if self.conditions not in CONDITIONS:
+            raise ValueError(f"dataset.conditions={self.conditions!r}; choose one of {', '.join(CONDITIONS)}")
+        if self.view_distance_m is not None:
+            object.__setattr__(self, "view_distance_m", tuple(float(v) for v in self.view_distance_m))
+        if self.layouts is not None:
+            layouts = self.layouts.items() if hasattr(self.layouts, "items") else self.layouts
+            object.__setattr__(self, "layouts", tuple((str(k), float(v)) for k, v in layouts))
+        object.__setattr__(self, "sample_ids", tuple(str(v) for v in self.sample_ids))
+
+    @property
+    def uses_official_log(self) -> bool:
+        """The paper's dataset replays the real log; any other setting gets a synthetic log."""
+        return self.distribution == "zipf" and self.max_count == 10 and self.total in (None, 1188)
 
     def identity(self) -> dict[str, Any]:
-        """What determines the bytes written (not how many workers write them)."""
+        """What determines the bytes written (not how many workers write them, nor which of them are asked for)."""
         return {
             "seed": self.seed,
             "width": self.width,
@@ -68,39 +109,118 @@ class SimulateConfig:
             "total": self.total,
             "jpeg_quality": self.jpeg_quality,
             "image_format": "jpg",
+            "log": "official" if self.uses_official_log else "synthetic",
+            "conditions": self.conditions,
+            "fixed_sample_id": self.fixed_sample_id if self.conditions == "fixed" else None,
+            "view_distance_m": None if self.view_distance_m is None else list(self.view_distance_m),
+            "layouts": None if self.layouts is None else dict(self.layouts),
+            "sim_version": SIM_VERSION,
         }
+
+
+def simulate_config(dataset: Any, **runtime: Any) -> SimulateConfig:
+    """A `SimulateConfig` from a dataset config (conf/dataset/*.yaml: every key that names a field) plus
+    run-time options (workers, progress)."""
+    from omegaconf import OmegaConf
+
+    values = OmegaConf.to_container(dataset, resolve=True) if OmegaConf.is_config(dataset) else dict(dataset)
+    fields = {f.name for f in dataclasses.fields(SimulateConfig)}
+    kwargs = {k: v for k, v in values.items() if k in fields and v is not None}
+    kwargs["out_dir"] = Path(kwargs["out_dir"])
+    return SimulateConfig(**kwargs, **runtime)
 
 
 @dataclasses.dataclass(frozen=True)
 class Job:
-    ball_count: int
-    index: int
-    splits: tuple[str, ...]
-    seed: tuple[int, int, int]
-    start: dt.datetime
+    """One recording to make: the log entry and whose time (and placement epoch) its lab conditions come from."""
+
+    entry: LogEntry
+    seed: tuple[int, ...]
+    conditions_from: str  # sample_id of the recording whose time gives the conditions
+    conditions_time: dt.datetime
+    epoch: int
+    epoch_start: dt.datetime
 
     @property
     def sample_id(self) -> str:
-        return sample_id_for(self.start)
+        return self.entry.sample_id
+
+    @property
+    def ball_count(self) -> int:
+        return self.entry.ball_count
+
+    @property
+    def splits(self) -> tuple[str, ...]:
+        return self.entry.splits
+
+    @property
+    def start(self) -> dt.datetime:
+        return self.entry.start
 
 
-def plan_jobs(cfg: SimulateConfig) -> list[Job]:
-    counts = sequence_counts(cfg.distribution, cfg.max_count, cfg.total)
-    jobs = []
-    for g, planned in enumerate(plan_splits(counts, cfg.seed)):
-        rng = np.random.default_rng([cfg.seed, 104729, planned.ball_count, planned.index])
-        offset = g * SECONDS_PER_SEQUENCE + float(rng.uniform(0, 30)) + int(rng.integers(0, 1_000_000)) * 1e-6
-        start = COLLECTION_START + dt.timedelta(seconds=round(offset, 6))
-        jobs.append(
-            Job(
-                planned.ball_count,
-                planned.index,
-                planned.splits,
-                (cfg.seed, planned.ball_count, planned.index),
-                start,
+def collection_log(cfg: SimulateConfig) -> CollectionLog:
+    if cfg.uses_official_log:
+        return official_log()
+    return synthetic_log(sequence_counts(cfg.distribution, cfg.max_count, cfg.total), cfg.seed)
+
+
+def recording_seed(seed: int, sample_id: str) -> tuple[int, ...]:
+    """A recording's seed from its sample_id alone (date, time, microseconds), so it can be regenerated alone."""
+    day, clock, micro = sample_id.split("_")
+    return (int(seed), int(day), int(clock), int(micro))
+
+
+def plan_jobs(cfg: SimulateConfig, log: CollectionLog | None = None) -> list[Job]:
+    """One job per log entry (time order). `as_recorded`: the conditions of its own time and placement epoch;
+    `shuffled`: those of another recording, by a random permutation of the log (same variety, no relation to the
+    count); `fixed`: those of one recording for all."""
+    log = log or collection_log(cfg)
+    entries = log.entries
+    epochs, epoch_starts = log.epochs(), log.epoch_starts()
+    n = len(entries)
+    if cfg.conditions == "as_recorded":
+        donors = np.arange(n)
+    elif cfg.conditions == "shuffled":
+        donors = np.random.default_rng([cfg.seed, 49157]).permutation(n)
+    else:
+        ids = [e.sample_id for e in entries]
+        if cfg.fixed_sample_id is None:
+            k = n // 2
+        elif cfg.fixed_sample_id in ids:
+            k = ids.index(cfg.fixed_sample_id)
+        else:
+            raise ValueError(
+                f"dataset.fixed_sample_id={cfg.fixed_sample_id!r} is not in the {log.source} log"
             )
+        donors = np.full(n, k)
+    jobs = [
+        Job(
+            entry=e,
+            seed=recording_seed(cfg.seed, e.sample_id),
+            conditions_from=entries[d].sample_id,
+            conditions_time=entries[d].start,
+            epoch=epochs[d],
+            epoch_start=epoch_starts[d],
         )
+        for e, d in zip(entries, donors, strict=True)
+    ]
+    if cfg.sample_ids:
+        wanted = {e.sample_id for e in select(log, cfg.sample_ids)}
+        jobs = [j for j in jobs if j.sample_id in wanted]
     return jobs
+
+
+def frame_timestamps(job: Job) -> list[float]:
+    """POSIX seconds of the N + 1 frames, spread over the recording's real duration: the home frame at the start,
+    the visits at random intervals (each about the same length), the last one shortly before the end."""
+    n = job.ball_count
+    rng = np.random.default_rng([*job.seed, 15485863])
+    duration = job.entry.duration_s
+    tail = min(FRAME_TAIL_S, 0.05 * duration)
+    steps = rng.gamma(6.0, 1.0, size=n)
+    offsets = np.concatenate([[0.0], np.cumsum(steps) / steps.sum() * (duration - tail)])
+    t0 = job.start.replace(tzinfo=LAB_TIMEZONE).timestamp()
+    return [round(t0 + float(t), 6) for t in offsets]
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
@@ -142,32 +262,66 @@ def is_done(job: Job, data_root: Path) -> bool:
 
 # --- worker side ---------------------------------------------------------------------------------
 _RECORDER = None
+_LAB = None
 
 
-def _init_worker(width: int, height: int, max_balls: int) -> None:
-    global _RECORDER
+def _init_worker(cfg: SimulateConfig) -> None:
+    global _RECORDER, _LAB
     from multiprocessing.util import Finalize
 
     from repro.sim import CountingRecorder
+    from repro.sim.lab import LabWeek
 
-    _RECORDER = CountingRecorder(width=width, height=height, max_balls=max_balls)
+    options: dict[str, Any] = {}
+    if cfg.view_distance_m is not None:
+        options["view_distance_m"] = cfg.view_distance_m
+    if cfg.layouts is not None:
+        options["layouts"] = dict(cfg.layouts)
+    _RECORDER = CountingRecorder(width=cfg.width, height=cfg.height, max_balls=cfg.max_count, **options)
+    _LAB = LabWeek(seed=cfg.seed, max_balls=cfg.max_count)
     Finalize(_RECORDER, _RECORDER.close, exitpriority=10)
+    if multiprocessing.parent_process() is not None:
+        _exit_with_parent()
+
+
+def _exit_with_parent(poll_s: float = 1.0) -> None:
+    """A worker whose driver is gone (killed, not interrupted) stops instead of rendering on as an orphan."""
+    import threading
+
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+def lab_conditions(job: Job, lab: Any) -> Any:
+    """The job's `repro.sim.lab.LabConditions`: the lab at its donor's time, in its donor's placement epoch."""
+    return lab.conditions(
+        job.conditions_time.replace(tzinfo=None),
+        job.epoch,
+        job.epoch_start.replace(tzinfo=LAB_TIMEZONE),
+    )
 
 
 def _record(job: Job, data_root: Path, jpeg_quality: int) -> tuple[str, int]:
-    rec = _RECORDER.record(job.ball_count, list(job.seed))
-    write_sequence(job, rec, data_root, jpeg_quality)
+    conditions = lab_conditions(job, _LAB)
+    rec = _RECORDER.record(job.ball_count, list(job.seed), conditions)
+    write_sequence(job, rec, data_root, jpeg_quality, conditions.summary())
     return job.sample_id, len(rec.frames)
 
 
-def write_sequence(job: Job, rec: Any, data_root: Path, jpeg_quality: int = 95) -> dict[str, Any]:
+def write_sequence(
+    job: Job, rec: Any, data_root: Path, jpeg_quality: int = 95, conditions: dict[str, Any] | None = None
+) -> dict[str, Any]:
     """Write one recorded episode (`repro.sim.EpisodeRecord`): images, simulation sidecar, then the JSON."""
     import cv2
 
-    rng = np.random.default_rng([*job.seed, 15485863])
-    step_s = 3.0 + rng.uniform(0.0, 1.5, size=job.ball_count)
-    t0 = job.start.timestamp()
-    timestamps = [round(t0 + float(t), 6) for t in np.concatenate([[0.0], np.cumsum(step_s)])]
+    timestamps = frame_timestamps(job)
     image_paths = []
     for k, frame in enumerate(rec.frames):
         rel = image_relpath(job.ball_count, job.sample_id, k)
@@ -181,16 +335,29 @@ def write_sequence(job: Job, rec: Any, data_root: Path, jpeg_quality: int = 95) 
     sim = {
         "sample_id": job.sample_id,
         "seed": list(job.seed),
+        "layout": getattr(rec, "layout", None),
+        "conditions_from": job.conditions_from,
+        "conditions": conditions,
         "ball_positions_m": np.round(rec.ball_positions_m, 6).tolist(),
         "ball_rgb": np.round(rec.ball_rgb, 6).tolist(),
         "visited_ball_px": [
             None if np.isnan(r).any() else np.round(r, 3).tolist() for r in rec.visited_ball_px
         ],
+        "visited_ball_diameter_px": [
+            None if np.isnan(v) else round(float(v), 3) for v in rec.visited_ball_diameter_px
+        ],
+        "visible_balls": [int(v) for v in rec.visible_balls],
+        "exposure_gain": None if rec.exposure_gain is None else np.round(rec.exposure_gain, 4).tolist(),
     }
     _atomic_write(data_root / sim_relpath(job), _json_bytes(sim))
-    end = job.start + dt.timedelta(seconds=round(timestamps[-1] - t0 + 1.0, 6))
     doc = sequence_document(
-        job.sample_id, job.ball_count, end, image_paths, rec.joints.tolist(), rec.labels.tolist(), timestamps
+        job.sample_id,
+        job.ball_count,
+        job.entry.end,
+        image_paths,
+        rec.joints.tolist(),
+        rec.labels.tolist(),
+        timestamps,
     )
     _atomic_write(data_root / str(metadata_relpath(job.ball_count, job.sample_id)), _json_bytes(doc))
     return doc
@@ -236,19 +403,17 @@ def _check_out_dir(cfg: SimulateConfig) -> None:
         _atomic_write(gen, _json_bytes(cfg.identity()))
 
 
-def write_split_csvs(jobs: Iterable[Job], splits_dir: Path, data_root: Path) -> dict[str, dict[int, int]]:
-    rows: dict[str, list[dict[str, Any]]] = {s: [] for s in SPLITS}
-    for job in sorted(jobs, key=lambda j: (j.ball_count, j.sample_id)):
-        doc = json.loads((data_root / str(metadata_relpath(job.ball_count, job.sample_id))).read_text())
-        for split in job.splits:
-            rows[split].append(csv_row(doc))
+def write_split_csvs(log: CollectionLog, splits_dir: Path, data_root: Path) -> dict[str, dict[int, int]]:
+    """The log's split CSVs, rows built from the written sequence JSONs (for the official log: byte-identical to
+    the official files)."""
+    docs = read_documents(data_root, log.entries)
     counts: dict[str, dict[int, int]] = {}
-    for split, items in rows.items():
-        lines = [",".join(CSV_COLUMNS)] + [",".join(str(r[c]) for c in CSV_COLUMNS) for r in items]
-        _atomic_write(splits_dir / split_csv_name(split), ("\n".join(lines) + "\n").encode())
+    for split in WRITTEN_SPLITS:
+        _atomic_write(splits_dir / split_csv_name(split), csv_text(log, split, docs))
         per: dict[int, int] = {}
-        for r in items:
-            per[r["ball_count"]] = per.get(r["ball_count"], 0) + 1
+        for sid in log.layout.rows.get(split, ()):
+            n = docs[sid]["ball_count"]
+            per[n] = per.get(n, 0) + 1
         counts[split] = dict(sorted(per.items()))
     return counts
 
@@ -257,7 +422,8 @@ def simulate(cfg: SimulateConfig) -> dict[str, Any]:
     """Generate (or finish generating) the dataset; return its manifest."""
     data_root = cfg.out_dir / DATA_DIR_NAME
     splits_dir = cfg.out_dir / SPLITS_DIR_NAME
-    jobs = plan_jobs(cfg)
+    log = collection_log(cfg)
+    jobs = plan_jobs(cfg, log)
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
     _check_out_dir(cfg)
     pending = [j for j in jobs if not is_done(j, data_root)]
@@ -277,7 +443,7 @@ def simulate(cfg: SimulateConfig) -> dict[str, Any]:
         args = [(j, data_root, cfg.jpeg_quality) for j in pending]
         bar = tqdm(total=len(pending), desc="simulate", unit="seq", disable=not cfg.progress)
         if cfg.workers <= 1:
-            _init_worker(cfg.width, cfg.height, cfg.max_count)
+            _init_worker(cfg)
             try:
                 for a in args:
                     _record_star(a)
@@ -290,33 +456,45 @@ def simulate(cfg: SimulateConfig) -> dict[str, Any]:
                 cfg.workers,
                 mp_context=ctx,
                 initializer=_init_worker,
-                initargs=(cfg.width, cfg.height, cfg.max_count),
+                initargs=(cfg,),
             ) as pool:
                 for future in as_completed([pool.submit(_record_star, a) for a in args]):
                     future.result()
                     bar.update()
         bar.close()
     elapsed = time.perf_counter() - t0
-    split_counts = write_split_csvs(jobs, splits_dir, data_root)
+    if cfg.sample_ids:
+        everything = plan_jobs(dataclasses.replace(cfg, sample_ids=()), log)
+        missing = sum(not is_done(j, data_root) for j in everything)
+        if missing:
+            print(
+                f"[simulate] recorded {len(jobs)} named recording(s) in {elapsed:.1f} s; {missing} of "
+                f"{len(everything)} recordings of the log are not in {data_root}, so the split CSVs and the "
+                "manifest are written once they all are",
+                flush=True,
+            )
+            return {"sample_ids": list(cfg.sample_ids), "missing": missing}
+        jobs = everything
+    split_counts = write_split_csvs(log, splits_dir, data_root)
     files: dict[str, str] = {}
     for job in jobs:
         for path in sequence_files(job, data_root):
             files[path.relative_to(cfg.out_dir).as_posix()] = _sha256(path)
-    for split in SPLITS:
+    for split in WRITTEN_SPLITS:
         path = splits_dir / split_csv_name(split)
         files[path.relative_to(cfg.out_dir).as_posix()] = _sha256(path)
     dataset_hash = hashlib.sha256(
         "".join(f"{k}:{v}\n" for k, v in sorted(files.items())).encode()
     ).hexdigest()
-    counts = sequence_counts(cfg.distribution, cfg.max_count, cfg.total)
+    counts = log.counts()
     manifest = {
         "generator": "repro simulate",
         "settings": cfg.identity(),
         "packages": package_versions(),
+        "log": log.source,
         "n_sequences": len(jobs),
         "n_frames": sum(j.ball_count + 1 for j in jobs),
         "sequences_per_count": {str(k): v for k, v in counts.items()},
-        "planned_split_sizes": {str(k): v for k, v in split_sizes(counts).items()},
         "split_counts": {s: {str(k): v for k, v in c.items()} for s, c in split_counts.items()},
         "dataset_sha256": dataset_hash,
         "files": dict(sorted(files.items())),

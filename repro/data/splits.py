@@ -21,8 +21,10 @@ PAPER_COUNTS: dict[int, int] = {1: 405, 2: 206, 3: 134, 4: 102, 5: 81, 6: 66, 7:
 OFFICIAL_TRAIN_10: dict[int, int] = {1: 33, 2: 16, 3: 11, 4: 8, 5: 6, 6: 5, 7: 5, 8: 4, 9: 3, 10: 3}
 
 # Split names are the suffixes of the official file names `ball_counting_dataset_<suffix>.csv`.
-TRAIN, TRAIN_50, TRAIN_10, VAL = "train", "train_50", "train_10", "val"
-SPLITS: tuple[str, ...] = (TRAIN, TRAIN_50, TRAIN_10, VAL)
+TRAIN, TRAIN_50, TRAIN_10, TRAIN_5, VAL = "train", "train_50", "train_10", "train_5", "val"
+SPLITS: tuple[str, ...] = (TRAIN, TRAIN_50, TRAIN_10, VAL)  # the splits training and checks read
+# The generator also writes train_5, as the official Tools_script does (a prefix of train_10 per count).
+WRITTEN_SPLITS: tuple[str, ...] = (TRAIN, TRAIN_50, TRAIN_10, TRAIN_5, VAL)
 FRACTION_TO_SPLIT: dict[float, str] = {1.0: TRAIN, 0.5: TRAIN_50, 0.1: TRAIN_10}
 DISTRIBUTIONS = ("zipf", "balanced")
 
@@ -33,8 +35,8 @@ def split_csv_name(split: str) -> str:
 
 
 def check_split(split: str) -> str:
-    if split not in SPLITS:
-        raise ValueError(f"unknown split {split!r}; known splits: {', '.join(SPLITS)}")
+    if split not in WRITTEN_SPLITS:
+        raise ValueError(f"unknown split {split!r}; known splits: {', '.join(WRITTEN_SPLITS)}")
     return split
 
 

@@ -14,6 +14,14 @@ from dm_control import composer, mjcf
 from dm_control.manipulation.shared import workspaces
 
 from repro.sim.camera import look_at_xyaxes
+from repro.sim.lab import (
+    AMBIENT_FLOOR,
+    AMBIENT_PER_LIGHT,
+    LAMP_DIFFUSE,
+    LAMP_DIRECTION,
+    WINDOW_LIGHT_DIRECTION,
+    LabConditions,
+)
 
 TABLE_RGB = (0.72, 0.66, 0.56)  # light beech
 TABLE_RGB_JITTER = 0.03
@@ -28,8 +36,10 @@ PEDESTAL_HALF_SIZE_M = (0.15, 0.13, PEDESTAL_HEIGHT_M / 2)
 PEDESTAL_CENTRE_XY_M = (-0.03, 0.0)  # under the Panda's base plate, which reaches further back than forward
 ROBOT_MOUNT_POS_M = (0.0, 0.0, PEDESTAL_HEIGHT_M)
 
-LIGHT_DIRECTION_JITTER_RAD = np.deg2rad(10.0)
-LIGHT_INTENSITY_JITTER = 0.15  # relative
+LIGHT_DIRECTION_JITTER_RAD = np.deg2rad(
+    5.0
+)  # per episode: people, blinds and doors change the light a little
+LIGHT_INTENSITY_JITTER = 0.08  # relative
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,14 +76,15 @@ class LightSpec:
     specular: float
 
 
-# A key light from behind the robot's left shoulder and a weaker fill from the front right; no shadows (they cost
+# Daylight through a window on the robot's left and the ceiling lamps (repro.sim.lab sets their colour and
+# strength from the clock); the values here are the nominal scene (lamps on, no daylight). No shadows (they cost
 # ~10x on the CPU renderer).
 LIGHTS = (
-    LightSpec("key", (0.35, -0.35, -1.0), 0.55, 0.25),
-    LightSpec("fill", (-0.5, 0.4, -0.8), 0.3, 0.05),
+    LightSpec("window", WINDOW_LIGHT_DIRECTION, 0.0, 0.15),
+    LightSpec("lamp", LAMP_DIRECTION, LAMP_DIFFUSE, 0.15),
 )
-HEADLIGHT_AMBIENT = 0.22
-HEADLIGHT_DIFFUSE = 0.12
+HEADLIGHT_AMBIENT = AMBIENT_FLOOR + AMBIENT_PER_LIGHT * LAMP_DIFFUSE
+HEADLIGHT_DIFFUSE = 0.05
 
 THIRD_PERSON_EYE_M = (2.2, -1.75, 1.7)
 THIRD_PERSON_TARGET_M = (0.4, 0.0, 0.42)
@@ -183,7 +194,15 @@ class TableArena(composer.Arena):
 
     @property
     def workspace(self) -> Workspace:
+        """The nominal workspace (the episode's own, shifted by its placement, is `shifted_workspace`)."""
         return self._workspace
+
+    def shifted_workspace(self, offset_m: tuple[float, float]) -> Workspace:
+        ws = self._workspace
+        return Workspace(
+            x_range_m=(ws.x_range_m[0] + offset_m[0], ws.x_range_m[1] + offset_m[0]),
+            y_range_m=(ws.y_range_m[0] + offset_m[1], ws.y_range_m[1] + offset_m[1]),
+        )
 
     @property
     def third_person_camera(self) -> mjcf.Element:
@@ -195,12 +214,16 @@ class TableArena(composer.Arena):
         g.offwidth = max(width, g.offwidth or 0)
         g.offheight = max(height, g.offheight or 0)
 
-    def randomize_appearance(self, physics: mjcf.Physics, random_state: np.random.RandomState) -> None:
-        """Per-episode table tint and light direction/intensity jitter; every value is set, none is carried over."""
+    def apply_conditions(
+        self, physics: mjcf.Physics, conditions: LabConditions, random_state: np.random.RandomState
+    ) -> None:
+        """The lab at the episode's time: window and lamp light, room ambient, where the table top sits; plus a
+        small per-episode jitter of tint and light. Every value is set, none is carried over."""
         rgb = np.clip(
             np.array(TABLE_RGB) + random_state.uniform(-TABLE_RGB_JITTER, TABLE_RGB_JITTER, 3), 0, 1
         )
         physics.bind(self._table_material).rgba = (*rgb, 1.0)
+        diffuse = {"window": conditions.window_diffuse_rgb, "lamp": conditions.lamp_diffuse_rgb}
         for light, spec in zip(self._lights, LIGHTS, strict=True):
             direction = _rotate_small(
                 np.array(spec.direction), random_state.uniform(-1, 1, 3) * LIGHT_DIRECTION_JITTER_RAD
@@ -208,7 +231,20 @@ class TableArena(composer.Arena):
             scale = 1.0 + random_state.uniform(-LIGHT_INTENSITY_JITTER, LIGHT_INTENSITY_JITTER)
             bound = physics.bind(light)
             bound.dir = direction / np.linalg.norm(direction)
-            bound.diffuse = (spec.diffuse * scale,) * 3
+            bound.diffuse = diffuse[spec.name] * scale
+            bound.specular = (spec.specular * float(diffuse[spec.name].max() > 0),) * 3
+        physics.model.vis.headlight.ambient[:] = conditions.ambient
+        placement = conditions.placement
+        x0, x1 = TABLE_X_RANGE_M
+        y0, y1 = TABLE_Y_RANGE_M
+        top = physics.bind(self._table_top)
+        top.pos = (
+            (x0 + x1) / 2 + placement.table_offset_m[0],
+            (y0 + y1) / 2 + placement.table_offset_m[1],
+            -TABLE_TOP_THICKNESS_M / 2,
+        )
+        half_yaw = np.deg2rad(placement.table_yaw_deg) / 2
+        top.quat = (np.cos(half_yaw), 0.0, 0.0, np.sin(half_yaw))
 
 
 def table_texture_png(size: int = TABLE_TEXTURE_PX, seed: int = TABLE_TEXTURE_SEED) -> bytes:

@@ -14,8 +14,10 @@ import numpy as np
 from dm_control import mjcf
 
 from repro.sim.camera import PersistentMJCFCamera, project_points
-from repro.sim.task import DEFAULT_MAX_BALLS, CountingTask
+from repro.sim.lab import CameraResponse, LabConditions, nominal_conditions
+from repro.sim.task import DEFAULT_MAX_BALLS, VIEW_DISTANCE_RANGE_M, CountingTask
 
+DEFAULT_CAMERA_RESPONSE = CameraResponse()  # auto exposure, white balance, noise; None records raw renders
 THIRD_PERSON_MAX_SIZE = (1024, 768)  # largest `render_third_person` image
 THIRD_PERSON_SUPERSAMPLING = 2  # figures are rendered at 2x and downsampled (the scene has no multisampling)
 
@@ -31,6 +33,12 @@ class EpisodeRecord:
     visited_ball_px: (
         np.ndarray
     )  # (N+1, 2) float64 projected (u, v) of the ball visited at that frame; NaN row 0
+    visible_balls: np.ndarray  # (N+1,) int64 balls whose centre projects inside the frame
+    visited_ball_diameter_px: (
+        np.ndarray
+    )  # (N+1,) float64 apparent diameter of the visited ball; NaN at frame 0
+    layout: str = "scattered"  # the layout family of the episode
+    exposure_gain: np.ndarray | None = None  # (N+1,) the auto exposure's gain per frame
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,9 +58,24 @@ def random_state_from_seed(seed: int | Sequence[int]) -> np.random.RandomState:
 class CountingRecorder:
     """One composed scene and one renderer per process; records many episodes."""
 
-    def __init__(self, width: int = 640, height: int = 480, max_balls: int = DEFAULT_MAX_BALLS) -> None:
+    def __init__(
+        self,
+        width: int = 640,
+        height: int = 480,
+        max_balls: int = DEFAULT_MAX_BALLS,
+        view_distance_m: tuple[float, float] = VIEW_DISTANCE_RANGE_M,
+        layouts: dict[str, float] | None = None,
+        camera_response: CameraResponse | None = DEFAULT_CAMERA_RESPONSE,
+    ) -> None:
         self._width, self._height = width, height
-        self._task = CountingTask(max_balls=max_balls, wrist_width=width, wrist_height=height)
+        self._task = CountingTask(
+            max_balls=max_balls,
+            wrist_width=width,
+            wrist_height=height,
+            view_distance_m=view_distance_m,
+            layouts=layouts,
+        )
+        self._camera_response = camera_response
         self._task.arena.set_offscreen_size(*(THIRD_PERSON_SUPERSAMPLING * n for n in THIRD_PERSON_MAX_SIZE))
         self._physics = mjcf.Physics.from_mjcf_model(self._task.root_entity.mjcf_model)
         robot = self._task.robot
@@ -73,8 +96,11 @@ class CountingRecorder:
     def max_balls(self) -> int:
         return self._task.max_balls
 
-    def record(self, ball_count: int, seed: int | Sequence[int]) -> EpisodeRecord:
-        """Lays out `ball_count` balls from `seed` alone and records the home frame and one frame per visit.
+    def record(
+        self, ball_count: int, seed: int | Sequence[int], conditions: LabConditions | None = None
+    ) -> EpisodeRecord:
+        """Lays out `ball_count` balls from `seed` in the lab as it was under `conditions` (light, placements,
+        balls at hand; `repro.sim.lab`; None: the nominal lab) and records the home frame and one frame per visit.
 
         `seed` (non-negative int or sequence of them) feeds `np.random.SeedSequence`; note that SeedSequence pads
         with zeros, so `(s, 0)` and `s` give the same episode.
@@ -83,7 +109,11 @@ class CountingRecorder:
             raise RuntimeError("the recorder is closed")
         start = time.perf_counter()
         self._task.ball_count = ball_count  # validates
+        self._task.conditions = conditions or nominal_conditions(self._task.max_balls)
         physics, robot = self._physics, self._task.robot
+        # Sensor noise of this episode: its own stream, after everything the task draws.
+        seed_words = [int(seed)] if np.isscalar(seed) else [int(v) for v in seed]
+        noise_rng = np.random.default_rng([*seed_words, 7368787])
         with physics.reset_context():
             self._task.initialize_episode(physics, random_state_from_seed(seed))
         plan = self._task.plan
@@ -92,14 +122,28 @@ class CountingRecorder:
         frames = np.empty((ball_count + 1, self._height, self._width, 3), dtype=np.uint8)
         joints = np.empty((ball_count + 1, 7))
         visited_px = np.full((ball_count + 1, 2), np.nan)
+        diameter_px = np.full(ball_count + 1, np.nan)
+        visible = np.zeros(ball_count + 1, dtype=np.int64)
+        gains = np.ones(ball_count + 1)
         render_s = 0.0
         for k in range(ball_count + 1):
             if k > 0:
                 robot.set_arm_qpos(physics, plan.visits[k - 1].qpos)
                 physics.forward()
-                visited_px[k] = self.project_to_wrist_image(plan.ball_positions_m[k - 1])[0][0]
+            uv, depth = self.project_to_wrist_image(plan.ball_positions_m)
+            inside = (depth > 0) & (uv[:, 0] >= -0.5) & (uv[:, 0] <= self._width - 0.5)
+            inside &= (uv[:, 1] >= -0.5) & (uv[:, 1] <= self._height - 0.5)
+            visible[k] = int(inside.sum())
+            if k > 0:
+                visited_px[k] = uv[k - 1]
+                focal = self._task.robot.intrinsics.at_size(self._width, self._height).fy
+                diameter_px[k] = 2 * self._task.balls[0].radius_m * focal / depth[k - 1]
             t0 = time.perf_counter()
-            frames[k] = self._wrist_frame()
+            frame = self._wrist_frame()
+            if self._camera_response is not None:
+                gains[k] = self._camera_response.gains(frame)[0]
+                frame = self._camera_response(frame, noise_rng)
+            frames[k] = frame
             render_s += time.perf_counter() - t0
             joints[k] = self._arm_joints()
         # Leave the scene at home, as the episode began, for third-person views of the layout.
@@ -114,6 +158,10 @@ class CountingRecorder:
             ball_positions_m=plan.ball_positions_m.copy(),
             ball_rgb=plan.ball_rgb.copy(),
             visited_ball_px=visited_px,
+            visible_balls=visible,
+            visited_ball_diameter_px=diameter_px,
+            layout=plan.layout,
+            exposure_gain=gains,
         )
 
     def project_to_wrist_image(self, points_world_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import mujoco
 import numpy as np
 from dm_control import composer, mjcf
 from dm_control.composer import define
@@ -117,6 +118,29 @@ class Panda(composer.Robot):
     def joint_limits(self, physics: mjcf.Physics) -> np.ndarray:
         """(7, 2) lower and upper limits of the arm joints in radians, read from the compiled model."""
         return np.array(physics.bind(self._joints).range, dtype=np.float64)
+
+    def set_camera_mount_rotation(
+        self, physics: mjcf.Physics, rotation_deg: tuple[float, float, float]
+    ) -> None:
+        """Re-seats the camera in its mount: rotates the lens by the rotation vector `rotation_deg` (mount axes).
+
+        The IK target site keeps the nominal pose: the waypoints were taught with the camera as first mounted, so a
+        camera that sits a little differently sees the visited ball a little off centre, as on the real arm.
+        """
+        x = np.asarray(CAMERA_XYAXES[:3], dtype=np.float64)
+        y = np.asarray(CAMERA_XYAXES[3:], dtype=np.float64)
+        nominal = np.stack([x, y, np.cross(x, y)], axis=1)
+        rotvec = np.deg2rad(np.asarray(rotation_deg, dtype=np.float64))
+        quat = np.empty(4)
+        rotation = np.empty(9)
+        angle = float(np.linalg.norm(rotvec))
+        if angle > 0:
+            mujoco.mju_axisAngle2Quat(quat, rotvec / angle, angle)
+        else:
+            quat[:] = (1.0, 0.0, 0.0, 0.0)
+        mujoco.mju_quat2Mat(rotation, quat)
+        mujoco.mju_mat2Quat(quat, (rotation.reshape(3, 3) @ nominal).ravel())
+        physics.bind(self._wrist_camera).quat = quat
 
     def set_arm_qpos(self, physics: mjcf.Physics, qpos: np.ndarray) -> None:
         """Places the arm kinematically (the recorded data needs poses, not dynamics); fingers stay open."""

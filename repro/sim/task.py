@@ -16,8 +16,10 @@ from dm_control import composer, mjcf
 
 from repro.sim import ik
 from repro.sim.arena import ROBOT_MOUNT_POS_M, TableArena
-from repro.sim.balls import BALL_RADIUS_M, Ball, sample_ball_rgb
+from repro.sim.balls import BALL_RADIUS_M, Ball
 from repro.sim.camera import D435I_COLOR
+from repro.sim.lab import LabConditions, nominal_conditions
+from repro.sim.layouts import LAYOUT_FAMILIES, sample_layout
 from repro.sim.robot import Panda
 
 DEFAULT_MAX_BALLS = 10
@@ -33,7 +35,10 @@ MIN_BALL_DISTANCE_M = 2 * BALL_RADIUS_M + MIN_BALL_GAP_M
 PLACEMENT_TRIES = 200  # per ball, before the layout is restarted
 MAX_LAYOUT_ATTEMPTS = 50
 
-VIEW_DISTANCE_RANGE_M = (0.25, 0.35)  # camera to aim point: the per-visit "height jitter"
+# Camera to aim point, drawn per visit (the "height jitter"). The paper's wrist views show "multi-object displays"
+# for 4 and 8 balls, in which the balls "occupy minimal visual space" (Results, Grad-CAM; docs/simulation.md,
+# "Views"): at 0.55-0.75 m a ball is about 38 px across at 640 x 480 and a view covers about 0.5 x 0.65 m.
+VIEW_DISTANCE_RANGE_M = (0.55, 0.75)
 CENTRING_ERROR_RANGE_M = (0.002, 0.010)  # aim point offset from the ball centre, horizontal
 # Nominal camera tilt from straight down, by the ball's horizontal distance from the base; positive tilts put the
 # camera between base and ball looking outwards (far balls), negative ones beyond the ball looking back (near).
@@ -63,6 +68,7 @@ class EpisodePlan:
     ball_positions_m: np.ndarray  # (N, 3), visiting order
     ball_rgb: np.ndarray  # (N, 3), visiting order
     visits: tuple[Visit, ...]
+    layout: str  # the layout family drawn for this episode
 
 
 def visiting_order(positions_m: np.ndarray) -> np.ndarray:
@@ -75,10 +81,31 @@ class CountingTask(composer.Task):
     """Robot on a table with up to `max_balls` balls; `ball_count` of them are laid out per episode."""
 
     def __init__(
-        self, max_balls: int = DEFAULT_MAX_BALLS, wrist_width: int = 640, wrist_height: int = 480
+        self,
+        max_balls: int = DEFAULT_MAX_BALLS,
+        wrist_width: int = 640,
+        wrist_height: int = 480,
+        view_distance_m: tuple[float, float] = VIEW_DISTANCE_RANGE_M,
+        layouts: dict[str, float] | None = None,
     ) -> None:
         if max_balls < 1:
             raise ValueError(f"max_balls must be at least 1, got {max_balls}")
+        lo, hi = (float(v) for v in view_distance_m)
+        if not 0.1 <= lo <= hi <= 1.0:
+            raise ValueError(
+                f"view_distance_m must be [lo, hi] with 0.1 <= lo <= hi <= 1.0 m, got {view_distance_m}"
+            )
+        self._view_distance_m = (lo, hi)
+        weights = dict(layouts) if layouts else dict.fromkeys(LAYOUT_FAMILIES, 1.0)
+        unknown = sorted(set(weights) - set(LAYOUT_FAMILIES))
+        if unknown or not weights or min(weights.values()) < 0 or sum(weights.values()) <= 0:
+            raise ValueError(
+                f"layouts must give non-negative weights to some of {', '.join(LAYOUT_FAMILIES)}; got {weights}"
+            )
+        self._layout_names = tuple(k for k in LAYOUT_FAMILIES if weights.get(k, 0) > 0)
+        total = sum(weights[k] for k in self._layout_names)
+        self._layout_p = np.array([weights[k] / total for k in self._layout_names])
+        self.conditions: LabConditions = nominal_conditions(max_balls)
         self._arena = TableArena()
         self._robot = Panda(intrinsics=D435I_COLOR.at_size(wrist_width, wrist_height))
         self._arena.attach(self._robot).pos = ROBOT_MOUNT_POS_M
@@ -145,12 +172,22 @@ class CountingTask(composer.Task):
         """Draws appearance, home pose, ball layout and colours, and solves the visit waypoints.
 
         Every randomised quantity is drawn here from `random_state` and every one is (re)set, so an episode
-        depends on its random state alone, not on episodes before it.
+        depends on its random state and `self.conditions` (the lab at its time, `repro.sim.lab`) alone, not on
+        episodes before it.
         """
-        self._arena.randomize_appearance(physics, random_state)
+        conditions = self.conditions
+        self._arena.apply_conditions(physics, conditions, random_state)
+        self._robot.set_camera_mount_rotation(physics, conditions.placement.camera_mount_rotation_deg)
         home_qpos = HOME_QPOS + random_state.uniform(-HOME_JOINT_JITTER_RAD, HOME_JOINT_JITTER_RAD, 7)
-        ball_rgb = sample_ball_rgb(random_state, self._ball_count)
-        positions, visits = self._plan_layout(physics, random_state, home_qpos)
+        at_hand = conditions.placement.balls_at_hand_rgb
+        if len(at_hand) < self._ball_count:
+            raise ValueError(f"{len(at_hand)} balls at hand for a {self._ball_count}-ball episode")
+        # Which of the balls at hand go on the table (in the order they are laid out).
+        ball_rgb = at_hand[random_state.permutation(len(at_hand))[: self._ball_count]]
+        layout = self._layout_names[int(random_state.choice(len(self._layout_names), p=self._layout_p))]
+        workspace = self._arena.shifted_workspace(conditions.placement.workspace_offset_m)
+        positions, visits, order = self._plan_layout(physics, random_state, home_qpos, layout, workspace)
+        ball_rgb = ball_rgb[order]
         for i, ball in enumerate(self._balls):
             if i < self._ball_count:
                 ball.set_pose(physics, position=positions[i], quaternion=np.array([1.0, 0, 0, 0]))
@@ -159,47 +196,27 @@ class CountingTask(composer.Task):
                 ball.set_pose(physics, position=PARKING_POSITION_M, quaternion=np.array([1.0, 0, 0, 0]))
                 ball.set_rgb(physics, np.full(3, 0.5))
         self._robot.set_arm_qpos(physics, home_qpos)
-        self._plan = EpisodePlan(home_qpos, positions, ball_rgb, visits)
+        self._plan = EpisodePlan(home_qpos, positions, ball_rgb, visits, layout)
 
     # -- layout and waypoints -------------------------------------------------------------------------------
 
-    def _plan_layout(self, physics, random_state, home_qpos):
-        """Random non-overlapping positions that all admit a waypoint; returned in visiting order."""
+    def _plan_layout(self, physics, random_state, home_qpos, layout, workspace):
+        """Non-overlapping positions of the layout family that all admit a waypoint; in visiting order, with the
+        permutation applied to the drawn positions."""
         for _ in range(MAX_LAYOUT_ATTEMPTS):
-            positions = self._sample_positions(random_state, self._ball_count)
+            positions = sample_layout(
+                layout, random_state, self._ball_count, workspace, MIN_BALL_DISTANCE_M, PLACEMENT_TRIES
+            )
             if positions is None:
                 continue
-            positions = positions[visiting_order(positions)]
+            order = visiting_order(positions)
+            positions = positions[order]
             visits = self._solve_visits(physics, random_state, positions, home_qpos)
             if visits is not None:
-                return positions, visits
+                return positions, visits, order
         raise RuntimeError(
-            f"no reachable layout of {self._ball_count} balls in {MAX_LAYOUT_ATTEMPTS} attempts"
+            f"no reachable {layout} layout of {self._ball_count} balls in {MAX_LAYOUT_ATTEMPTS} attempts"
         )
-
-    def _sample_positions(self, random_state, count):
-        ws = self._arena.workspace
-        margin = BALL_RADIUS_M  # the whole ball lies inside the workspace
-        positions = np.empty((count, 3))
-        for i in range(count):
-            for _ in range(PLACEMENT_TRIES):
-                candidate = np.array(
-                    [
-                        random_state.uniform(ws.x_range_m[0] + margin, ws.x_range_m[1] - margin),
-                        random_state.uniform(ws.y_range_m[0] + margin, ws.y_range_m[1] - margin),
-                        BALL_RADIUS_M,
-                    ]
-                )
-                if (
-                    i == 0
-                    or np.min(np.linalg.norm(positions[:i, :2] - candidate[:2], axis=1))
-                    >= MIN_BALL_DISTANCE_M
-                ):
-                    positions[i] = candidate
-                    break
-            else:
-                return None
-        return positions
 
     def _solve_visits(self, physics, random_state, positions, home_qpos):
         """Waypoints in visiting order, each IK warm-started from the previous one (the first from home)."""
@@ -221,7 +238,7 @@ class CountingTask(composer.Task):
         return tuple(visits)
 
     def _solve_visit(self, physics, random_state, ball_pos, previous_qpos, home_qpos, limits):
-        view_distance = random_state.uniform(*VIEW_DISTANCE_RANGE_M)
+        view_distance = random_state.uniform(*self._view_distance_m)
         error_radius = random_state.uniform(*CENTRING_ERROR_RANGE_M)
         error_angle = random_state.uniform(0.0, 2 * np.pi)
         aim = ball_pos + error_radius * np.array([np.cos(error_angle), np.sin(error_angle), 0.0])
