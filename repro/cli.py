@@ -48,11 +48,14 @@ def _read(cfg: DictConfig):
 
 
 def _check_data(cfg: DictConfig) -> int:
+    from repro.data.reader import decode_images
     from repro.data.splits import SPLITS
 
     dataset = _read(cfg)
+    decode_images(dataset)  # an empty or corrupt JPEG is found here, not part-way through the cache build
     print(
-        f"[check-data] {dataset.data_root}: {len(dataset.sequences)} sequences, {dataset.n_frames} frames, all checked"
+        f"[check-data] {dataset.data_root}: {len(dataset.sequences)} sequences, {dataset.n_frames} frames, "
+        "all checked and every image decoded"
     )
     for split in SPLITS:
         if split in dataset.splits:
@@ -164,7 +167,7 @@ COMMANDS: dict[str, tuple[str | None, Callable[[Any], int], str]] = {
     "check-data": (
         "train",
         _check_data,
-        "read and check every file of a dataset (data.root, data.splits_dir)",
+        "read and check every file of a dataset and decode every image (data.root, data.splits_dir)",
     ),
     "cache": ("train", _cache, "build the training cache (uint8 frames at data.image_size)"),
     "mlflow-ui": ("train", _mlflow_ui, "serve the MLflow UI on 127.0.0.1 (tracking.ui_port, default 5000)"),

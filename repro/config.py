@@ -42,6 +42,18 @@ def runs_dir() -> Path:
     return Path(os.environ.get("REPRO_RUNS_DIR", repo_root() / "runs")).resolve()
 
 
+def sim_environment(base: dict[str, str] | None = None) -> dict[str, str]:
+    """The environment the simulator needs (for a subprocess; `base` defaults to this process's): headless EGL
+    rendering unless `MUJOCO_GL` says otherwise, and `MENAGERIE_ROOT` set to the Menagerie copy beside the
+    clone (`../shared/menagerie`, as the Makefile does) when it is not set and that copy exists."""
+    env = dict(os.environ if base is None else base)
+    env.setdefault("MUJOCO_GL", "egl")
+    shared = repo_root().parent / "shared" / "menagerie"
+    if "MENAGERIE_ROOT" not in env and (shared / "franka_emika_panda").is_dir():
+        env["MENAGERIE_ROOT"] = str(shared)
+    return env
+
+
 def _experiment_rows() -> list[str]:
     from repro.experiments import ROW_ORDER
 

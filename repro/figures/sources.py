@@ -1,0 +1,174 @@
+"""What the figure stage reads besides the store's metrics and captures: the runs' exported networks and
+validation frames for Grad-CAM (Fig. 2c), a render of the simulated set-up, and the dataset's split counts."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+import tempfile
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from repro.config import repo_root, sim_environment
+from repro.figures import fig2, supplementary
+from repro.figures.panels import SPECS, describe_runs
+from repro.figures.style import PanelStatus, pct
+from repro.store import RunRecord
+
+FrameSource = Callable[[int], Any]  # image size (px) -> validation `SequenceDataset` over the frame cache
+
+
+def gradcam_figure(
+    by_row: Mapping[str, Sequence[RunRecord]],
+    missing: Mapping[str, str],
+    frames_source: FrameSource | None,
+    options: Any,  # FigureOptions
+    captures: Any = None,
+) -> tuple[Any, dict[str, PanelStatus]]:
+    """Fig. 2c: Grad-CAM of the first seed of E3, V1, E9 and V3 at `fraction`, from each run's exported network
+    (`checkpoints/last.pt`, or `best.pt` with capture=best) on validation frames of the run's dataset."""
+
+    f = options.fraction
+    weights = "best" if options.capture == "best" else "last"
+    models: list[fig2.GradCAMModel] = []
+    frames: dict[int, np.ndarray] = {}
+    ids: dict[int, str] = {}
+    used: list[RunRecord] = []
+    frame_message = ""
+    val_sets: dict[int, Any] = {}
+    for row in SPECS["fig2c_gradcam"].rows:
+        at = sorted([r for r in by_row.get(row, []) if math.isclose(r.fraction, f)], key=lambda r: r.seed)
+        if not at:
+            models.append(
+                fig2.GradCAMModel(row, row, message=missing.get(row, f"no finished {row} runs at {pct(f)}"))
+            )
+            continue
+        run = at[0]
+        label = (
+            f"{run.row} s{run.seed}\n{'embodied' if run.model_kind == 'embodied' else 'single image'}, "
+            + ("pretrained" if run.pretrained else "random init")
+        )
+        model = fig2.GradCAMModel(label, row)
+        models.append(model)
+        if options.capture == "first":
+            model.message = (
+                "capture=first: runs keep only best.pt and last.pt, not the first capture's weights"
+            )
+            continue
+        if not options.gradcam or frames_source is None:
+            model.message = "no validation frames given to the figure stage (frames_source)"
+            continue
+        size = int(run.params.get("data.image_size", "0"))
+        try:
+            if size not in val_sets:
+                val_sets[size] = frames_source(size)
+            val_set = val_sets[size]
+            fingerprint = run.tags.get("dataset_fingerprint")
+            cached = val_set.cache.meta.get("fingerprint")
+            if fingerprint and cached and fingerprint != cached:
+                model.message = (
+                    f"the frame cache ({cached[:20]}) is not the run's dataset ({fingerprint[:20]})"
+                )
+                continue
+            net, _ = run.network(weights)
+            picks = fig2.gradcam_sequences(val_set, fig2.GRADCAM_COUNTS)
+            overlays, preds, fr, sid = fig2.compute_gradcam(net, run.model_kind, val_set, picks)
+        except Exception as err:  # noqa: BLE001 - one model's failure is shown in its row
+            model.message = f"{type(err).__name__}: {err}"
+            continue
+        model.label = f"{label}\n({weights}.pt, epoch {run.params.get('trainer.max_epochs', '?') if weights == 'last' else run.best.get('best/epoch', '?')})"
+        model.overlays, model.predictions = overlays, preds
+        frames.update({k: v for k, v in fr.items() if k not in frames})
+        ids.update({k: v for k, v in sid.items() if k not in ids})
+        used.append(run)
+    if not frames:
+        frame_message = "no frames (see the model rows)"
+    data = fig2.GradCAMData(fig2.GRADCAM_COUNTS, fig2.GRADCAM_LAYERS, frames, ids, models, frame_message)
+    absent = [n for n in fig2.GRADCAM_COUNTS if n not in frames and any(not m.message for m in models)]
+    note = f"counts without a validation sequence: {absent}" if absent else ""
+    fig, st = fig2.gradcam_figure(
+        data, "", describe_runs(used, None, f"weights: {weights}.pt; first seed per row at {pct(f)}. {note}")
+    )
+    return fig, {"fig2c": st}
+
+
+def setup_figure(options: Any, profile: str) -> tuple[Any, dict[str, PanelStatus]]:
+    """Render the simulated set-up with `repro.sim.gallery` in a subprocess (keeps EGL out of this process)."""
+    import matplotlib.image as mpimg
+
+    images, message = None, ""
+    if not options.render_setup:
+        message = "rendering switched off (FigureOptions.render_setup=False)"
+    else:
+        tmp = Path(tempfile.mkdtemp(prefix="repro-gallery-"))
+        try:
+            env = sim_environment()
+            proc = subprocess.run(
+                [sys.executable, "-m", "repro.sim.gallery", str(tmp), "0"],
+                env=env, capture_output=True, text=True, timeout=600, cwd=repo_root(),
+            )  # fmt: skip
+            if proc.returncode != 0:
+                tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
+                message = f"rendering failed (exit {proc.returncode}): {tail[0][:200]}"
+            else:
+                images = {p.name: mpimg.imread(p) for p in tmp.glob("*.png")}
+        except (OSError, subprocess.SubprocessError) as err:
+            message = f"rendering failed: {err}"
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    fig = supplementary.setup_figure(
+        images, message, f"Rendered by repro.sim.gallery (seed 0, a 5-ball episode) for profile {profile}; the "
+        "blue rectangle marks the workspace (an annotation, not simulated)."
+    )  # fmt: skip
+    return fig, {"supp_setup": PanelStatus("ok") if images else PanelStatus("missing", message)}
+
+
+def dataset_figure(
+    runs: Sequence[RunRecord], frames_source: FrameSource | None
+) -> tuple[Any, dict[str, PanelStatus]]:
+    """Sequences per count in each split: from the frame cache's index (frames_source), else the manifest of
+    the runs' dataset (`<dataset.out_dir>/manifest.json`)."""
+    from repro.data.splits import PAPER_COUNTS
+
+    counts: dict[str, dict[int, int]] | None = None
+    source = "no frame cache and no dataset manifest found"
+    if frames_source is not None:
+        size = int(runs[0].params.get("data.image_size", "64")) if runs else 64
+        try:
+            cache = frames_source(size).cache
+            counts = {
+                split: dict(zip(*np.unique(cache.ball_count[rows], return_counts=True), strict=True))
+                for split, rows in cache.splits.items()
+            }
+            everything = np.unique(
+                np.concatenate([cache.splits[s] for s in ("train", "val") if s in cache.splits])
+            )
+            counts["total"] = dict(
+                zip(*np.unique(cache.ball_count[everything], return_counts=True), strict=True)
+            )
+            source = f"frame cache index {cache.path} (dataset {cache.meta.get('data_root', '?')})"
+        except Exception as err:  # noqa: BLE001 - fall back to the manifest
+            source = f"frame cache unavailable ({type(err).__name__}: {err})"
+    if counts is None:
+        for r in runs:
+            manifest = Path(r.params.get("dataset.out_dir", "")) / "manifest.json"
+            if manifest.is_file():
+                data = json.loads(manifest.read_text())
+                counts = {s: {int(k): v for k, v in c.items()} for s, c in data["split_counts"].items()}
+                counts["total"] = {int(k): v for k, v in data["sequences_per_count"].items()}
+                source = f"dataset manifest {manifest}"
+                break
+    counts = {s: {int(k): int(v) for k, v in c.items()} for s, c in counts.items()} if counts else None
+    fig = supplementary.dataset_figure(
+        counts,
+        PAPER_COUNTS,
+        source,
+        "Paper: 405, 206, 134, 102, 81, 66, 58, 51, 45, 40 sequences for 1-10 balls; validation 242, training 946 / 472 / 94.",
+    )
+    return fig, {"supp_dataset": PanelStatus("ok", source) if counts else PanelStatus("missing", source)}
