@@ -150,3 +150,17 @@ def test_fits_known_values():
 def test_input_validation(X, ball_count, message):
     with pytest.raises(ValueError, match=message):
         NumberSelectivity().fit(X, ball_count)
+
+
+def test_fdr_is_benjamini_hochberg():
+    """The adjusted p-values are the step-up BH values p_(i) m / i, made monotone and capped at 1."""
+    from repro.analysis.selectivity import _benjamini_hochberg
+
+    p = np.array([0.01, 0.04, 0.03, 0.20, 0.04, 0.9])
+    m = p.size
+    order = np.argsort(p)
+    by_hand = np.minimum.accumulate((p[order] * m / np.arange(1, m + 1))[::-1])[::-1]
+    expected = np.empty(m)
+    expected[order] = np.minimum(by_hand, 1.0)
+    np.testing.assert_allclose(_benjamini_hochberg(p), expected, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(_benjamini_hochberg(p)[[0, 2]], [0.06, 0.06])

@@ -194,14 +194,8 @@ class NumberSelectivity:
 
 
 def _benjamini_hochberg(p: np.ndarray) -> np.ndarray:
-    """Benjamini-Hochberg adjusted p-values (step-up, monotone, capped at 1)."""
-    m = p.size
-    order = np.argsort(p)
-    scaled = p[order] * m / np.arange(1, m + 1)
-    adjusted = np.minimum.accumulate(scaled[::-1])[::-1]
-    out = np.empty(m)
-    out[order] = np.minimum(adjusted, 1.0)
-    return out
+    """Benjamini-Hochberg adjusted p-values (step-up, monotone, capped at 1): scipy's."""
+    return stats.false_discovery_control(p, method="bh")
 
 
 def trial_spearman(X: np.ndarray, ball_count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
