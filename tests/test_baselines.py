@@ -116,7 +116,14 @@ def test_phase_panel_draws_the_baseline_fit_in_grey():
     x, y = line.get_data()
     assert line.get_color() == fig5.BASELINE_GREY
     assert (y[1] - y[0]) / (x[1] - x[0]) == pytest.approx(5.0)  # the baseline's own slope
-    assert y[0] == pytest.approx(10.0 + 5.0 * x[0])  # shifted to start where the trained line does
+    assert y[0] == pytest.approx(10.0 + 30.0 * x[0])  # shifted to start where the trained line does
+    points = [
+        c
+        for c in ax.collections
+        if np.allclose(c.get_facecolor()[0][:3], matplotlib.colors.to_rgb(fig5.BASELINE_GREY))
+    ]
+    assert len(points) == 1  # the baseline's phases, shifted by the same constant
+    np.testing.assert_allclose(points[0].get_offsets()[:, 1], 5.0 * counts - 40.0 + (40.0 - (-35.0)))
     assert "r = 0.500" in line.get_label()
     plt.close(fig)
 

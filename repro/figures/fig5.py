@@ -336,10 +336,11 @@ def phase_panel(
     counts = np.asarray(counts, dtype=float)
     grid = np.array([counts.min(), counts.max()])
     if baseline is not None:
-        shift = intercept - baseline.intercept
+        # the two lines meet at the lowest count
+        shift = (intercept + slope * grid[0]) - (baseline.intercept + baseline.slope * grid[0])
         bc = np.asarray(baseline.counts, dtype=float)
         ax.scatter(bc, np.asarray(baseline.phase_deg) + shift, color=BASELINE_GREY, s=14, zorder=2)
-        ax.plot(grid, intercept + baseline.slope * grid, "--", color=BASELINE_GREY, lw=1.0,
+        ax.plot(grid, baseline.intercept + shift + baseline.slope * grid, "--", color=BASELINE_GREY, lw=1.0,
                 label=f"baseline (first capture): r = {baseline.r:.3f}, slope = {baseline.slope:.1f}°/count")  # fmt: skip
     ax.scatter(counts, phase_deg, c=count_colours(counts), s=30, edgecolors="black", linewidths=0.5, zorder=3)
     ax.plot(grid, intercept + slope * grid, "-", color="#333333", lw=1.2,
