@@ -1,6 +1,6 @@
 """Where things live, and composing the Hydra configs in `conf/`.
 
-Every command reads one primary config from `conf/` (`simulate.yaml`, `data.yaml`, `train.yaml`, ...) and
+Every command reads one primary config from `conf/` (`simulate.yaml`, `train.yaml`, ...) and
 takes `key=value` overrides on the command line, the same way `repro train` does through Hydra.
 Paths in configs are written with the `${runs_dir:}` and `${repo_root:}` resolvers so that a clone works
 wherever it is checked out; `REPRO_RUNS_DIR` moves all generated outputs elsewhere.

@@ -80,7 +80,11 @@ class FrameCache:
 
 
 def cache_key(dataset: BallCountingDataset, image_size: int) -> str:
-    h = hashlib.sha256(f"v{CACHE_VERSION};{RESIZE};{image_size};{dataset.fingerprint()}".encode())
+    """The dataset's content fingerprint, its files' sizes and modification times (so a file rewritten in place
+    gets a new cache even where the fingerprint is the simulated dataset's manifest hash), the size and resize."""
+    h = hashlib.sha256(
+        f"v{CACHE_VERSION};{RESIZE};{image_size};{dataset.fingerprint()};{dataset.stat_signature()}".encode()
+    )
     for split in sorted(dataset.splits):
         h.update(f"{split}:{','.join(dataset.splits[split])};".encode())
     return h.hexdigest()[:16]

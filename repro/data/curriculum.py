@@ -4,7 +4,8 @@ The official code (reference notes §1.7) implements a curriculum as a fixed ord
 sorted by ball count once (ascending for easy-to-hard, descending for hard-to-easy) and the DataLoader's
 shuffling is turned off, so every epoch sees the same order and batches are (nearly) single-count. There is
 no schedule over epochs. The paper's Figure 4a describes the same thing ("samples are ordered by
-numerosity"). `random` reshuffles every epoch. docs/curriculum.md discusses other meanings of "curriculum".
+numerosity"). `random` reshuffles every epoch. docs/training.md ("What else curriculum could mean") discusses
+other meanings of "curriculum".
 """
 
 from __future__ import annotations

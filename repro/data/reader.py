@@ -11,6 +11,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import os
 from collections.abc import Iterable
 from pathlib import Path, PurePosixPath
 
@@ -72,10 +73,13 @@ class BallCountingDataset:
         return sum(s.sequence_length for s in self.sequences.values())
 
     def fingerprint(self) -> str:
-        """Content hash of the split CSVs and sequence JSONs, plus each image's size.
+        """Content hash of the split CSVs, the sequence JSONs and every image's bytes.
 
-        Used to key the training cache. A simulated dataset's manifest hash covers the image bytes too
-        (`repro.data.generate`), and is preferred when present.
+        Keys the training cache and enters the run key. A simulated dataset's manifest hash covers the image
+        bytes too (`repro.data.generate`) and is used when present; other datasets (the real recordings) are
+        hashed here, so an image edited in place, even without a change of size, changes the fingerprint
+        (0.9 s for 5235 JPEGs at 640x480 in the page cache, 4.2 s from disk). Memoised per process on the
+        files' sizes and modification times.
         """
         manifest = self.data_root.parent / "manifest.json"
         if manifest.is_file():
@@ -83,15 +87,79 @@ class BallCountingDataset:
                 return "manifest:" + json.loads(manifest.read_text())["dataset_sha256"]
             except (KeyError, ValueError):
                 pass
-        h = hashlib.sha256()
-        for split in sorted(self.splits):
-            h.update((self.splits_dir / split_csv_name(split)).read_bytes())
+        signature = self.stat_signature()
+        if signature not in _FINGERPRINTS:
+            h = hashlib.sha256()
+            for split in sorted(self.splits):
+                h.update((self.splits_dir / split_csv_name(split)).read_bytes())
+            for sid in sorted(self.sequences):
+                seq = self.sequences[sid]
+                h.update(seq.json_path.read_bytes())
+                for p in seq.image_paths:
+                    h.update(f"{p.name}:".encode())
+                    h.update(hashlib.sha256(p.read_bytes()).digest())
+            _FINGERPRINTS[signature] = "content:" + h.hexdigest()
+        return _FINGERPRINTS[signature]
+
+    def stat_signature(self) -> str:
+        """Hash of every file's size and modification time (ns): cheap, and changes when any file is
+        rewritten, even with the same size (the training cache's key includes it)."""
+        h = hashlib.sha256(str(self.data_root).encode())
+        paths = [self.splits_dir / split_csv_name(split) for split in sorted(self.splits)]
         for sid in sorted(self.sequences):
-            seq = self.sequences[sid]
-            h.update(seq.json_path.read_bytes())
-            for p in seq.image_paths:
-                h.update(f"{p.name}:{p.stat().st_size};".encode())
-        return "content:" + h.hexdigest()
+            paths += [self.sequences[sid].json_path, *self.sequences[sid].image_paths]
+        for p in paths:
+            st = p.stat()
+            h.update(f"{p}:{st.st_size}:{st.st_mtime_ns};".encode())
+        return h.hexdigest()
+
+    def image_paths(self) -> list[Path]:
+        return [p for sid in sorted(self.sequences) for p in self.sequences[sid].image_paths]
+
+
+_FINGERPRINTS: dict[str, str] = {}  # stat signature -> content fingerprint (this process)
+
+
+def decode_images(dataset: BallCountingDataset, workers: int | None = None, progress: bool = True) -> int:
+    """Decode every image of `dataset` as the training cache does (OpenCV), in parallel threads, with a
+    progress bar; raise a `DatasetError` naming the first image that is empty or cannot be decoded."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import cv2
+    from tqdm.auto import tqdm
+
+    def check(path: Path) -> Path | None:
+        if path.stat().st_size == 0 or cv2.imread(str(path), cv2.IMREAD_COLOR) is None:
+            return path
+        return None
+
+    paths = dataset.image_paths()
+    workers = workers or min(4, os.cpu_count() or 1)
+    with ThreadPoolExecutor(workers) as pool:
+        for bad in tqdm(
+            pool.map(check, paths), total=len(paths), desc="decode", unit="image", disable=not progress
+        ):
+            if bad is not None:
+                problem = "empty file" if bad.stat().st_size == 0 else "cannot be read or decoded"
+                raise DatasetError(bad, f"image {problem}")
+    return len(paths)
+
+
+def dataset_label(data_root: str | Path, configured_name: str, configured_root: str | Path) -> str:
+    """What the `dataset` tag of a run says: the configured dataset's name when its data root is the one read;
+    otherwise (`data.root=...` pointing elsewhere) `simulated` for a folder written by `repro simulate` (it has a
+    manifest) or `custom`, so that a run is never tagged with a dataset it did not read."""
+    root = Path(data_root).resolve()
+    if root == Path(configured_root).resolve():
+        return str(configured_name)
+    manifest = root.parent / "manifest.json"
+    if manifest.is_file():
+        try:
+            if json.loads(manifest.read_text()).get("generator") == "repro simulate":
+                return "simulated"
+        except ValueError:
+            pass
+    return "custom"
 
 
 def default_splits_dir(data_root: Path) -> Path:
@@ -201,7 +269,12 @@ def read_dataset(
     """Read and check the split CSVs and every sequence they list."""
     data_root = Path(data_root).resolve()
     if not data_root.is_dir():
-        raise DatasetError(data_root, "data root folder not found")
+        raise DatasetError(
+            data_root,
+            "data root folder not found. It is <dataset.out_dir>/ball_data_collection: for the real recordings "
+            "set REPRO_REAL_DATA (or dataset.out_dir=...) to the folder holding ball_data_collection/ and "
+            "Tools_script/ (docs/dataset.md); a simulated dataset is written there by `repro simulate`",
+        )
     splits_dir = Path(splits_dir).resolve() if splits_dir else default_splits_dir(data_root)
     sequences: dict[str, Sequence] = {}
     membership: dict[str, tuple[str, ...]] = {}

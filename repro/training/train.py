@@ -26,6 +26,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from repro.config import repo_root
 from repro.data.datamodule import CountingDataModule
+from repro.data.format import DATA_DIR_NAME
+from repro.data.reader import dataset_label
 from repro.data.splits import split_for_fraction
 from repro.training.callbacks import (
     AtomicModelCheckpoint,
@@ -166,6 +168,11 @@ def _train_locked(
         fingerprint = str(dm.load_cache().meta["fingerprint"])
         tags = {
             **run_tags(container, fingerprint),
+            # the data actually read: `data.root=...` elsewhere than the dataset's own folder is not that dataset
+            "dataset": dataset_label(
+                cfg.data.root, str(cfg.dataset.name), Path(cfg.dataset.out_dir) / DATA_DIR_NAME
+            ),
+            "data_root": str(Path(cfg.data.root).resolve()),
             "split": split_for_fraction(float(cfg.data.fraction)),
             **git_state(repo_root()),
             **{f"pkg.{k}": v for k, v in package_versions().items()},
