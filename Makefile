@@ -4,8 +4,11 @@ SHELL := /bin/bash
 
 PYTHON ?= python3
 LOCK := requirements.lock
-# The environment lives outside the clone, keyed by the lock file and the Python version, so CI and
-# repeated `make setup` reuse it. `.venv` in the clone is a link to it.
+# Two environments. The heavy one (torch, MuJoCo, MLflow, ... pinned by the lock file) lives outside the clone,
+# keyed by the lock file and the Python version, and is shared by every clone and by CI's repeated `make setup`;
+# this package is never installed into it. Each clone has its own thin `.venv`: its site-packages holds links to
+# the shared packages, its scripts (pytest, ruff, mlflow, ...) run its own interpreter, and this clone is
+# installed into it in editable mode, so `.venv/bin/repro` always runs this clone's code and writes its runs/.
 VENV_ROOT ?= $(HOME)/.cache/repro/venvs
 VENV_KEY := $(shell (cat $(LOCK); $(PYTHON) -c 'import sys; print(sys.version)') | sha256sum | cut -c1-16)
 VENV := $(VENV_ROOT)/$(VENV_KEY)
@@ -20,29 +23,45 @@ ifneq ($(wildcard ../shared/menagerie/franka_emika_panda),)
 export MENAGERIE_ROOT ?= $(abspath ../shared/menagerie)
 endif
 
-.PHONY: help setup data cache test lint smoke bench figures mlflow-ui reproduce-table1 lock clean-venv
+.PHONY: help setup venv-path data cache test lint smoke bench figures mlflow-ui reproduce-table1 lock clean-venv
 
 PROFILE ?= auto  # auto: paper where CUDA is present, cpu otherwise
 
 help:  ## list the targets
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-18s %s\n", $$1, $$2}'
 
-setup:  ## create the pinned environment (idempotent; reused across clones)
+setup:  ## create the pinned environment (shared across clones, once) and this clone's thin .venv over it
 	@set -e; \
 	if [ ! -f $(VENV)/.complete ]; then \
 	  echo "[setup] creating $(VENV) from $(LOCK)"; rm -rf $(VENV); mkdir -p $(VENV_ROOT); \
 	  $(PYTHON) -m venv $(VENV); $(VENV)/bin/pip install -q --upgrade pip; \
 	  $(VENV)/bin/pip install -q -r $(LOCK); touch $(VENV)/.complete; fi; \
-	ln -sfn $(VENV) .venv; \
-	src="$(CURDIR) $$(sha256sum pyproject.toml | cut -c1-16)"; \
-	if [ "$$(cat $(VENV)/.repro-src 2>/dev/null)" != "$$src" ] || [ ! -x $(REPRO) ]; then \
-	  $(VENV)/bin/pip install -q --no-deps --no-build-isolation -e . ; echo "$$src" > $(VENV)/.repro-src; fi
+	want="links-v1 $(VENV) $(CURDIR) $$(sha256sum pyproject.toml | cut -c1-16)"; \
+	if [ -L .venv ] || [ "$$(cat .venv/.repro-clone 2>/dev/null)" != "$$want" ] || [ ! -x $(REPRO) ]; then \
+	  echo "[setup] .venv: this clone's own environment over $(VENV)"; \
+	  rm -rf .venv; $(PYTHON) -m venv --without-pip .venv; \
+	  shared=$$($(VENV)/bin/python -c 'import sysconfig; print(sysconfig.get_path("purelib"))'); \
+	  own=$$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_path("purelib"))'); \
+	  for e in "$$shared"/*; do n=$${e##*/}; \
+	    case $$n in __editable__*|repro-*.dist-info|__pycache__) continue;; esac; ln -s "$$e" "$$own/$$n"; done; \
+	  for f in $(VENV)/bin/*; do n=$${f##*/}; \
+	    case $$n in python*|pip*|activate*|Activate*|repro) continue;; esac; \
+	    if head -n 1 "$$f" | grep -q "^#!$(VENV)/bin/python"; then \
+	      { echo "#!$(CURDIR)/.venv/bin/python"; tail -n +2 "$$f"; } > .venv/bin/$$n; chmod +x .venv/bin/$$n; \
+	    else ln -sfn "$$f" .venv/bin/$$n; fi; done; \
+	  .venv/bin/python -m pip install -q --no-deps --no-build-isolation --disable-pip-version-check -e . \
+	    > .venv/pip-install.log 2>&1 || { cat .venv/pip-install.log >&2; exit 1; }; \
+	  if [ ! -x $(REPRO) ]; then echo "[setup] could not install this clone into .venv" >&2; exit 1; fi; \
+	  echo "$$want" > .venv/.repro-clone; fi
+
+venv-path:  ## print the shared environment's folder (the lock file's hash)
+	@echo $(VENV)
 
 lock:  ## rewrite requirements.lock from the current environment
-	@{ head -2 $(LOCK); $(BIN)/pip freeze --all --exclude-editable | grep -vE "^(repro|pip|wheel)=="; } > $(LOCK).new && mv $(LOCK).new $(LOCK)
+	@{ head -2 $(LOCK); $(VENV)/bin/pip freeze --all --exclude-editable | grep -vE "^(repro|pip|wheel)=="; } > $(LOCK).new && mv $(LOCK).new $(LOCK)
 
-clean-venv:  ## remove this clone's environment
-	rm -rf $(VENV) .venv
+clean-venv:  ## remove this clone's .venv (the shared environment in $(VENV_ROOT) stays for the other clones)
+	rm -rf .venv
 
 data: setup  ## simulate the paper's dataset (1188 sequences, 640x480) into runs/data/sim
 	$(REPRO) simulate
