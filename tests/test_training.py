@@ -72,6 +72,17 @@ def test_runs_are_tracked_with_metrics_artifacts_and_tags(smoke_runs, tmp_path):
     assert "val/joint_mse" not in client.get_run(results["V1"].run_id).data.metrics
 
 
+def test_every_run_records_its_convergence_diagnostic(smoke_runs):
+    runs, results = smoke_runs
+    client = _client(runs)
+    for result in results.values():
+        run = client.get_run(result.run_id)
+        # 3 epochs, all validated, tail = the last epoch: too few points to show a plateau
+        assert run.data.tags["convergence"] == "still learning", run.data.tags.get("convergence_reason")
+        assert run.data.metrics["convergence/converged"] == 0.0
+        assert run.data.metrics["convergence/best_epoch"] == run.data.metrics["best/epoch"]
+
+
 def test_best_values_are_those_of_the_lowest_validation_loss_epoch(smoke_runs):
     runs, results = smoke_runs
     client = _client(runs)

@@ -36,6 +36,7 @@ from repro.training.callbacks import (
     RNGState,
     ValidateLastEpoch,
 )
+from repro.training.convergence import ConvergenceDiagnostic
 from repro.training.modules import build_module
 from repro.training.runlog import route_to_file
 from repro.training.tracking import (
@@ -230,6 +231,7 @@ def _train_locked(
             ),
             RNGState(),
             ValidateLastEpoch(),
+            ConvergenceDiagnostic(tracker, run_id),  # after the last validation: docs/training.md "Convergence"
             checkpoint,
         ]
         tc = cfg.trainer

@@ -1,0 +1,120 @@
+"""The convergence rule on constructed metric histories: flat at chance, still rising, plateaued, overfitting."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from repro.training.convergence import (
+    CONVERGED,
+    NOT_LEARNED,
+    STILL_LEARNING,
+    ConvergenceRule,
+    diagnose,
+    majority_rate,
+    recorded,
+)
+
+
+def history(train_loss, val_loss, val_acc, every: int = 5) -> pd.DataFrame:
+    """Per-epoch training loss; validation every ``every`` epochs (NaN between), as the store gives it."""
+    epochs = np.arange(1, len(train_loss) + 1)
+    validated = (epochs % every == 0) | (epochs == epochs[-1])
+    frame = pd.DataFrame(
+        {
+            "train/loss": train_loss,
+            "val/loss": np.where(validated, val_loss, np.nan),
+            "val/final_accuracy": np.where(validated, val_acc, np.nan),
+        },
+        index=pd.Index(epochs, name="epoch"),
+    )
+    return frame
+
+
+E = np.arange(1, 181, dtype=float)
+CHANCE = 0.34
+
+
+def sigmoid(x):
+    return 1 / (1 + np.exp(-x))
+
+
+def test_a_run_that_rose_and_plateaued_has_converged():
+    rise = sigmoid((E - 60) / 8)  # latent period, rise around epoch 60, flat after 100
+    d = diagnose(history(1.9 - 1.5 * rise, 1.9 - 1.4 * rise, CHANCE + 0.6 * rise), CHANCE)
+    assert d.status == CONVERGED and d.converged
+    assert abs(d.train_loss_change_rel) < 0.01 and abs(d.val_acc_change) < 0.005
+    assert d.best_acc_over_chance == pytest.approx(0.6, abs=0.01)
+
+
+def test_a_run_stopped_in_the_middle_of_its_rise_is_still_learning():
+    rise = sigmoid((E - 160) / 10)  # rising through the last fifth
+    d = diagnose(history(1.9 - 1.5 * rise, 1.9 - 1.4 * rise, CHANCE + 0.6 * rise), CHANCE)
+    assert d.status == STILL_LEARNING and not d.converged
+    assert d.train_loss_change_rel < -0.05 and d.val_acc_change > 0.02
+    assert "training loss" in d.reason and "validation accuracy" in d.reason
+    assert d.best_epoch == 180
+
+
+def test_a_flat_run_at_chance_has_not_learned():
+    rng = np.random.default_rng(0)
+    flat = 1.9 + 0.01 * rng.standard_normal(len(E))
+    d = diagnose(history(flat, flat, CHANCE + 0.005 * rng.standard_normal(len(E))), CHANCE)
+    assert d.status == NOT_LEARNED and not d.converged
+    assert "majority class" in d.reason
+
+
+def test_a_run_below_the_majority_class_has_not_learned():
+    d = diagnose(history(np.full(180, 1.5), np.full(180, 1.8), np.full(180, CHANCE - 0.1)), CHANCE)
+    assert d.status == NOT_LEARNED and d.best_acc_over_chance == pytest.approx(-0.1)
+
+
+def test_an_overfitting_run_has_converged_at_its_early_best_epoch():
+    rise = sigmoid((E - 30) / 5)
+    train = 1.9 - 1.8 * rise * (1 - 0.0005 * E)  # training loss keeps creeping down, by far less than 5 %
+    val_loss = 1.9 - 1.2 * rise + 0.004 * np.maximum(E - 60, 0)  # rises after epoch 60
+    val_acc = CHANCE + 0.5 * rise - 0.001 * np.maximum(E - 60, 0)  # falls slowly
+    d = diagnose(history(train, val_loss, val_acc), CHANCE)
+    assert d.status == CONVERGED and d.val_acc_change < 0
+    assert 55 <= d.best_epoch <= 70
+
+
+def test_training_loss_still_falling_alone_is_still_learning():
+    train = 1.0 * np.exp(-E / 60)  # falls by far more than 5 % over the last fifth
+    d = diagnose(history(train, np.full(180, 0.9), np.full(180, 0.9)), CHANCE)
+    assert d.status == STILL_LEARNING and "training loss" in d.reason and "validation" not in d.reason
+
+
+def test_too_few_validations_in_the_tail_cannot_show_a_plateau():
+    d = diagnose(history(np.full(3, 1.0), np.full(3, 1.0), np.full(3, 0.9), every=1), CHANCE)
+    assert d.status == STILL_LEARNING and "validated epochs" in d.reason
+
+
+def test_unknown_chance_level_skips_the_learned_test_and_says_so():
+    d = diagnose(history(np.full(180, 1.9), np.full(180, 1.9), np.full(180, CHANCE)), math.nan)
+    assert d.status == CONVERGED and "chance level unknown" in d.reason
+
+
+def test_the_rule_thresholds_are_the_ones_used():
+    rise = sigmoid((E - 160) / 30)  # a slow rise: a loose rule calls it a plateau, the default does not
+    h = history(1.9 - 0.3 * rise, 1.9 - 0.3 * rise, CHANCE + 0.3 * rise)
+    assert diagnose(h, CHANCE).status == STILL_LEARNING
+    loose = ConvergenceRule(max_train_loss_drop_rel=0.5, max_val_acc_rise=0.5)
+    assert diagnose(h, CHANCE, loose).status == CONVERGED
+
+
+def test_a_history_without_validation_metrics_is_a_clear_error():
+    with pytest.raises(ValueError, match="val/loss"):
+        diagnose(pd.DataFrame({"train/loss": [1.0]}, index=[1]), CHANCE)
+
+
+def test_majority_rate_of_a_confusion_matrix_and_the_recorded_round_trip():
+    assert majority_rate([[3, 1], [0, 6]]) == pytest.approx(0.6)
+    rise = sigmoid((E - 60) / 8)
+    d = diagnose(history(1.9 - 1.5 * rise, 1.9 - 1.4 * rise, CHANCE + 0.6 * rise), CHANCE)
+    back = recorded(d.tags(), d.metrics())
+    assert back is not None and back.status == d.status and back.best_epoch == d.best_epoch
+    assert recorded({}, {}) is None
