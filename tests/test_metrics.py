@@ -66,3 +66,72 @@ def test_frame_accuracy_counts_every_padded_frame():
     out = m.compute()
     assert out["frame_accuracy"] == pytest.approx(5 / 6) and out["final_accuracy"] == 1.0
     assert "count_accuracy" not in out and "joint_mse" not in out
+
+
+class _ReferenceMetrics:
+    """The hand-written accumulation the torchmetrics version replaced (float64 sums, integer counts)."""
+
+    def __init__(self, num_classes: int, max_count: int) -> None:
+        import numpy as np
+
+        self.np, self.num_classes, self.max_count = np, num_classes, max_count
+        self.n, self.sums, self.step = 0, {}, [0, 0]
+        self.frame, self.true_final = [0, 0], 0
+        self.confusion = np.zeros((num_classes, num_classes), dtype=np.int64)
+
+    def update(self, *, ball_count, final_pred, true_final_pred, losses, step_pred, labels, frame_pred):
+        self.n += int(ball_count.shape[0])
+        for name, values in losses.items():
+            self.sums[name] = self.sums.get(name, 0.0) + float(values.double().sum())
+        self.step = [self.step[0] + int((step_pred == labels).sum()), self.step[1] + labels.numel()]
+        self.frame = [
+            self.frame[0] + int((frame_pred == ball_count.unsqueeze(1)).sum()),
+            self.frame[1] + frame_pred.numel(),
+        ]
+        pred = final_pred.numpy().clip(0, self.num_classes - 1)
+        self.np.add.at(self.confusion, (ball_count.numpy(), pred), 1)
+        self.true_final += int((true_final_pred == ball_count).sum())
+
+    def compute(self):
+        out = {name: total / self.n for name, total in self.sums.items()}
+        out["joint_mse"], out["joint_mse_x100"] = out["motor_loss"], 100.0 * out["motor_loss"]
+        out["final_accuracy"] = float(self.np.trace(self.confusion)) / self.n
+        out["true_final_accuracy"] = self.true_final / self.n
+        out["count_accuracy"], out["frame_accuracy"] = (
+            self.step[0] / self.step[1],
+            self.frame[0] / self.frame[1],
+        )
+        for number in range(1, self.max_count + 1):
+            total = int(self.confusion[number].sum())
+            if total:
+                out[f"acc_number_{number}"] = float(self.confusion[number, number]) / total
+        return out
+
+
+def test_torchmetrics_accumulation_gives_the_same_numbers_as_the_hand_written_one():
+    gen = torch.Generator().manual_seed(0)
+    ours, ref = CountingMetrics(11, 10), _ReferenceMetrics(11, 10)
+    for batch in (32, 32, 7):  # a short last batch
+        count = torch.randint(1, 11, (batch,), generator=gen)
+        labels = torch.minimum(torch.arange(11).expand(batch, 11), count[:, None])
+        step = torch.where(
+            torch.rand(batch, 11, generator=gen) < 0.7,
+            labels,
+            torch.randint(0, 12, (batch, 11), generator=gen),
+        )
+        args = {
+            "ball_count": count,
+            "final_pred": step[:, -1],
+            "true_final_pred": gather_steps(step, count),
+            "losses": {
+                "loss": torch.rand(batch, generator=gen) * 3,
+                "motor_loss": torch.rand(batch, generator=gen),
+            },
+            "step_pred": step,
+            "labels": labels,
+            "frame_pred": step,
+        }
+        ours.update(**args)
+        ref.update(**args)
+    assert ours.compute() == ref.compute()  # equal, not approximately
+    assert (ours.confusion == ref.confusion).all() and ours.confusion.sum() == 71

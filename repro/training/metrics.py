@@ -13,6 +13,10 @@ Names follow the paper and the official history keys:
 - `joint_mse`: next-step joint MSE (raw radians^2), and `joint_mse_x100` as printed in Table 1;
 - `frame_accuracy` (single-image baseline): accuracy over every padded frame (official per-frame metric);
 - `confusion`: rows = true ball count, columns = final prediction, classes 0..C-1.
+
+The sums are torchmetrics metrics (`MeanMetric` in float64 for the per-sample and per-step means,
+`MulticlassConfusionMatrix` for the final predictions); tests/test_metrics.py checks them against a
+hand-written reference, number for number.
 """
 
 from __future__ import annotations
@@ -20,6 +24,18 @@ from __future__ import annotations
 import numpy as np
 import torch
 from torch import Tensor
+from torchmetrics import MeanMetric
+from torchmetrics.classification import MulticlassConfusionMatrix
+
+
+def _mean() -> MeanMetric:
+    metric = MeanMetric(nan_strategy="disable")  # a NaN loss must show as NaN, not be dropped
+    metric.set_dtype(torch.float64)
+    return metric
+
+
+def _cpu(t: Tensor) -> Tensor:
+    return t.detach().cpu()
 
 
 class CountingMetrics:
@@ -32,13 +48,9 @@ class CountingMetrics:
 
     def reset(self) -> None:
         self.n = 0
-        self.sums: dict[str, float] = {}
-        self.step_correct = 0
-        self.step_total = 0
-        self.frame_correct = 0
-        self.frame_total = 0
-        self.confusion = np.zeros((self.num_classes, self.num_classes), dtype=np.int64)
-        self.true_final_correct = 0
+        self._losses: dict[str, MeanMetric] = {}
+        self._step, self._frame, self._true_final = _mean(), _mean(), _mean()
+        self._confusion = MulticlassConfusionMatrix(self.num_classes, validate_args=False)
 
     def update(
         self,
@@ -56,38 +68,42 @@ class CountingMetrics:
         `losses` maps a name (`loss`, `count_loss`, `motor_loss`, ...) to its per-sample values; a
         `motor_loss` entry also gives `joint_mse` (the unweighted next-step MSE).
         """
-        b = int(ball_count.shape[0])
-        self.n += b
+        truth = _cpu(ball_count)
+        self.n += int(truth.shape[0])
         for name, values in losses.items():
-            self.sums[name] = self.sums.get(name, 0.0) + float(values.detach().double().sum())
+            self._losses.setdefault(name, _mean()).update(_cpu(values).double())
         if step_pred is not None and labels is not None:
-            self.step_correct += int((step_pred == labels).sum())
-            self.step_total += int(labels.numel())
+            self._step.update((_cpu(step_pred) == _cpu(labels)).double())
         if frame_pred is not None:
-            self.frame_correct += int((frame_pred == ball_count.unsqueeze(1)).sum())
-            self.frame_total += int(frame_pred.numel())
-        truth = ball_count.detach().cpu().numpy()
-        pred = final_pred.detach().cpu().numpy()
-        np.add.at(self.confusion, (truth, np.clip(pred, 0, self.num_classes - 1)), 1)
-        self.true_final_correct += int((true_final_pred == ball_count).sum())
+            self._frame.update((_cpu(frame_pred) == truth.unsqueeze(1)).double())
+        self._confusion.update(_cpu(final_pred).clamp(0, self.num_classes - 1), truth)
+        self._true_final.update((_cpu(true_final_pred) == truth).double())
+
+    @property
+    def confusion(self) -> np.ndarray:
+        """Rows = true ball count, columns = final prediction (int64 counts)."""
+        if self.n == 0:
+            return np.zeros((self.num_classes, self.num_classes), dtype=np.int64)
+        return self._confusion.compute().numpy().astype(np.int64)
 
     def compute(self) -> dict[str, float]:
         if self.n == 0:
             return {}
-        out = {name: total / self.n for name, total in self.sums.items()}
+        out = {name: float(metric.compute()) for name, metric in self._losses.items()}
         if "motor_loss" in out:
             out["joint_mse"] = out["motor_loss"]
             out["joint_mse_x100"] = 100.0 * out["motor_loss"]
-        out["final_accuracy"] = float(np.trace(self.confusion)) / self.n
-        out["true_final_accuracy"] = self.true_final_correct / self.n
-        if self.step_total:
-            out["count_accuracy"] = self.step_correct / self.step_total
-        if self.frame_total:
-            out["frame_accuracy"] = self.frame_correct / self.frame_total
+        confusion = self.confusion
+        out["final_accuracy"] = float(np.trace(confusion)) / self.n
+        out["true_final_accuracy"] = float(self._true_final.compute())
+        if self._step.update_count:
+            out["count_accuracy"] = float(self._step.compute())
+        if self._frame.update_count:
+            out["frame_accuracy"] = float(self._frame.compute())
         for number in range(1, self.max_count + 1):
-            total = int(self.confusion[number].sum()) if number < self.num_classes else 0
+            total = int(confusion[number].sum()) if number < self.num_classes else 0
             if total:
-                out[f"acc_number_{number}"] = float(self.confusion[number, number]) / total
+                out[f"acc_number_{number}"] = float(confusion[number, number]) / total
         return out
 
 
