@@ -116,3 +116,14 @@ def test_the_grid_the_table_and_the_figures_agree(store, tmp_path):
     assert rows["V3"] == "no finished V3 runs (not run)" and "E3" not in rows
     runs_csv = pd.read_csv(paths["runs_csv"])
     assert len(runs_csv) == 6 and set(runs_csv["status"]) == {"FINISHED", "KILLED", "RUNNING", "FAILED"}
+
+
+def test_the_comparisons_bootstrap_interval_on_two_seeds_per_arm():
+    """Arms [1, 3] and [0, 0]: resampled mean differences 1, 2, 3 with chances 1/4, 1/2, 1/4, so the 95%
+    percentile interval is [1, 3]; one seed per arm gives no interval."""
+    import numpy as np
+
+    from repro.grid.table import _bootstrap_ci
+
+    assert _bootstrap_ci(np.array([1.0, 3.0]), np.array([0.0, 0.0])) == (1.0, 3.0)
+    assert all(map(np.isnan, _bootstrap_ci(np.array([1.0]), np.array([0.0, 1.0]))))

@@ -95,12 +95,19 @@ def _hedges_g(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def _bootstrap_ci(a: np.ndarray, b: np.ndarray, n: int = 10000, seed: int = 0) -> tuple[float, float]:
+    """Percentile bootstrap 95% interval of mean(a) - mean(b), each arm resampled on its own (scipy)."""
     if len(a) < 2 or len(b) < 2:
         return math.nan, math.nan
-    rng = np.random.default_rng(seed)
-    diffs = rng.choice(a, (n, len(a))).mean(1) - rng.choice(b, (n, len(b))).mean(1)
-    lo, hi = np.percentile(diffs, [2.5, 97.5])
-    return float(lo), float(hi)
+    ci = stats.bootstrap(
+        (a, b),
+        lambda x, y, axis=-1: x.mean(axis) - y.mean(axis),
+        n_resamples=n,
+        method="percentile",
+        confidence_level=0.95,
+        vectorized=True,
+        rng=np.random.default_rng(seed),
+    ).confidence_interval
+    return float(ci.low), float(ci.high)
 
 
 def comparisons(found: StoreRuns, paper: pd.DataFrame) -> pd.DataFrame:
