@@ -92,8 +92,13 @@ figures: setup  ## every figure and Table 2 of the paper from the tracked runs (
 mlflow-ui: setup  ## browse the runs: MLflow UI on http://127.0.0.1:5000
 	$(REPRO) mlflow-ui
 
-reproduce-table1: setup  ## the main job: data, the Table 1 grid (PROFILE=auto|cpu|paper), Table 1 in paper_figures/
-	$(REPRO) simulate
-	$(REPRO) check-data
-	$(REPRO) grid profile=$(PROFILE)
-	$(REPRO) table profile=$(PROFILE)
+# The simulated lab's conditions (docs/simulation.md): as_recorded (the default), shuffled (the de-confounded
+# control) or fixed. `make reproduce-table1 CONDITIONS=shuffled` runs the control into the same MLflow store:
+# the condition is a tag and part of every run key, and `repro table` shows the conditions side by side.
+CONDITIONS ?= as_recorded
+
+reproduce-table1: setup  ## the main job: data, the Table 1 grid (PROFILE=auto|cpu|paper, CONDITIONS=as_recorded|shuffled|fixed), Table 1 in paper_figures/
+	$(REPRO) simulate dataset.conditions=$(CONDITIONS)
+	$(REPRO) check-data dataset.conditions=$(CONDITIONS)
+	$(REPRO) grid profile=$(PROFILE) dataset.conditions=$(CONDITIONS)
+	$(REPRO) table profile=$(PROFILE) dataset.conditions=$(CONDITIONS)

@@ -118,11 +118,12 @@ def _mlflow_ui(cfg: DictConfig) -> int:
 
 def _table(cfg: DictConfig, overrides: Sequence[str] = ()) -> int:
     from repro.grid.sweep import grid_cells
-    from repro.grid.table import write_tables
+    from repro.grid.table import condition_runs, write_tables
     from repro.training.tracking import Tracker
 
     tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
-    # Only the runs of this profile's grid as configured now, overrides included (`repro.store.load_runs`).
+    # Only the runs of this profile's grid as configured now, overrides included (`repro.store.load_runs`);
+    # the same grid under the other dataset conditions beside it where those have runs.
     keys = grid_cells(cfg, _cell_overrides(overrides))
     paths = write_tables(
         tracker,
@@ -131,6 +132,7 @@ def _table(cfg: DictConfig, overrides: Sequence[str] = ()) -> int:
         str(cfg.profile_name),
         str(cfg.dataset.name),
         keys=keys,
+        conditions=condition_runs(tracker, cfg, _cell_overrides(overrides), keys),
     )
     print(Path(paths["md"]).read_text())
     print(f"[table] wrote {', '.join(str(p) for p in paths.values())}")

@@ -189,7 +189,8 @@ def test_table_is_built_from_the_store_with_paper_values_and_reasons(tmp_path: P
     assert e9["note"] == "ImageNet weights missing" and e9["n_seeds"] == 0
     assert table[(table["row"] == "E3") & (table["fraction"] == 1.0)].iloc[0]["note"] == "not run"
     md = paths["md"].read_text()
-    assert "90.0 (5.0) | 90.1 (2.7) | -0.1" in md and "(ImageNet weights missing)" in md
+    # these runs have no history to tell convergence from: never a plain number (tests/test_table_convergence.py)
+    assert "90.0 (5.0)? | 90.1 (2.7) | -0.1" in md and "(ImageNet weights missing)" in md
     assert "Seeds 2048, 4096, 8192; 40 epochs; 64 px" in md
     assert r"\begin{tabular}" in paths["tex"].read_text()
     comp = pd.read_csv(paths["comparisons_csv"])

@@ -39,6 +39,7 @@ from repro.figures.style import (
     suptitle,
 )
 from repro.reference import FRACTIONS
+from repro.training.convergence import cell_convergence
 
 CURVE = "val/final_accuracy"
 GRADCAM_COUNTS = (1, 2, 4, 8)
@@ -197,6 +198,11 @@ def accuracy_bars(
                     hatch=hatches.get(row), linewidth=0.6, label=None if row in labelled else row_label(row),
                 )  # fmt: skip
                 labelled.add(row)
+                mark, _, _ = cell_convergence(
+                    [r for r in runs_by_row.get(row, []) if math.isclose(r.fraction, f)]
+                )
+                if mark:  # a seed has not converged: the bar is not a result (the footer names it)
+                    ax.text(x, vals.mean() + sd, mark, ha="center", va="bottom", fontsize=8, color="#b00000")
             else:
                 ax.text(x, 1, "not run", rotation=90, ha="center", va="bottom", fontsize=6, color="#888888")
             p = paper.get((row, float(f)))

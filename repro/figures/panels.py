@@ -150,4 +150,20 @@ def describe_runs(runs: Iterable[RunRecord], captures: Any | None, extra: str = 
     if captures is not None:
         names = sorted({captures.name(r) or "none" for r in runs})
         text += f" | hidden states: {captures.capture} capture ({', '.join(names)})"
-    return text + (f" | {extra}" if extra else "")
+    return text + (f" | {extra}" if extra else "") + not_converged_note(runs)
+
+
+def not_converged_note(runs: Iterable[RunRecord]) -> str:
+    """Footer text naming the runs that have not converged (or cannot be told), "" when all have
+    (`repro.training.convergence`; a figure never shows such a run as a plain result)."""
+    from repro.training.convergence import NOT_CONVERGED_MARK, UNKNOWN_MARK, run_convergence
+
+    bad, unknown = [], []
+    for r in runs:
+        d = run_convergence(r)
+        if d is None:
+            unknown.append(r.label)
+        elif not d.converged:
+            bad.append(f"{r.label} ({d.status})")
+    text = f" | {NOT_CONVERGED_MARK} not converged, not a result: {', '.join(bad)}" if bad else ""
+    return text + (f" | {UNKNOWN_MARK} convergence unknown: {', '.join(unknown)}" if unknown else "")

@@ -32,6 +32,7 @@ from repro.figures.style import (
     row_label,
     suptitle,
 )
+from repro.training.convergence import cell_convergence
 
 NCOLS = 6
 SPLIT_STYLE = {  # split -> (label, colour)
@@ -157,7 +158,11 @@ def learning_curves_figure(
             ax.plot(table.index, table[col], color=colour, lw=0.7, alpha=0.5)
         if not table.empty:
             ax.plot(table.index, table.mean(axis=1), color=colour, lw=1.8)
-        ax.set_title(f"{title}\n{row_label(row).split(' (', 1)[1][:-1]}, n={len(runs)}", fontsize=7)
+        mark, _, n_ok = cell_convergence(runs)  # a seed not converged: marked (the footer names it)
+        converged = f", {n_ok}/{len(runs)} converged{mark}" if mark else ""
+        ax.set_title(
+            f"{title}{mark}\n{row_label(row).split(' (', 1)[1][:-1]}, n={len(runs)}{converged}", fontsize=7
+        )
         ax.set_ylim(0, 102)
         integer_ticks(ax)
         ax.set_xlabel("epoch", fontsize=7)

@@ -3,13 +3,16 @@
 For every Table 1 row and data fraction: mean (std over seeds, ddof = 1) of the validation accuracy (%) and
 the joint MSE (x10^2) at the best checkpoint (lowest validation loss; `best/*` metrics), beside the paper's
 value and the difference. A cell that has no finished run says why (not in this profile's grid, or the
-reason its run failed). Writes `paper_figures/table1.{md,csv,tex}` and `table1_comparisons.{md,csv}`.
+reason its run failed). A cell with a seed that has not converged (`repro.training.convergence`) is never a
+plain number: it carries a dagger and a footnote naming the seed and why (`?`: convergence cannot be told).
+Writes `paper_figures/table1.{md,csv,tex}` and `table1_comparisons.{md,csv}`; with runs of more than one
+dataset condition (`dataset.conditions`), `table1_conditions.{md,csv}` puts them side by side.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -26,8 +29,9 @@ from repro.experiments import (
 )
 from repro.experiments import row as catalogue_row
 from repro.reference import FRACTIONS, by_fraction
-from repro.store import CellLike, StoreRuns, failure_reason, load_runs
-from repro.training.tracking import Tracker
+from repro.store import CellLike, StoreRuns, failure_reason, load_runs, select
+from repro.training.convergence import NOT_CONVERGED_MARK, UNKNOWN_MARK, cell_convergence, run_convergence
+from repro.training.tracking import CONDITION_TAG, DEFAULT_CONDITION, Tracker
 
 __all__ = ["ACC", "COMPARISONS", "MSE", "ROW_ORDER", "failure_reason", "paper_table", "write_tables"]
 CURRICULUM_NAMES = CURRICULUM_TABLE_NAMES
@@ -79,6 +83,9 @@ def table1(found: StoreRuns, paper: pd.DataFrame) -> pd.DataFrame:
         line["acc_diff"] = line["acc"] - p["paper_acc"]
         line["mse_diff"] = line["mse"] - p["paper_mse"] if not math.isnan(line["mse"]) else math.nan
         line["note"] = found.reason(p["row"], p["fraction"]) or ""
+        line["mark"], line["convergence"], line["n_converged"] = cell_convergence(
+            select(found.runs, p["row"], float(p["fraction"]))
+        )
         out.append(line)
     return pd.DataFrame(out)
 
@@ -177,6 +184,8 @@ def _cell(line: pd.Series, metric: str) -> tuple[str, str, str]:
         ours = f"({line['note']})" if metric == "acc" or not str(line["row"]).startswith("V") else "-"
         return ours, paper, "-"
     ours = _mean_std(line[metric], line[f"{metric}_std"], digits)
+    if ours != "-" and isinstance(line.get("mark"), str):
+        ours += line["mark"]  # a seed not converged: never a plain number (footnote below the table)
     diff = line[f"{metric}_diff"]
     return ours, paper, "-" if math.isnan(diff) else f"{diff:+.{digits}f}"
 
@@ -203,6 +212,23 @@ def render_markdown(table: pd.DataFrame, caption: str) -> str:
             line = sub[np.isclose(sub["fraction"], f)].iloc[0]
             cells += [*_cell(line, "acc"), *_cell(line, "mse")]
         lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n" + convergence_footnotes(table)
+
+
+def convergence_footnotes(table: pd.DataFrame) -> str:
+    """The footnotes of the marked cells: which seeds have not converged and why (docs/training.md)."""
+    marked = table[table["mark"].fillna("").astype(str) != ""] if "mark" in table else table.iloc[:0]
+    if marked.empty:
+        return ""
+    lines = [
+        "",
+        f"{NOT_CONVERGED_MARK} a seed of this cell has not converged (still learning or not learned; "
+        f'docs/training.md, "Convergence"): its number is not a result. {UNKNOWN_MARK} convergence unknown '
+        "(no history in the store).",
+        "",
+    ]
+    for _, m in marked.iterrows():
+        lines.append(f"- {m['mark']} {m['row']} {round(100 * m['fraction'])}%: {m['convergence']}")
     return "\n".join(lines) + "\n"
 
 
@@ -239,9 +265,15 @@ def render_latex(table: pd.DataFrame, caption: str) -> str:
             line = sub[np.isclose(sub["fraction"], f)].iloc[0]
             for metric in ("acc", "mse"):
                 ours, paper, _ = _cell(line, metric)
+                ours = ours.replace(NOT_CONVERGED_MARK, r"$^\dagger$").replace(UNKNOWN_MARK, r"$^?$")
                 cells.append(f"{ours} [{paper}]".replace("%", r"\%"))
         lines.append(" & ".join(cells) + r" \\")
-    lines += [r"\bottomrule", r"\end{tabular}", "}", r"\end{table*}"]
+    lines += [r"\bottomrule", r"\end{tabular}", "}"]
+    if "mark" in table and (table["mark"].fillna("").astype(str) != "").any():
+        lines.append(
+            r"\\[2pt]\footnotesize{$^\dagger$ a seed has not converged (not a result); $^?$ convergence unknown.}"
+        )
+    lines.append(r"\end{table*}")
     return "\n".join(lines) + "\n"
 
 
@@ -311,9 +343,11 @@ def write_tables(
     dataset: str,
     keys: Iterable[CellLike] | None = None,
     found: StoreRuns | None = None,
+    conditions: Mapping[str, StoreRuns] | None = None,
 ) -> dict[str, Path]:
     """Table 1 and the comparisons into ``out_dir``, from the runs of the cells ``keys`` (every run when None),
-    or from ``found`` when the caller has read the store already."""
+    or from ``found`` when the caller has read the store already. ``conditions``: dataset condition -> its runs
+    (the configured one included); where more than one has runs, `table1_conditions.{md,csv}` as well."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     found = found if found is not None else collect_runs(tracker, keys)
@@ -342,5 +376,94 @@ def write_tables(
     )
     paths["comparisons_md"].write_text(render_comparisons(comp, comp_caption))
     comp.to_csv(paths["comparisons_csv"], index=False)
+    status = {}
+    for r in found.runs:
+        d = run_convergence(r)
+        status[r.run_id] = d.status if d is not None else "unknown"
+    runs["convergence"] = [status.get(i, "") for i in runs["run_id"]] if len(runs) else []
     runs.to_csv(paths["runs_csv"], index=False)
+    if conditions and len([c for c, f in conditions.items() if f.runs]) > 1:
+        side = conditions_table({c: table1(f, paper) for c, f in conditions.items()})
+        paths["conditions_md"] = out_dir / "table1_conditions.md"
+        paths["conditions_csv"] = out_dir / "table1_conditions.csv"
+        paths["conditions_md"].write_text(render_conditions(side, profile))
+        side.to_csv(paths["conditions_csv"], index=False)
     return paths
+
+
+def condition_runs(
+    tracker: Tracker, cfg: Any, overrides: Sequence[str], keys: Iterable[CellLike]
+) -> dict[str, StoreRuns]:
+    """The grid's runs under each dataset condition that has runs in the store: the configured condition's
+    (its cells ``keys``), and every other condition's cells composed with ``dataset.conditions=<c>`` and the
+    same overrides (each condition's run keys hold its own dataset's content hash)."""
+    from repro.config import compose
+    from repro.data.generate import CONDITIONS
+    from repro.grid.sweep import grid_cells
+
+    configured = str(cfg.dataset.get("conditions") or DEFAULT_CONDITION)
+    out = {configured: load_runs(tracker, keys)}
+    tagged = {r.data.tags.get(CONDITION_TAG, DEFAULT_CONDITION) for r in tracker.runs()}
+    base = [o for o in overrides if o.lstrip("+").split("=", 1)[0] != "dataset.conditions"]
+    for c in CONDITIONS:
+        if c == configured or c not in tagged:
+            continue
+        extra = [*base, f"dataset.conditions={c}"]
+        try:
+            cells = grid_cells(compose("train", [f"profile={cfg.profile_name}", *extra]), extra)
+        except Exception as err:  # noqa: BLE001 - that condition's dataset is gone: say so, table the rest
+            print(f"[table] dataset condition {c}: its runs cannot be matched ({type(err).__name__}: {err})")
+            continue
+        out[c] = load_runs(tracker, cells)
+    return out
+
+
+def conditions_table(tables: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
+    """The Table 1 cells run under more than one dataset condition, side by side: per condition the accuracy
+    and joint MSE (mean, std, n seeds, convergence mark), and the difference to the first condition."""
+    names = list(tables)
+    keys = ["row", "fraction", "paper_acc", "paper_mse"]
+    merged = None
+    for c in names:
+        t = tables[c][[*keys, "acc", "acc_std", "mse", "mse_std", "n_seeds", "mark", "convergence"]]
+        t = t.rename(columns={k: f"{k}_{c}" for k in t.columns if k not in keys})
+        merged = t if merged is None else merged.merge(t, on=keys, how="outer")
+    assert merged is not None
+    run = sum(merged[f"n_seeds_{c}"].fillna(0) > 0 for c in names)
+    merged = merged[run > 0].reset_index(drop=True)
+    for c in names[1:]:
+        merged[f"acc_diff_{c}"] = merged[f"acc_{c}"] - merged[f"acc_{names[0]}"]
+    return merged
+
+
+def _condition_cell(r: pd.Series, metric: str, c: str, digits: int) -> str:
+    n = int(r[f"n_seeds_{c}"]) if not pd.isna(r[f"n_seeds_{c}"]) else 0
+    if n == 0 or pd.isna(r[f"{metric}_{c}"]):
+        return "-"
+    mark = r[f"mark_{c}"] if isinstance(r[f"mark_{c}"], str) else ""
+    return f"{_mean_std(r[f'{metric}_{c}'], r[f'{metric}_std_{c}'], digits)}{mark} n={n}"
+
+
+def render_conditions(side: pd.DataFrame, profile: str) -> str:
+    names = [c.removeprefix("n_seeds_") for c in side.columns if c.startswith("n_seeds_")]
+    head = (
+        ["Model", "Data", "paper acc"]
+        + [f"acc {c}" for c in names]
+        + [f"{c} - {names[0]}" for c in names[1:]]
+    )
+    head += [f"MSE {c}" for c in names]
+    lines = [
+        f"Table 1 under each dataset condition (profile `{profile}`; docs/simulation.md): validation accuracy (%) "
+        "and joint MSE (x10^2) at the best checkpoint, mean (std over seeds) and n seeds; "
+        f"{NOT_CONVERGED_MARK}: a seed has not converged (table1.md's footnotes).",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    for _, r in side.iterrows():
+        cells = [str(r["row"]), f"{round(100 * r['fraction'])}%", _num(r["paper_acc"])]
+        cells += [_condition_cell(r, "acc", c, 1) for c in names]
+        cells += [_num(r[f"acc_diff_{c}"]) if not pd.isna(r[f"acc_diff_{c}"]) else "-" for c in names[1:]]
+        cells += [_condition_cell(r, "mse", c, 2) for c in names]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

@@ -200,7 +200,7 @@ def run_convergence(run: Any) -> Diagnosis | None:
     cached = getattr(run, "_convergence", None)
     if cached is not None:
         return cached
-    found = recorded(run.tags, {})
+    found = recorded(getattr(run, "tags", None) or {}, {})
     if found is None:
         try:
             chance = math.nan
@@ -213,7 +213,10 @@ def run_convergence(run: Any) -> Diagnosis | None:
         except Exception:  # noqa: BLE001 - a run without a usable history is "unknown", never an error
             found = None
     if found is not None:
-        run._convergence = found
+        try:
+            run._convergence = found
+        except AttributeError:  # a frozen or slotted stand-in: read again next time
+            pass
     return found
 
 

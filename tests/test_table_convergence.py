@@ -1,0 +1,154 @@
+"""`repro table` on a constructed store: cells with a seed that has not converged are marked and explained,
+runs from before the diagnostic are diagnosed from their history, and dataset conditions sit side by side."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from repro.grid.table import write_tables
+from repro.store import RunRecord, StoreRuns, load_runs
+from repro.training.convergence import CONVERGED, NOT_CONVERGED_MARK, STILL_LEARNING, UNKNOWN_MARK
+from repro.training.tracking import Tracker
+
+PAPER_CSV = Path(__file__).resolve().parents[1] / "repro" / "reference" / "paper_table1.csv"
+
+
+def fake_run(
+    tracker: Tracker,
+    row: str,
+    seed: int,
+    acc: float,
+    convergence: str | None = CONVERGED,
+    condition: str = "as_recorded",
+    history: dict[str, list[float]] | None = None,
+) -> str:
+    tags = {"row": row, "fraction": "0.1", "seed": str(seed), "condition": condition}
+    if convergence is not None:
+        tags |= {"convergence": convergence, "convergence_reason": f"because {row} s{seed}"}
+    run_id = tracker.create_run(
+        f"{row}{seed}{condition}", f"{row}-{seed}", tags, {"trainer.max_epochs": "40"}
+    )
+    for epoch, values in enumerate(zip(*(history or {}).values(), strict=True), start=1):
+        tracker.log_metrics(run_id, dict(zip(history, values, strict=True)), step=epoch)
+    tracker.log_metrics(run_id, {"best/val/final_accuracy": acc, "best/epoch": 7.0}, step=40)
+    tracker.terminate(run_id, "FINISHED")
+    return run_id
+
+
+@pytest.fixture
+def tracker(tmp_path: Path) -> Tracker:
+    return Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path / "art", "repro-cpu")
+
+
+def cell(table: pd.DataFrame, row: str) -> pd.Series:
+    return table[(table["row"] == row) & np.isclose(table["fraction"], 0.1)].iloc[0]
+
+
+def test_a_cell_with_a_seed_still_learning_is_marked_and_footnoted(tracker, tmp_path):
+    fake_run(tracker, "E3", 1, 0.90)
+    fake_run(tracker, "E3", 2, 0.80, convergence=STILL_LEARNING)
+    fake_run(tracker, "V1", 1, 0.60)
+    fake_run(tracker, "V1", 2, 0.62)
+    paths = write_tables(tracker, PAPER_CSV, tmp_path / "pf", "cpu", "paper")
+    table = pd.read_csv(paths["csv"], keep_default_na=False)
+    e3, v1 = cell(table, "E3"), cell(table, "V1")
+    assert e3["mark"] == NOT_CONVERGED_MARK and int(e3["n_converged"]) == 1
+    assert "s2: still learning (because E3 s2)" in e3["convergence"]
+    assert v1["mark"] == "" and int(v1["n_converged"]) == 2
+    md = paths["md"].read_text()
+    assert f"| 85.0 (7.1){NOT_CONVERGED_MARK} | 90.1 (2.7) |" in md  # never a plain number
+    assert "| 61.0 (1.4) |" in md  # converged: plain
+    assert f"- {NOT_CONVERGED_MARK} E3 10%: s2: still learning (because E3 s2)" in md
+    assert r"$^\dagger$" in paths["tex"].read_text()
+    runs = pd.read_csv(paths["runs_csv"])
+    assert sorted(runs["convergence"]) == [CONVERGED, CONVERGED, CONVERGED, STILL_LEARNING]
+
+
+def test_a_run_from_before_the_diagnostic_is_diagnosed_from_its_history(tracker, tmp_path):
+    epochs = 40
+    rising = list(np.linspace(0.3, 0.9, epochs))  # still rising at the end
+    fake_run(tracker, "E3", 1, 0.9, convergence=None, history={
+        "train/loss": list(np.linspace(2.0, 0.5, epochs)), "val/loss": list(np.linspace(2.0, 0.6, epochs)),
+        "val/final_accuracy": rising,
+    })  # fmt: skip
+    fake_run(tracker, "V1", 1, 0.6, convergence=None)  # no history at all: unknown
+    paths = write_tables(tracker, PAPER_CSV, tmp_path / "pf", "cpu", "paper")
+    table = pd.read_csv(paths["csv"], keep_default_na=False)
+    assert (
+        cell(table, "E3")["mark"] == NOT_CONVERGED_MARK
+        and "training loss" in cell(table, "E3")["convergence"]
+    )
+    assert (
+        cell(table, "V1")["mark"] == UNKNOWN_MARK
+        and "convergence unknown" in cell(table, "V1")["convergence"]
+    )
+    assert f"60.0{UNKNOWN_MARK} |" in paths["md"].read_text()
+
+
+def test_dataset_conditions_side_by_side(tracker, tmp_path):
+    for seed, a, b in ((1, 0.9, 0.5), (2, 0.8, 0.6)):
+        fake_run(tracker, "E3", seed, a, condition="as_recorded")
+        fake_run(
+            tracker,
+            "E3",
+            seed,
+            b,
+            condition="shuffled",
+            convergence=STILL_LEARNING if seed == 2 else CONVERGED,
+        )
+    fake_run(tracker, "V1", 1, 0.6, condition="as_recorded")
+    # as `condition_runs` gives them: each condition's own cells (here: its attempts, one per seed)
+    every = load_runs(tracker).attempts
+    split = {
+        c: StoreRuns([r for r in every if r.condition == c], [], []) for c in ("as_recorded", "shuffled")
+    }
+    paths = write_tables(tracker, PAPER_CSV, tmp_path / "pf", "cpu", "paper", found=split["as_recorded"],
+                         conditions=split)  # fmt: skip
+    side = pd.read_csv(paths["conditions_csv"], keep_default_na=False)
+    e3 = side[side["row"] == "E3"].iloc[0]
+    assert float(e3["acc_as_recorded"]) == pytest.approx(85.0) and float(e3["acc_shuffled"]) == pytest.approx(
+        55.0
+    )
+    assert float(e3["acc_diff_shuffled"]) == pytest.approx(-30.0)
+    assert e3["mark_shuffled"] == NOT_CONVERGED_MARK and e3["mark_as_recorded"] == ""
+    v1 = side[side["row"] == "V1"].iloc[0]
+    assert int(v1["n_seeds_as_recorded"]) == 1 and v1["acc_shuffled"] == ""
+    md = paths["conditions_md"].read_text()
+    assert "| E3 | 10% | 90.1 | 85.0 (7.1) n=2 | 55.0 (7.1)† n=2 | -30.0 |" in md
+    assert set(side["row"]) == {"E3", "V1"}  # cells run under no condition are left out
+
+
+def test_one_condition_alone_writes_no_side_by_side_table(tracker, tmp_path):
+    fake_run(tracker, "E3", 1, 0.9)
+    found = load_runs(tracker)
+    paths = write_tables(tracker, PAPER_CSV, tmp_path / "pf", "cpu", "paper", found=found,
+                         conditions={"as_recorded": found, "shuffled": type(found)([], [], [])})  # fmt: skip
+    assert "conditions_md" not in paths and not (tmp_path / "pf" / "table1_conditions.md").exists()
+
+
+def record(row: str, seed: int, status: str | None) -> RunRecord:
+    tags = {"convergence": status, "convergence_reason": "r"} if status else {}
+    history = pd.DataFrame({"val/final_accuracy": [0.5, 0.9]}, index=pd.Index([1, 2], name="epoch"))
+    return RunRecord(f"{row}{seed}", row, 0.1, seed, "embodied", tags=tags, history=history, artifacts=[],
+                     best={"best/val/final_accuracy": 0.9})  # fmt: skip
+
+
+def test_figures_mark_and_name_the_runs_that_have_not_converged():
+    import matplotlib.pyplot as plt
+
+    from repro.figures.fig2 import accuracy_bars
+    from repro.figures.panels import describe_runs
+
+    runs = [record("E3", 1, CONVERGED), record("E3", 2, STILL_LEARNING), record("V1", 1, CONVERGED)]
+    footer = describe_runs(runs, None)
+    assert f"{NOT_CONVERGED_MARK} not converged, not a result: E3 10% s2 (still learning)" in footer
+    assert "V1 10% s1" not in footer.split("not a result")[1]
+    assert "not converged" not in describe_runs(runs[:1], None)
+    fig, ax = plt.subplots()
+    accuracy_bars(ax, {"E3": runs[:2], "V1": runs[2:]}, ["E3", "V1"], fractions=[0.1], legend=False)
+    assert [t.get_text() for t in ax.texts] == [NOT_CONVERGED_MARK]  # over E3's bar only
+    plt.close(fig)
