@@ -89,8 +89,8 @@ bench: setup  ## training throughput: package step vs reference-style step, one 
 figures: setup  ## every figure and Table 2 of the paper from the tracked runs (PROFILE=auto|cpu|paper) -> paper_figures/
 	$(REPRO) figures profile=$(PROFILE)
 
-mlflow-ui: setup  ## browse the runs: MLflow UI on http://127.0.0.1:5000
-	$(REPRO) mlflow-ui
+mlflow-ui: setup  ## browse the runs: MLflow UI on 127.0.0.1:5000, prints the URL of the profile's runs page (PROFILE=...)
+	$(REPRO) mlflow-ui profile=$(PROFILE)
 
 # The simulated lab's conditions (docs/simulation.md): as_recorded (the default), shuffled (the de-confounded
 # control) or fixed. `make reproduce-table1 CONDITIONS=shuffled` runs the control into the same MLflow store:

@@ -93,6 +93,7 @@ def _bench(cfg: DictConfig) -> int:
 
 def _mlflow_ui(cfg: DictConfig) -> int:
     import os
+    import signal
     import subprocess
 
     t = cfg.tracking
@@ -111,9 +112,47 @@ def _mlflow_ui(cfg: DictConfig) -> int:
         "--workers",
         "1",
     ]
-    print(f"[mlflow-ui] http://{t.ui_host}:{t.ui_port} (store {t.uri}); Ctrl-C to stop", flush=True)
     Path(t.artifact_root).mkdir(parents=True, exist_ok=True)
-    return subprocess.call(cmd, env=os.environ.copy())
+    print(
+        f"[mlflow-ui] {runs_page_url(cfg)} (the runs of experiment {cfg.experiment_name}; store {t.uri}); "
+        "Ctrl-C to stop",
+        flush=True,
+    )
+    # The server (mlflow's CLI and its web workers) in a process group of its own, stopped as a whole when this
+    # process gets Ctrl-C or SIGTERM (kill <pid>, a service manager): no orphaned UI keeps the port.
+    server = subprocess.Popen(cmd, env=os.environ.copy(), start_new_session=True)
+
+    def stop(signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    signal.signal(signal.SIGTERM, stop)
+    try:
+        return server.wait()
+    except KeyboardInterrupt:
+        for sig, wait_s in ((signal.SIGTERM, 15), (signal.SIGKILL, 5)):
+            try:
+                os.killpg(server.pid, sig)
+                return server.wait(timeout=wait_s)
+            except ProcessLookupError:
+                break
+            except subprocess.TimeoutExpired:
+                continue
+        return 130
+
+
+def runs_page_url(cfg: DictConfig) -> str:
+    """The MLflow UI's page listing the runs of the profile's experiment (MLflow 3 opens on its GenAI overview
+    otherwise), sorted by Table 1's metric, which the sort also shows as a column (README, "Browsing runs")."""
+    import logging
+    from urllib.parse import quote
+
+    from repro.training.tracking import Tracker
+
+    t = cfg.tracking
+    logging.getLogger("mlflow").setLevel(logging.WARNING)  # no store INFO lines before the URL
+    experiment_id = Tracker(str(t.uri), t.artifact_root, str(cfg.experiment_name)).experiment_id
+    order = quote("metrics.`best/val/final_accuracy`", safe="")
+    return f"http://{t.ui_host}:{t.ui_port}/#/experiments/{experiment_id}/runs?orderByKey={order}&orderByAsc=false"
 
 
 def _table(cfg: DictConfig, overrides: Sequence[str] = ()) -> int:

@@ -233,3 +233,79 @@ def test_wall_time_estimate_times_the_slowest_cell(tmp_path, tiny_data, monkeypa
     assert fake.run_s == pytest.approx(180 * 6 * 0.5 + 36 * 2 * 0.1)
     assert fake.total_s(runs=5, parallel=2) == pytest.approx(3 * fake.run_s)
     assert "9.1 min per run" in fake.line(5, 2) and "at most about 27.4 min" in fake.line(5, 2)
+
+
+def _chromium() -> str | None:
+    import shutil
+
+    return next((p for p in map(shutil.which, ("chromium", "chromium-browser", "google-chrome")) if p), None)
+
+
+@pytest.mark.slow
+def test_mlflow_ui_runs_page_lists_the_runs_in_a_real_browser(tmp_path, tiny_data):
+    """`repro mlflow-ui` prints the experiment's runs page; headless Chromium renders it and the run names are in
+    the DOM. The screenshot is kept in runs/test-artifacts/ (or $REPRO_TEST_ARTIFACTS)."""
+    import socket
+
+    from repro.config import compose
+    from repro.training.train import train
+
+    browser = _chromium()
+    if browser is None:
+        pytest.skip("Chromium not found (Debian: apt-get install -y chromium; .ci/run installs it)")
+    runs_dir = tmp_path / "runs"
+    os.environ["REPRO_RUNS_DIR"] = str(runs_dir)
+    cfg = compose(
+        "train",
+        [
+            "profile=smoke",
+            f"dataset.out_dir={tiny_data}",
+            "experiment=V1",
+            "trainer.max_epochs=1",
+            "tracking.system_metrics=false",
+        ],  # fmt: skip
+    )
+    run_name = f"V1-100pct-s{cfg.seed}"
+    assert train(cfg).status == "finished"
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    log = tmp_path / "ui.log"
+    server = _start(
+        [sys.executable, "-m", "repro.cli", "mlflow-ui", "profile=smoke", f"tracking.ui_port={port}"],
+        {**os.environ, "REPRO_RUNS_DIR": str(runs_dir)},
+        log,
+    )
+    try:
+        deadline = time.time() + 180
+        url = None
+        while time.time() < deadline:
+            assert server.poll() is None, log.read_text()
+            text = log.read_text()
+            if url is None and "[mlflow-ui] http://" in text:
+                url = text.split("[mlflow-ui] ", 1)[1].split()[0]
+            if url:
+                try:
+                    with socket.create_connection(("127.0.0.1", port), timeout=1):
+                        break
+                except OSError:
+                    pass
+            time.sleep(0.5)
+        else:
+            pytest.fail(f"the MLflow UI did not come up:\n{log.read_text()}")
+        assert f"127.0.0.1:{port}/#/experiments/" in url and "/runs" in url
+        headless = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
+                    "--window-size=1600,900", "--virtual-time-budget=20000"]  # fmt: skip
+        dom = subprocess.run(
+            [*headless, "--dump-dom", url], capture_output=True, text=True, timeout=180
+        ).stdout
+        assert run_name in dom, dom[-2000:]
+        assert "best/val/final_accuracy" in dom  # the page is sorted by Table 1's metric
+        artifacts = Path(os.environ.get("REPRO_TEST_ARTIFACTS", REPO / "runs" / "test-artifacts"))
+        artifacts.mkdir(parents=True, exist_ok=True)
+        shot = artifacts / "mlflow_ui_runs_page.png"
+        subprocess.run([*headless, f"--screenshot={shot}", url], capture_output=True, timeout=180)
+        assert shot.is_file() and shot.stat().st_size > 10_000
+    finally:
+        os.killpg(server.pid, signal.SIGTERM)
+        server.wait(timeout=60)
