@@ -60,6 +60,22 @@ def _experiment_rows() -> list[str]:
     return list(ROW_ORDER)
 
 
+def repo_relative(path: str | Path) -> str:
+    """`path` as written into committed outputs (paper_figures/): relative to the clone when it is inside it
+    (`runs/mlflow.db`), so that the files read the same on every clone; other paths unchanged."""
+    try:
+        return Path(path).resolve().relative_to(repo_root()).as_posix()
+    except ValueError:
+        return str(path)
+
+
+def repo_relative_uri(uri: str) -> str:
+    """A store URI as written into committed outputs: `sqlite:///runs/mlflow.db` for a store in the clone."""
+    if uri.startswith("sqlite:///"):
+        return "sqlite:///" + repo_relative(uri.removeprefix("sqlite:///"))
+    return uri
+
+
 def _register_resolvers() -> None:
     resolvers = {
         "runs_dir": lambda: str(runs_dir()),

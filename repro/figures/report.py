@@ -15,6 +15,7 @@ from typing import Any
 
 import pandas as pd
 
+from repro.config import repo_relative_uri
 from repro.figures import baselines, fig2, table2
 from repro.figures.analyses import Captures
 from repro.figures.panels import FIGURES, SPECS, family
@@ -80,7 +81,7 @@ class Report:
         self.files["headline.csv"] = self.out_dir / "headline.csv"
         manifest = {
             "generated": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-            "store": store,
+            "store": repo_relative_uri(store),  # the same text on every clone
             "experiment": experiment,
             "profile": profile,
             "options": dict(options),

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from repro.config import repo_root, sim_environment
+from repro.config import repo_relative, repo_root, sim_environment
 from repro.figures import fig2, supplementary
 from repro.figures.panels import SPECS, describe_runs
 from repro.figures.style import PanelStatus, pct
@@ -152,7 +152,8 @@ def dataset_figure(
             counts["total"] = dict(
                 zip(*np.unique(cache.ball_count[everything], return_counts=True), strict=True)
             )
-            source = f"frame cache index {cache.path} (dataset {cache.meta.get('data_root', '?')})"
+            data_root = repo_relative(cache.meta["data_root"]) if "data_root" in cache.meta else "?"
+            source = f"frame cache index {repo_relative(cache.path)} (dataset {data_root})"
         except Exception as err:  # noqa: BLE001 - fall back to the manifest
             source = f"frame cache unavailable ({type(err).__name__}: {err})"
     if counts is None:
@@ -162,7 +163,7 @@ def dataset_figure(
                 data = json.loads(manifest.read_text())
                 counts = {s: {int(k): v for k, v in c.items()} for s, c in data["split_counts"].items()}
                 counts["total"] = {int(k): v for k, v in data["sequences_per_count"].items()}
-                source = f"dataset manifest {manifest}"
+                source = f"dataset manifest {repo_relative(manifest)}"
                 break
     counts = {s: {int(k): int(v) for k, v in c.items()} for s, c in counts.items()} if counts else None
     fig = supplementary.dataset_figure(

@@ -10,6 +10,7 @@ frame; single image: magma, purple frame) and "Per-file jPCA trajectories" (6-co
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -50,6 +51,7 @@ SETUP_VIEWS = (
     ("wrist_visit1.png", "wrist camera: visit 1 (label 1)"),
     ("wrist_visit5.png", "wrist camera: visit 5 (label 5)"),
 )
+TITLE_CHARS = 34  # characters per title line that fit a 2.5 in panel at 7 pt
 EMBODIED_FRAME, VISION_FRAME = "#138d90", "#7b2d8e"  # the paper's teal / purple panel borders
 
 
@@ -160,9 +162,11 @@ def learning_curves_figure(
             ax.plot(table.index, table.mean(axis=1), color=colour, lw=1.8)
         mark, _, n_ok = cell_convergence(runs)  # a seed not converged: marked (the footer names it)
         converged = f", {n_ok}/{len(runs)} converged{mark}" if mark else ""
-        ax.set_title(
-            f"{title}{mark}\n{row_label(row).split(' (', 1)[1][:-1]}, n={len(runs)}{converged}", fontsize=7
+        # the row's description wrapped to the panel's width (E4/E5's one-line titles ran into their neighbours')
+        about = textwrap.fill(
+            f"{row_label(row).split(' (', 1)[1][:-1]}, n={len(runs)}{converged}", TITLE_CHARS
         )
+        ax.set_title(f"{title}{mark}\n{about}", fontsize=7)
         ax.set_ylim(0, 102)
         integer_ticks(ax)
         ax.set_xlabel("epoch", fontsize=7)
