@@ -63,7 +63,7 @@ lock:  ## rewrite requirements.lock from the current environment
 clean-venv:  ## remove this clone's .venv (the shared environment in $(VENV_ROOT) stays for the other clones)
 	rm -rf .venv
 
-data: setup  ## simulate the paper's dataset (1188 sequences, 640x480) into runs/data/sim
+data: setup  ## simulate the paper's dataset (1188 sequences, 640x480) into runs/data/sim-as_recorded (CONDITIONS=... for another)
 	$(REPRO) simulate
 
 cache: setup  ## build the training cache of the simulated dataset (PROFILE=auto|cpu|paper|smoke)
@@ -86,8 +86,8 @@ bench: setup  ## training throughput: package step vs reference-style step, one 
 	$(REPRO) simulate
 	$(REPRO) bench experiment=E3 profile=cpu
 
-figures: setup  ## every figure and Table 2 of the paper from the tracked runs (PROFILE=auto|cpu|paper) -> paper_figures/
-	$(REPRO) figures profile=$(PROFILE)
+figures: setup  ## every figure and Table 2 of the paper, claims.md, from the tracked runs (PROFILE=auto|cpu|paper, CONDITIONS=...) -> paper_figures/
+	$(REPRO) figures profile=$(PROFILE) dataset.conditions=$(CONDITIONS)
 
 mlflow-ui: setup  ## browse the runs: MLflow UI on 127.0.0.1:5000, prints the URL of the profile's runs page (PROFILE=...)
 	$(REPRO) mlflow-ui profile=$(PROFILE)

@@ -153,3 +153,16 @@ def test_unknown_sample_ids_and_conditions_are_refused(tmp_path):
         plan_jobs(SimulateConfig(out_dir=tmp_path, sample_ids=("20990101_000000_000001",)))
     with pytest.raises(ValueError, match="dataset.conditions='sunny'"):
         SimulateConfig(out_dir=tmp_path, conditions="sunny")
+
+
+def test_the_week_gallery_shows_one_recording_per_count_from_its_main_block(tmp_path):
+    from repro.data.week_gallery import block_examples
+
+    jobs = plan_jobs(SimulateConfig(out_dir=tmp_path))
+    examples = block_examples(jobs)
+    assert [j.ball_count for j in examples] == list(range(1, 11))
+    # The 1-ball stray recorded on 25 June is not the example of its count; each example lies in its count's
+    # largest placement epoch.
+    for job in examples:
+        epochs = [j.epoch for j in jobs if j.ball_count == job.ball_count]
+        assert epochs.count(job.epoch) == max(epochs.count(e) for e in set(epochs))
