@@ -18,27 +18,20 @@ from repro.config import compose
 
 
 def _simulate(cfg: DictConfig) -> int:
-    from repro.data.generate import SimulateConfig, simulate
+    from repro.data.generate import simulate, simulate_config
 
     d = cfg.dataset
     if not d.simulated:
         print(f"dataset={d.name} is recorded data, not simulated; nothing to generate", file=sys.stderr)
         return 2
-    simulate(
-        SimulateConfig(
-            out_dir=Path(d.out_dir),
-            seed=int(d.seed),
-            workers=int(cfg.workers),
-            width=int(d.width),
-            height=int(d.height),
-            distribution=str(d.distribution),
-            max_count=int(d.max_count),
-            total=None if d.total is None else int(d.total),
-            jpeg_quality=int(d.jpeg_quality),
-            progress=bool(cfg.progress),
-        )
-    )
+    simulate(simulate_config(d, workers=int(cfg.workers), progress=bool(cfg.progress)))
     return 0
+
+
+def _audit_data(cfg: DictConfig) -> int:
+    from repro.data.audit import main as audit_main
+
+    return audit_main(cfg)
 
 
 def _read(cfg: DictConfig):
@@ -205,6 +198,7 @@ def _grid(overrides: list[str]) -> int:
 # command -> (primary config, handler, one-line help); a None config: the handler takes the overrides
 COMMANDS: dict[str, tuple[str | None, Callable[[Any], int], str]] = {
     "simulate": ("simulate", _simulate, "record the simulated dataset in the real data's format"),
+    "audit-data": ("audit", _audit_data, "count information simple readouts find in a dataset"),
     "check-data": (
         "train",
         _check_data,
