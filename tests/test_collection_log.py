@@ -166,3 +166,10 @@ def test_the_week_gallery_shows_one_recording_per_count_from_its_main_block(tmp_
     for job in examples:
         epochs = [j.epoch for j in jobs if j.ball_count == job.ball_count]
         assert epochs.count(job.epoch) == max(epochs.count(e) for e in set(epochs))
+
+
+def test_sample_ids_read_as_integers_by_the_command_line_are_restored(tmp_path):
+    # `dataset.sample_ids=[20250620_185247_695732]` reaches the config as an int (Hydra's digit separators).
+    cfg = SimulateConfig(out_dir=tmp_path, sample_ids=(20250620185247695732, "20250620_191938_135966"))
+    assert cfg.sample_ids == ("20250620_185247_695732", "20250620_191938_135966")
+    assert [j.sample_id for j in plan_jobs(cfg)] == ["20250620_185247_695732", "20250620_191938_135966"]

@@ -91,7 +91,7 @@ class SimulateConfig:
         if self.layouts is not None:
             layouts = self.layouts.items() if hasattr(self.layouts, "items") else self.layouts
             object.__setattr__(self, "layouts", tuple((str(k), float(v)) for k, v in layouts))
-        object.__setattr__(self, "sample_ids", tuple(str(v) for v in self.sample_ids))
+        object.__setattr__(self, "sample_ids", tuple(normalise_sample_id(v) for v in self.sample_ids))
 
     @property
     def uses_official_log(self) -> bool:
@@ -116,6 +116,15 @@ class SimulateConfig:
             "layouts": None if self.layouts is None else dict(self.layouts),
             "sim_version": SIM_VERSION,
         }
+
+
+def normalise_sample_id(value: Any) -> str:
+    """A sample_id as given on the command line: Hydra reads `20250620_185247_695732` as the integer
+    20250620185247695732 (underscores are digit separators there), so 20 digits are split back into the id."""
+    text = str(value)
+    if isinstance(value, int) and text.isdigit() and len(text) == 20:
+        return f"{text[:8]}_{text[8:14]}_{text[14:]}"
+    return text
 
 
 def simulate_config(dataset: Any, **runtime: Any) -> SimulateConfig:
