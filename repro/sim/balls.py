@@ -21,12 +21,6 @@ BALL_PALETTE_RGB = np.array(
 BALL_RGB_JITTER = 0.05
 
 
-def sample_ball_rgb(random_state: np.random.RandomState, count: int) -> np.ndarray:
-    """(count, 3) colours in [0, 1]: palette entries drawn with replacement, plus per-ball jitter."""
-    picks = BALL_PALETTE_RGB[random_state.randint(len(BALL_PALETTE_RGB), size=count)]
-    return np.clip(picks + random_state.uniform(-BALL_RGB_JITTER, BALL_RGB_JITTER, (count, 3)), 0.0, 1.0)
-
-
 class Ball(composer.Entity):
     """One sphere with its own material, so its colour can be set per episode without recompiling."""
 
