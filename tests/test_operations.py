@@ -224,15 +224,18 @@ def test_wall_time_estimate_times_the_slowest_cell(tmp_path, tiny_data, monkeypa
     slowest = slowest_cell(cells)
     assert (slowest.row, slowest.fraction) == ("E3", 0.5)  # the embodied row at the largest fraction
     est = estimate_wall_time(slowest, steps=2)
-    assert est.train_step_s > 0 and est.val_step_s > 0 and est.epochs == 7
-    assert est.val_epochs == 3  # epochs 3, 6 and the last one, 7
+    assert est.train_step_s > 0 and est.val_pass_s > 0 and est.epoch_overhead_s > 0  # checkpoints cost time
+    assert est.epochs == 7 and est.val_epochs == 3  # validated at epochs 3, 6 and the last one, 7
     assert est.run_s == pytest.approx(
-        7 * est.train_batches * est.train_step_s + 3 * est.val_batches * est.val_step_s
+        7 * (est.train_batches * est.train_step_s + est.epoch_overhead_s) + 3 * est.val_pass_s
     )
-    fake = WallTimeEstimate(slowest, 5, 0.5, 0.1, 6, 2, 180, 36)
-    assert fake.run_s == pytest.approx(180 * 6 * 0.5 + 36 * 2 * 0.1)
+    fake = WallTimeEstimate(slowest, 5, 0.5, 0.2, 0.0, 6, 180, 36)
+    assert fake.run_s == pytest.approx(180 * 6 * 0.5 + 36 * 0.2)
     assert fake.total_s(runs=5, parallel=2) == pytest.approx(3 * fake.run_s)
-    assert "9.1 min per run" in fake.line(5, 2) and "at most about 27.4 min" in fake.line(5, 2)
+    assert "9.1 min per run" in fake.line(5, 2) and "2 at a time: about 27.4 min" in fake.line(5, 2)
+    with_overhead = WallTimeEstimate(slowest, 5, 0.5, 0.2, 0.25, 6, 180, 36)
+    assert with_overhead.run_s == pytest.approx(fake.run_s + 180 * 0.25)
+    assert not list(Path(est.cell.cfg.tracking.checkpoint_dir).parent.glob(".estimate-*"))  # nothing left
 
 
 def _chromium() -> str | None:

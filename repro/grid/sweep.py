@@ -26,6 +26,7 @@ import os
 import signal
 import statistics
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Sequence
@@ -309,20 +310,23 @@ def slowest_cell(cells: Sequence[Cell]) -> Cell:
 
 @dataclasses.dataclass(frozen=True)
 class WallTimeEstimate:
+    """A run's wall time from measured parts: a training step, a validation pass, and what else an epoch costs
+    (checkpoint saves, callbacks), scaled to the run's batches and epochs."""
+
     cell: Cell
     steps_measured: int
     train_step_s: float
-    val_step_s: float
+    val_pass_s: float  # one validation over the whole validation set
+    epoch_overhead_s: float  # per epoch besides its steps and validation: checkpoints, callbacks
     train_batches: int
-    val_batches: int
     epochs: int
     val_epochs: int
 
     @property
     def run_s(self) -> float:
         return (
-            self.epochs * self.train_batches * self.train_step_s
-            + self.val_epochs * self.val_batches * self.val_step_s
+            self.epochs * (self.train_batches * self.train_step_s + self.epoch_overhead_s)
+            + self.val_epochs * self.val_pass_s
         )
 
     def total_s(self, runs: int, parallel: int) -> float:
@@ -333,46 +337,56 @@ class WallTimeEstimate:
             return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.1f} min"
 
         return (
-            f"[grid] estimate on this machine: {self.cell.name} (the slowest cell) takes {self.train_step_s:.2f} s "
-            f"per training step (median of {self.steps_measured} steps) x {self.train_batches} steps x "
-            f"{self.epochs} epochs, plus {self.val_epochs} validations = about {minutes(self.run_s)} per run; "
-            f"{runs} runs left, {parallel} at a time: at most about {minutes(self.total_s(runs, parallel))}"
+            f"[grid] estimate on this machine: {self.cell.name} (the slowest cell) takes {self.train_step_s:.2f} s per "
+            f"training step (median of {self.steps_measured}) x {self.train_batches} steps + "
+            f"{self.epoch_overhead_s:.1f} s (checkpoints) per epoch x {self.epochs} epochs, plus {self.val_epochs} "
+            f"validations of {self.val_pass_s:.1f} s = about {minutes(self.run_s)} per run; {runs} runs left, "
+            f"{parallel} at a time: about {minutes(self.total_s(runs, parallel))}"
         )
 
 
-class _StepTimer:
-    """Lightning callback hooks timing each training and validation batch."""
+def _epoch_timer() -> Any:
+    """A Lightning callback recording, per epoch, its wall time, and the time of each training and validation
+    batch."""
+    import lightning as L
 
-    def __init__(self) -> None:
-        import lightning as L
+    class EpochTimer(L.Callback):
+        def __init__(self) -> None:
+            self.epochs: list[dict[str, Any]] = []
+            self.t0 = 0.0
 
-        class Timer(L.Callback):
-            def __init__(self) -> None:
-                self.train: list[float] = []
-                self.val: list[float] = []
-                self.t0 = 0.0
+        def on_train_epoch_start(self, *args: Any) -> None:
+            now = time.perf_counter()
+            if self.epochs:
+                self.epochs[-1]["wall"] = now - self.epochs[-1]["start"]
+            self.epochs.append({"start": now, "train": [], "val": [], "wall": None})
 
-            def on_train_batch_start(self, *args: Any) -> None:
-                self.t0 = time.perf_counter()
+        def on_fit_end(self, *args: Any) -> None:
+            if self.epochs and self.epochs[-1]["wall"] is None:
+                self.epochs[-1]["wall"] = time.perf_counter() - self.epochs[-1]["start"]
 
-            def on_train_batch_end(self, *args: Any) -> None:
-                self.train.append(time.perf_counter() - self.t0)
+        def on_train_batch_start(self, *args: Any) -> None:
+            self.t0 = time.perf_counter()
 
-            def on_validation_batch_start(self, *args: Any) -> None:
-                self.t0 = time.perf_counter()
+        def on_train_batch_end(self, *args: Any) -> None:
+            self.epochs[-1]["train"].append(time.perf_counter() - self.t0)
 
-            def on_validation_batch_end(self, *args: Any) -> None:
-                self.val.append(time.perf_counter() - self.t0)
+        def on_validation_batch_start(self, *args: Any) -> None:
+            self.t0 = time.perf_counter()
 
-        self.callback = Timer()
+        def on_validation_batch_end(self, *args: Any) -> None:
+            self.epochs[-1]["val"].append(time.perf_counter() - self.t0)
+
+    return EpochTimer()
 
 
 def estimate_wall_time(cell: Cell, steps: int = 5) -> WallTimeEstimate:
-    """Time `steps` training steps (after one warm-up step) and two validation steps of `cell`, with the torch
-    threads its job will have, and scale them to the whole run (every epoch's batches, every validation)."""
+    """Train `cell` for two short epochs (`steps` training steps each, a whole validation, checkpoints saved as a
+    run saves them) with the torch threads its job will have; time the steps, the validation and the rest of
+    the second epoch, and scale them to the whole run (every epoch's batches, every validation)."""
     import lightning as L
     import torch
-    from omegaconf import OmegaConf
+    from lightning.pytorch.callbacks import ModelCheckpoint
 
     from repro.training.modules import build_module
     from repro.training.train import build_datamodule
@@ -382,6 +396,8 @@ def estimate_wall_time(cell: Cell, steps: int = 5) -> WallTimeEstimate:
     threads_before = torch.get_num_threads()
     if cfg.grid.get("threads_per_job"):
         torch.set_num_threads(int(cfg.grid.threads_per_job))
+    scratch = Path(cfg.tracking.checkpoint_dir).parent
+    scratch.mkdir(parents=True, exist_ok=True)
     try:
         dm = build_datamodule(cfg)
         module = build_module(
@@ -392,35 +408,39 @@ def estimate_wall_time(cell: Cell, steps: int = 5) -> WallTimeEstimate:
             max_count=int(cfg.dataset.max_count),
             joint_dim=len(cfg.data.joint_indices),
         )
-        timer = _StepTimer().callback
-        trainer = L.Trainer(
-            max_epochs=1,
-            limit_train_batches=steps + 1,
-            limit_val_batches=2,
-            accelerator=str(cfg.trainer.accelerator),
-            devices=cfg.trainer.devices,
-            precision=cfg.trainer.precision,
-            logger=False,
-            enable_checkpointing=False,
-            enable_progress_bar=False,
-            enable_model_summary=False,
-            num_sanity_val_steps=0,
-            callbacks=[timer],
-        )
-        trainer.fit(module, datamodule=dm)
-        train_batches, val_batches = len(dm.train_dataloader()), len(dm.val_dataloader())
+        timer = _epoch_timer()
+        with tempfile.TemporaryDirectory(dir=scratch, prefix=".estimate-") as tmp:
+            checkpoint = ModelCheckpoint(
+                dirpath=tmp, filename="best", monitor="val/loss", save_last=True, save_on_train_epoch_end=True
+            )
+            trainer = L.Trainer(
+                max_epochs=2,
+                limit_train_batches=steps,
+                accelerator=str(cfg.trainer.accelerator),
+                devices=cfg.trainer.devices,
+                precision=cfg.trainer.precision,
+                logger=False,
+                enable_progress_bar=False,
+                enable_model_summary=False,
+                num_sanity_val_steps=0,
+                callbacks=[timer, checkpoint],
+            )
+            trainer.fit(module, datamodule=dm)
+        train_batches = len(dm.train_dataloader())
     finally:
         torch.set_num_threads(threads_before)
     epochs = int(cfg.trainer.max_epochs)
     every = int(cfg.trainer.get("check_val_every_n_epoch", 1))
-    measured = timer.train[1:] or timer.train
+    second = timer.epochs[-1]  # the first epoch pays for warm-up
+    measured = (timer.epochs[0]["train"][1:] + second["train"]) or second["train"]
+    val_pass_s = sum(second["val"])
     return WallTimeEstimate(
         cell=cell,
         steps_measured=len(measured),
         train_step_s=statistics.median(measured),
-        val_step_s=statistics.median(timer.val) if timer.val else 0.0,
+        val_pass_s=val_pass_s,
+        epoch_overhead_s=max(0.0, second["wall"] - sum(second["train"]) - val_pass_s),
         train_batches=train_batches,
-        val_batches=val_batches,
         epochs=epochs,
         val_epochs=epochs // every + (1 if epochs % every else 0),  # the last epoch is always validated
     )
