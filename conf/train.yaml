@@ -15,6 +15,7 @@ experiment_name: repro-${profile_name}   # MLflow experiment: one per profile
 run_name: null                  # default: <row>-<fraction>pct-s<seed>
 
 optim:                          # Methods "Training" and the official trainer (notes §5)
+  _target_: torch.optim.Adam    # instantiated with the model's parameters (repro.training.modules)
   lr: 1.0e-4
   weight_decay: 1.0e-5          # L2 inside Adam (not AdamW)
   betas: [0.9, 0.999]

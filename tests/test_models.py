@@ -21,6 +21,7 @@ from repro.models import (
     VisualEncoder,
     default_weights_path,
     embodied_losses,
+    load_imagenet_weights,
     padded_images,
     reference_embodied_forward,
     reference_sequence_pooling_forward,
@@ -123,7 +124,7 @@ def test_pretrained_from_torch_hub_cache(tmp_path: Path, monkeypatch: pytest.Mon
     path.parent.mkdir(parents=True)
     state = _random_alexnet_state(11)  # full AlexNet: features.* and classifier.*
     torch.save(state, path)
-    encoder = VisualEncoder(pretrained=True)
+    encoder = VisualEncoder().load_imagenet_weights()
     for key, value in encoder.features.state_dict().items():
         torch.testing.assert_close(value, state[f"features.{key}"])
 
@@ -134,7 +135,7 @@ def test_pretrained_from_explicit_features_only_file(tmp_path: Path, prefixed: b
     state = {(f"features.{k}" if prefixed else k): v for k, v in features.items()}
     path = tmp_path / "my_alexnet.pt"
     torch.save(state, path)
-    model = EmbodiedCountingModel(pretrained=True, weights_path=str(path))
+    model = load_imagenet_weights(EmbodiedCountingModel(), str(path))
     for key, value in model.visual_encoder.features.state_dict().items():
         torch.testing.assert_close(value, features[key])
 
@@ -144,14 +145,14 @@ def test_pretrained_missing_file_says_where_to_put_it(
 ) -> None:
     monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch_home"))
     with pytest.raises(PretrainedWeightsMissing) as info:
-        SingleImageClassifier(pretrained=True)
+        load_imagenet_weights(SingleImageClassifier())
     message = str(info.value)
     assert str(tmp_path / "torch_home" / "hub" / "checkpoints" / "alexnet-owt-7be5be79.pth") in message
     assert "weights_path" in message
     assert isinstance(info.value, FileNotFoundError)
     missing = tmp_path / "nowhere.pth"
     with pytest.raises(PretrainedWeightsMissing, match=str(missing)):
-        VisualEncoder(pretrained=True, weights_path=missing)
+        VisualEncoder().load_imagenet_weights(missing)
 
 
 def test_pretrained_wrong_shapes_or_keys_name_the_file(tmp_path: Path) -> None:
@@ -160,13 +161,13 @@ def test_pretrained_wrong_shapes_or_keys_name_the_file(tmp_path: Path) -> None:
     path = tmp_path / "bad.pth"
     torch.save(state, path)
     with pytest.raises(PretrainedWeightsInvalid, match=r"bad\.pth.*features\.3\.weight|3\.weight"):
-        VisualEncoder(pretrained=True, weights_path=path)
+        VisualEncoder().load_imagenet_weights(path)
     torch.save({"foo": torch.zeros(1)}, path)
     with pytest.raises(PretrainedWeightsInvalid, match="bad.pth"):
-        VisualEncoder(pretrained=True, weights_path=path)
+        VisualEncoder().load_imagenet_weights(path)
     path.write_bytes(b"not a checkpoint")
     with pytest.raises(PretrainedWeightsInvalid, match="bad.pth"):
-        VisualEncoder(pretrained=True, weights_path=path)
+        VisualEncoder().load_imagenet_weights(path)
 
 
 # ----------------------------------------------------------------------------------------------- embodied

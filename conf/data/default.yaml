@@ -1,4 +1,5 @@
 # The LightningDataModule's settings (repro.data.datamodule.CountingDataModule).
+_target_: repro.data.datamodule.CountingDataModule   # instantiated with these keys and `seed`
 root: ${dataset.out_dir}/ball_data_collection
 splits_dir: ${dataset.out_dir}/Tools_script
 cache_dir: ${runs_dir:}/cache

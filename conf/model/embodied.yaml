@@ -1,5 +1,6 @@
 # The embodied model (Methods "Model architecture"); docs/models.md lists paper vs official defaults.
 kind: embodied
+_target_: repro.models.EmbodiedCountingModel   # the network; the keys below that it takes are its hyperparameters
 pretrained: false          # ImageNet AlexNet weights (E7-E12); read offline from the torch hub cache
 weights_path: null         # or an explicit alexnet-owt-7be5be79.pth
 joint_loss_weight: 0.3     # lambda (official 0.3; the Methods mention 0 and 1)

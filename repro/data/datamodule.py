@@ -194,3 +194,11 @@ class CountingDataModule(L.LightningDataModule):
             batch["joints_original"] = batch["joints"]
             batch["joints"] = shuffle_joints(batch["joints"], self.joint_shuffle_mode, g)
         return batch
+
+
+def datamodule_from_config(cfg: Any) -> CountingDataModule:
+    """The DataModule of a composed `train` config: `hydra.utils.instantiate` of its `data:` section
+    (`_target_: repro.data.datamodule.CountingDataModule`, conf/data/default.yaml) with the run's `seed`."""
+    from hydra.utils import instantiate
+
+    return instantiate(cfg.data, seed=int(cfg.seed), _convert_="all")

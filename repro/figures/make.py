@@ -337,14 +337,14 @@ def main(cfg: Any, overrides: Sequence[str] = ()) -> int:
 
     Uses `cfg.tracking.uri`, `cfg.tracking.artifact_root`, `cfg.experiment_name` (the store and experiment),
     `cfg.profile_name`, `cfg.table.out_dir` (the output folder) and, for Grad-CAM frames and the dataset
-    distribution, `build_datamodule(cfg)` with `data.image_size` set to each run's size. Exit status 1 when a
+    distribution, `datamodule_from_config(cfg)` with `data.image_size` set to each run's size. Exit status 1 when a
     figure failed with an error (its file still says so), 0 otherwise (missing runs are not errors).
     """
     from omegaconf import OmegaConf, open_dict
 
+    from repro.data.datamodule import datamodule_from_config
     from repro.grid.sweep import grid_cells
     from repro.training.tracking import Tracker
-    from repro.training.train import build_datamodule
 
     tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
 
@@ -352,7 +352,7 @@ def main(cfg: Any, overrides: Sequence[str] = ()) -> int:
         local = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
         with open_dict(local):
             local.data.image_size = int(image_size)
-        dm = build_datamodule(local)
+        dm = datamodule_from_config(local)
         dm.setup("fit")
         return dm.val_set
 

@@ -12,6 +12,7 @@ from repro.models.encoders import (
     VisualEncoder,
     default_weights_path,
     load_alexnet_features_state_dict,
+    load_imagenet_weights,
 )
 from repro.models.gradcam import (
     GradCAMResult,
@@ -55,6 +56,7 @@ __all__ = [
     "final_frame_index",
     "gradcam_heatmap",
     "load_alexnet_features_state_dict",
+    "load_imagenet_weights",
     "overlay_heatmap",
     "padded_images",
     "pool_steps",

@@ -6,7 +6,6 @@ The encoder runs once per distinct frame of the batch.
 
 from __future__ import annotations
 
-import os
 from typing import Literal
 
 import torch
@@ -30,13 +29,11 @@ class SingleImageClassifier(nn.Module):
     def __init__(
         self,
         num_classes: int = 11,
-        pretrained: bool = False,
-        weights_path: str | os.PathLike[str] | None = None,
         mlp_dropout: float = 0.1,
     ) -> None:
         super().__init__()
         self.num_classes = num_classes
-        self.visual_encoder = VisualEncoder(pretrained=pretrained, weights_path=weights_path)
+        self.visual_encoder = VisualEncoder()
         self.head = classifier_head(VisualEncoder.out_dim, num_classes, mlp_dropout)
 
     def forward(self, frames: Tensor) -> Tensor:
@@ -88,8 +85,6 @@ class SequencePoolingClassifier(nn.Module):
         num_classes: int = 11,
         pooling: Pooling = "mean",
         pool_over: PoolOver = "padded",
-        pretrained: bool = False,
-        weights_path: str | os.PathLike[str] | None = None,
         mlp_dropout: float = 0.1,
     ) -> None:
         super().__init__()
@@ -100,7 +95,7 @@ class SequencePoolingClassifier(nn.Module):
         self.num_classes = num_classes
         self.pooling: Pooling = pooling
         self.pool_over: PoolOver = pool_over
-        self.visual_encoder = VisualEncoder(pretrained=pretrained, weights_path=weights_path)
+        self.visual_encoder = VisualEncoder()
         self.head = classifier_head(VisualEncoder.out_dim, num_classes, mlp_dropout)
 
     def forward_features(

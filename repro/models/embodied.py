@@ -10,7 +10,6 @@ their feature by ``frame_index``. This equals running it on all B*L padded steps
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import torch
@@ -134,8 +133,6 @@ class EmbodiedCountingModel(nn.Module):
         lstm_dropout: float = 0.3,
         mlp_dropout: float = 0.1,
         modality_gate: bool = False,
-        pretrained: bool = False,
-        weights_path: str | os.PathLike[str] | None = None,
     ) -> None:
         super().__init__()
         if feature_dim != VisualEncoder.out_dim:
@@ -144,7 +141,7 @@ class EmbodiedCountingModel(nn.Module):
             )
         self.num_classes = num_classes
         self.joint_dim = joint_dim
-        self.visual_encoder = VisualEncoder(pretrained=pretrained, weights_path=weights_path)
+        self.visual_encoder = VisualEncoder()
         self.motor_encoder = motor_encoder_mlp(joint_dim, motor_dim, mlp_dropout)
         self.gate = ModalityGate(feature_dim, motor_dim) if modality_gate else None
         self.lstm = StackedLSTM(feature_dim + motor_dim, hidden_size, num_layers, lstm_dropout)

@@ -91,22 +91,27 @@ class VisualEncoder(nn.Module):
     """``alexnet().features`` (5 convs, ReLUs, 3 max-pools) + ``AdaptiveAvgPool2d(1)`` -> ``[N, 256]``.
 
     Input: ``[N, 3, S, S]`` RGB, uint8 (0..255) or float in [0, 1]; converted and ImageNet-normalised here,
-    also for random init, as the official code does (notes §2, §7.16). ``weights_path`` is used only when
-    ``pretrained=True``; without it the torch hub cache file (``default_weights_path()``) is read.
+    also for random init, as the official code does (notes §2, §7.16). The constructor reads no files: the
+    ImageNet weights are loaded into a built encoder by `load_imagenet_weights` (torchvision's `weights=` style,
+    kept outside the model), so rebuilding a trained network never needs them.
     """
 
     out_dim = 256
 
-    def __init__(self, pretrained: bool = False, weights_path: str | os.PathLike[str] | None = None) -> None:
+    def __init__(self) -> None:
         super().__init__()
         self.features = alexnet(weights=None).features
         self.pool = nn.AdaptiveAvgPool2d(1)
         # Constants, not state: kept out of checkpoints.
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
-        if pretrained:
-            path = Path(weights_path) if weights_path is not None else default_weights_path()
-            self.features.load_state_dict(load_alexnet_features_state_dict(path))
+
+    def load_imagenet_weights(self, weights_path: str | os.PathLike[str] | None = None) -> VisualEncoder:
+        """Load the ImageNet AlexNet conv weights (``weights_path``, else the torch hub cache file
+        ``default_weights_path()``) into this encoder; returns it. Errors name the file and what to do."""
+        path = Path(weights_path) if weights_path is not None else default_weights_path()
+        self.features.load_state_dict(load_alexnet_features_state_dict(path))
+        return self
 
     def normalise(self, images: Tensor) -> Tensor:
         """uint8 or [0, 1] float RGB -> ImageNet-normalised float of the encoder's dtype."""
@@ -141,3 +146,11 @@ class VisualEncoder(nn.Module):
         if missing:
             raise IndexError(f"features has no layers {sorted(missing)}")
         return self.pool(x).flatten(1), outputs
+
+
+def load_imagenet_weights(model: nn.Module, weights_path: str | os.PathLike[str] | None = None) -> nn.Module:
+    """The ImageNet AlexNet conv weights loaded into ``model.visual_encoder`` (E7-E12, V3, V4); returns
+    ``model``. Called by whoever builds a network to train (`repro.training.modules`), never by a constructor."""
+    encoder = model if isinstance(model, VisualEncoder) else model.visual_encoder
+    encoder.load_imagenet_weights(weights_path)
+    return model

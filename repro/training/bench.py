@@ -33,14 +33,18 @@ from repro.training.train import build_datamodule
 
 def _reference_epoch(module: Any, batches: list[dict[str, Any]], optim_cfg: dict[str, Any]) -> float:
     model = module.net.train()
-    opt = torch.optim.Adam(
-        model.parameters(), lr=float(optim_cfg["lr"]), weight_decay=float(optim_cfg["weight_decay"])
-    )
+    opt = module.configure_optimizers()["optimizer"]  # the run's optimiser, from `optim` (conf/train.yaml)
     t0 = time.perf_counter()
     for batch in batches:
         opt.zero_grad(set_to_none=True)
         out = reference_embodied_forward(model, padded_images(batch), batch["joints"])
-        loss = embodied_losses(out, batch, joint_loss_weight=0.3)["loss"].mean()
+        losses = embodied_losses(
+            out,
+            batch,
+            joint_loss_weight=float(module.model_cfg["joint_loss_weight"]),  # the experiment's lambda
+            count_loss_steps=module.model_cfg["count_loss_steps"],
+        )
+        loss = losses["loss"].mean()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()

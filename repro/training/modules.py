@@ -16,14 +16,13 @@ from typing import Any
 import lightning as L
 import numpy as np
 import torch
+from hydra.utils import instantiate
 from torch import Tensor, nn
 
 from repro.models import (
-    EmbodiedCountingModel,
-    SequencePoolingClassifier,
-    SingleImageClassifier,
     embodied_losses,
     final_frame_index,
+    load_imagenet_weights,
     sequence_pooling_losses,
     single_image_losses,
 )
@@ -50,15 +49,16 @@ class CountingModule(L.LightningModule):
         self.max_epochs = int(max_epochs)
         self.max_count = int(max_count)
         self.num_classes = self.max_count + 1  # counts 0..max_count (per-step labels start at 0)
-        self.net = self.build_network(self.model_cfg, joint_dim)
+        self.net = build_network(self.model_cfg, self.num_classes, joint_dim)
+        if self.model_cfg.get(
+            "pretrained"
+        ):  # E7-E12, V3, V4: torchvision's `weights=` style, outside the model
+            load_imagenet_weights(self.net, self.model_cfg.get("weights_path"))
         self.metrics = {s: CountingMetrics(self.num_classes, self.max_count) for s in ("train", "val")}
         self.epoch_metrics: dict[str, float] = {}
         self.capture: dict[str, list[np.ndarray]] = {}
 
     # --- to implement ------------------------------------------------------------------------------
-    def build_network(self, cfg: dict[str, Any], joint_dim: int) -> nn.Module:
-        raise NotImplementedError
-
     def forward_batch(self, batch: dict[str, Any], stage: str) -> Tensor:
         """Loss (scalar) of a batch; updates `self.metrics[stage]` and, in validation, `self.capture`."""
         raise NotImplementedError
@@ -88,13 +88,10 @@ class CountingModule(L.LightningModule):
         self.log("val/final_accuracy", metrics["val/final_accuracy"], prog_bar=True, logger=False)
 
     def configure_optimizers(self) -> dict[str, Any]:
-        opt = torch.optim.Adam(
-            self.parameters(),
-            lr=float(self.optim_cfg.get("lr", 1e-4)),
-            betas=tuple(self.optim_cfg.get("betas", (0.9, 0.999))),
-            weight_decay=float(self.optim_cfg.get("weight_decay", 1e-5)),
-        )
-        if self.optim_cfg.get("scheduler", "cosine") in (None, "none"):
+        # `optim` is `_target_: torch.optim.Adam` with its arguments (conf/train.yaml) and the `scheduler` choice.
+        settings = {k: v for k, v in self.optim_cfg.items() if k != "scheduler"}
+        opt = instantiate(settings, params=self.parameters(), _convert_="all")
+        if self.optim_cfg["scheduler"] in (None, "none"):
             return {"optimizer": opt}
         sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=self.max_epochs)
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}
@@ -136,26 +133,13 @@ class CountingModule(L.LightningModule):
 class EmbodiedModule(CountingModule):
     """Embodied model: count CE (every step, or the final step) + lambda * next-step joint MSE."""
 
-    def build_network(self, cfg: dict[str, Any], joint_dim: int) -> nn.Module:
-        return EmbodiedCountingModel(
-            num_classes=self.num_classes,
-            joint_dim=joint_dim,
-            hidden_size=int(cfg.get("hidden_size", 512)),
-            num_layers=int(cfg.get("num_layers", 2)),
-            lstm_dropout=float(cfg.get("lstm_dropout", 0.3)),
-            mlp_dropout=float(cfg.get("mlp_dropout", 0.1)),
-            modality_gate=bool(cfg.get("modality_gate", False)),
-            pretrained=bool(cfg.get("pretrained", False)),
-            weights_path=cfg.get("weights_path"),
-        )
-
     def forward_batch(self, batch: dict[str, Any], stage: str) -> Tensor:
         out = self.net(batch["frames"], batch["frame_index"], batch["joints"])
         losses = embodied_losses(
             out,
             batch,
-            joint_loss_weight=float(self.model_cfg.get("joint_loss_weight", 0.3)),
-            count_loss_steps=self.model_cfg.get("count_loss_steps", "all"),
+            joint_loss_weight=float(self.model_cfg["joint_loss_weight"]),
+            count_loss_steps=self.model_cfg["count_loss_steps"],
         )
         step_pred = out.count_logits.argmax(-1)
         final_pred = step_pred[:, -1]
@@ -182,16 +166,8 @@ class SingleImageModule(CountingModule):
     """V1/V3. `frames_mode="final"` (paper): each sequence's final frame; `"all_padded"` (official): every
     padded frame is a sample with label ball_count."""
 
-    def build_network(self, cfg: dict[str, Any], joint_dim: int) -> nn.Module:
-        return SingleImageClassifier(
-            num_classes=self.num_classes,
-            pretrained=bool(cfg.get("pretrained", False)),
-            weights_path=cfg.get("weights_path"),
-            mlp_dropout=float(cfg.get("mlp_dropout", 0.1)),
-        )
-
     def forward_batch(self, batch: dict[str, Any], stage: str) -> Tensor:
-        mode = self.model_cfg.get("frames_mode", "final")
+        mode = self.model_cfg["frames_mode"]
         if mode == "final":
             # Only the final frames are used: encode just those (B images instead of F).
             final = final_frame_index(batch)
@@ -218,16 +194,6 @@ class SingleImageModule(CountingModule):
 class SequencePoolingModule(CountingModule):
     """V2/V4: encoder on every frame, features pooled over the sequence (mean by default), same head."""
 
-    def build_network(self, cfg: dict[str, Any], joint_dim: int) -> nn.Module:
-        return SequencePoolingClassifier(
-            num_classes=self.num_classes,
-            pooling=cfg.get("pooling", "mean"),
-            pool_over=cfg.get("pool_over", "padded"),
-            pretrained=bool(cfg.get("pretrained", False)),
-            weights_path=cfg.get("weights_path"),
-            mlp_dropout=float(cfg.get("mlp_dropout", 0.1)),
-        )
-
     def forward_batch(self, batch: dict[str, Any], stage: str) -> Tensor:
         feats = self.net.visual_encoder(batch["frames"])
         logits = self.net.forward_features(feats, batch["frame_index"], batch["sequence_length"])
@@ -239,6 +205,34 @@ class SequencePoolingModule(CountingModule):
         if stage == "val":
             self._keep_batch(batch, pred, feats)
         return loss.mean()
+
+
+# Model settings that belong to the LightningModule (losses, frame choice, weight loading), not the network.
+MODULE_SETTINGS = (
+    "kind",
+    "pretrained",
+    "weights_path",
+    "joint_loss_weight",
+    "count_loss_steps",
+    "frames_mode",
+)
+NETWORKS = {  # the network of each kind, for exported weights written before `model._target_` existed
+    "embodied": "repro.models.EmbodiedCountingModel",
+    "single_image": "repro.models.SingleImageClassifier",
+    "sequence_pooling": "repro.models.SequencePoolingClassifier",
+}
+
+
+def build_network(model: dict[str, Any], num_classes: int, joint_dim: int) -> nn.Module:
+    """The network of a `model:` config: `hydra.utils.instantiate` of its `_target_` with the network's
+    hyperparameters (every key but `MODULE_SETTINGS`), randomly initialised; no file is read."""
+    if model.get("kind") not in NETWORKS:
+        raise ValueError(f"unknown model kind {model.get('kind')!r}; choose one of {MODEL_KINDS}")
+    target = model.get("_target_") or NETWORKS[model["kind"]]
+    args = {k: v for k, v in model.items() if k not in MODULE_SETTINGS and not k.startswith("_")}
+    if model["kind"] == "embodied":
+        args["joint_dim"] = joint_dim
+    return instantiate({"_target_": target, **args}, num_classes=num_classes, _convert_="all")
 
 
 def build_module(kind: str, **kwargs: Any) -> CountingModule:

@@ -25,7 +25,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from repro.config import repo_root
-from repro.data.datamodule import CountingDataModule
+from repro.data.datamodule import CountingDataModule, datamodule_from_config
 from repro.data.format import DATA_DIR_NAME
 from repro.data.reader import dataset_label
 from repro.data.splits import split_for_fraction
@@ -61,24 +61,8 @@ class TrainResult:
 
 
 def build_datamodule(cfg: DictConfig) -> CountingDataModule:
-    d = cfg.data
-    return CountingDataModule(
-        root=d.root,
-        splits_dir=d.splits_dir,
-        cache_dir=d.cache_dir,
-        image_size=int(d.image_size),
-        fraction=float(d.fraction),
-        curriculum=str(d.curriculum),
-        joint_shuffle=bool(d.joint_shuffle),
-        joint_shuffle_mode=str(d.joint_shuffle_mode),
-        joint_indices=tuple(d.joint_indices),
-        max_len=int(d.max_len),
-        batch_size=int(d.batch_size),
-        num_workers=int(d.num_workers),
-        order_seed=int(d.order_seed),
-        seed=int(cfg.seed),
-        train_limit=d.get("train_limit"),
-    )
+    """The run's DataModule, instantiated from `cfg.data` (`repro.data.datamodule.datamodule_from_config`)."""
+    return datamodule_from_config(cfg)
 
 
 def run_name(cfg: DictConfig) -> str:
@@ -152,7 +136,6 @@ def _train_locked(
     if finished and t.skip_finished:
         best = {k: v for k, v in finished[0].data.metrics.items() if k.startswith("best/")}
         print(f"[train] {name} already finished (run {finished[0].info.run_id}); skipping", flush=True)
-        shutil.rmtree(run_log_path(cfg, key).parent, ignore_errors=True)  # nothing trained: no log
         return TrainResult("skipped", finished[0].info.run_id, key, best)
     last_ckpt = ckpt_dir / "last.ckpt"
     unfinished = [r for r in runs if r.info.status != "FINISHED"]

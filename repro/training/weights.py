@@ -33,21 +33,13 @@ def export_from_checkpoint(ckpt_path: Path, out_path: Path, kind: str) -> dict[s
 
 
 def load_network(path: str | Path) -> tuple[nn.Module, dict[str, Any]]:
-    """Rebuild the network of an exported weights file; returns (network in eval mode, payload)."""
-    from repro.training.modules import build_module
+    """Rebuild the network of an exported weights file; returns (network in eval mode, payload). The network
+    is built from its config (`repro.training.modules.build_network`, which reads no weight files) and gets the
+    file's weights."""
+    from repro.training.modules import build_network
 
     payload = torch.load(Path(path), map_location="cpu", weights_only=True)
-    model_cfg = dict(payload["model"])
-    model_cfg["pretrained"] = (
-        False  # the weights below replace any initialisation; never needs ImageNet files
-    )
-    module = build_module(
-        payload["kind"],
-        model=model_cfg,
-        optim={},
-        max_epochs=1,
-        max_count=payload["max_count"],
-        joint_dim=payload["joint_dim"],
-    )
-    module.net.load_state_dict(payload["state_dict"], strict=True)
-    return module.net.eval(), payload
+    model_cfg = {"kind": payload["kind"], **dict(payload["model"])}
+    net = build_network(model_cfg, int(payload["max_count"]) + 1, int(payload["joint_dim"]))
+    net.load_state_dict(payload["state_dict"], strict=True)
+    return net.eval(), payload
