@@ -123,7 +123,7 @@ def test_the_comparisons_bootstrap_interval_on_two_seeds_per_arm():
     percentile interval is [1, 3]; one seed per arm gives no interval."""
     import numpy as np
 
-    from repro.grid.table import _bootstrap_ci
+    from repro.grid.table import bootstrap_ci
 
-    assert _bootstrap_ci(np.array([1.0, 3.0]), np.array([0.0, 0.0])) == (1.0, 3.0)
-    assert all(map(np.isnan, _bootstrap_ci(np.array([1.0]), np.array([0.0, 1.0]))))
+    assert bootstrap_ci(np.array([1.0, 3.0]), np.array([0.0, 0.0])) == (1.0, 3.0)
+    assert all(map(np.isnan, bootstrap_ci(np.array([1.0]), np.array([0.0, 1.0]))))

@@ -101,7 +101,7 @@ def _hedges_g(a: np.ndarray, b: np.ndarray) -> float:
     return float((a.mean() - b.mean()) / pooled * correction)
 
 
-def _bootstrap_ci(a: np.ndarray, b: np.ndarray, n: int = 10000, seed: int = 0) -> tuple[float, float]:
+def bootstrap_ci(a: np.ndarray, b: np.ndarray, n: int = 10000, seed: int = 0) -> tuple[float, float]:
     """Percentile bootstrap 95% interval of mean(a) - mean(b), each arm resampled on its own (scipy)."""
     if len(a) < 2 or len(b) < 2:
         return math.nan, math.nan
@@ -115,6 +115,9 @@ def _bootstrap_ci(a: np.ndarray, b: np.ndarray, n: int = 10000, seed: int = 0) -
         rng=np.random.default_rng(seed),
     ).confidence_interval
     return float(ci.low), float(ci.high)
+
+
+_bootstrap_ci = bootstrap_ci  # its former, private name
 
 
 def comparisons(found: StoreRuns, paper: pd.DataFrame) -> pd.DataFrame:
@@ -158,7 +161,7 @@ def comparisons(found: StoreRuns, paper: pd.DataFrame) -> pd.DataFrame:
                 else:
                     line["welch_t"], line["p_value"] = math.nan, math.nan
                 line["hedges_g"] = _hedges_g(xa, xb)
-                line["ci_low"], line["ci_high"] = _bootstrap_ci(xa, xb)
+                line["ci_low"], line["ci_high"] = bootstrap_ci(xa, xb)
                 if len(xa) or len(xb):
                     out.append(line)
     return pd.DataFrame(out)
