@@ -304,6 +304,12 @@ def test_every_figure_and_table_is_written_from_smoke_runs(smoke_figures):
     for name in FIGURES:
         assert f"`{name}.png`" in readme
     assert "Headline numbers" in readme and "phase vs count r" in readme
+    # the claims as verdicts: 3-epoch runs have not converged, so no claim is testable, and each says why
+    claims = pd.read_csv(out / "claims.csv")
+    assert list(claims["claim"]) == list(range(1, 12))
+    assert set(claims["verdict_as_recorded"]) == {"not testable here"}
+    assert "E3 10% not converged" in claims.iloc[2]["reason_as_recorded"]  # claim 3: E3 vs E6
+    assert "`claims.md`" in readme and (out / "claims.md").is_file()
 
 
 @pytest.mark.slow

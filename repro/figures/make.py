@@ -25,7 +25,7 @@ from typing import Any
 import torch  # noqa: F401 - before anything that could import repro.sim (EGL vs LLVM, repro/sim/__init__.py)
 import torchvision  # noqa: F401
 
-from repro.figures import baselines, fig2, fig3, fig4, fig5, supplementary, table2
+from repro.figures import baselines, claims, fig2, fig3, fig4, fig5, supplementary, table2
 from repro.figures.analyses import CAPTURES, AnalysisCache, Captures
 from repro.figures.panels import (
     SPECS,
@@ -105,6 +105,7 @@ def make_figures(
     profile: str,
     options: FigureOptions | None = None,
     cells: Iterable[Any] | None = None,
+    conditions: dict[str, Sequence[RunRecord]] | None = None,
 ) -> dict[str, Path]:
     """Regenerate every figure and Table 2 from the finished runs of ``tracker``'s experiment.
 
@@ -126,7 +127,9 @@ def make_figures(
     # with one).
     with threadpool_limits(limits=1, user_api="blas"):
         found = load_runs(tracker, cells, cache_dir=cache_dir)
-        return _make_figures(tracker, found, out_dir, frames_source, profile, options or FigureOptions())
+        return _make_figures(
+            tracker, found, out_dir, frames_source, profile, options or FigureOptions(), conditions
+        )
 
 
 def _make_figures(
@@ -136,6 +139,7 @@ def _make_figures(
     frames_source: FrameSource | None,
     profile: str,
     options: FigureOptions,
+    runs_by_condition: dict[str, Sequence[RunRecord]] | None = None,
 ) -> dict[str, Path]:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -291,6 +295,12 @@ def _make_figures(
     headline = report.headline(
         lambda: headline_numbers(table, per_run, runs, captures, options, headline_paper, e3, paper_acc, extra, first)
     )  # fmt: skip
+    # The claims as verdicts (repro.figures.claims): this condition's runs and headline, and the grid's runs
+    # under the other dataset conditions (condition -> runs; None: this condition alone).
+    condition = next(iter(runs_by_condition or {}), None) or next((r.condition for r in runs), "as_recorded")
+    report.files.update(
+        claims.write_claims(out_dir, runs_by_condition or {condition: runs}, headline, condition, paper_acc)
+    )
     return report.write(
         headline, runs, str(getattr(tracker, "uri", "")), str(getattr(tracker, "experiment_name", "")), profile,
         dataclasses.asdict(options),
@@ -344,6 +354,7 @@ def main(cfg: Any, overrides: Sequence[str] = ()) -> int:
 
     from repro.data.datamodule import datamodule_from_config
     from repro.grid.sweep import grid_cells
+    from repro.grid.table import condition_runs
     from repro.training.tracking import Tracker
 
     tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
@@ -361,8 +372,9 @@ def main(cfg: Any, overrides: Sequence[str] = ()) -> int:
     # The runs of the profile's grid as configured now, as `repro table` counts them.
     cells = grid_cells(cfg, overrides)
     files = make_figures(
-        tracker, out_dir, cache_dir, frames_source, str(cfg.profile_name), options_from_config(cfg), cells
-    )
+        tracker, out_dir, cache_dir, frames_source, str(cfg.profile_name), options_from_config(cfg), cells,
+        {c: f.runs for c, f in condition_runs(tracker, cfg, overrides, cells, cache_dir).items()},
+    )  # fmt: skip
     manifest = json.loads(files["manifest.json"].read_text())
     failed = {k: v for k, v in manifest["panels"].items() if v["status"] == "failed"}
     for key, panel in manifest["panels"].items():

@@ -174,6 +174,10 @@ def render_readme(
         f"official and Churchland jPCA) beside the paper; csv: every variant, runs.csv: per run | table2 {t2.status if t2 else '-'} |"
     )
     lines.append("| `headline.csv` | the numbers stated in the paper's text, ours beside them (below) | |")
+    lines.append(
+        "| `claims.md`, `claims.csv` | the paper's claims as verdicts, per dataset condition, from stated rules "
+        '(docs/figures.md, "Claims") | |'
+    )
     lines.append("| `manifest.json` | every panel's status and message, the runs used, the options | |")
     notes = [(k, v) for k, v in w.panels.items() if v.status != "ok"]
     if notes:

@@ -395,7 +395,11 @@ def write_tables(
 
 
 def condition_runs(
-    tracker: Tracker, cfg: Any, overrides: Sequence[str], keys: Iterable[CellLike]
+    tracker: Tracker,
+    cfg: Any,
+    overrides: Sequence[str],
+    keys: Iterable[CellLike],
+    cache_dir: str | Path | None = None,
 ) -> dict[str, StoreRuns]:
     """The grid's runs under each dataset condition that has runs in the store: the configured condition's
     (its cells ``keys``), and every other condition's cells composed with ``dataset.conditions=<c>`` and the
@@ -405,7 +409,7 @@ def condition_runs(
     from repro.grid.sweep import grid_cells
 
     configured = str(cfg.dataset.get("conditions") or DEFAULT_CONDITION)
-    out = {configured: load_runs(tracker, keys)}
+    out = {configured: load_runs(tracker, keys, cache_dir=cache_dir)}
     tagged = {r.data.tags.get(CONDITION_TAG, DEFAULT_CONDITION) for r in tracker.runs()}
     base = [o for o in overrides if o.lstrip("+").split("=", 1)[0] != "dataset.conditions"]
     for c in CONDITIONS:
@@ -417,7 +421,7 @@ def condition_runs(
         except Exception as err:  # noqa: BLE001 - that condition's dataset is gone: say so, table the rest
             print(f"[table] dataset condition {c}: its runs cannot be matched ({type(err).__name__}: {err})")
             continue
-        out[c] = load_runs(tracker, cells)
+        out[c] = load_runs(tracker, cells, cache_dir=cache_dir)
     return out
 
 
