@@ -170,6 +170,21 @@ def dataset_figure(
         counts,
         PAPER_COUNTS,
         source,
-        "Paper: 405, 206, 134, 102, 81, 66, 58, 51, 45, 40 sequences for 1-10 balls; validation 242, training 946 / 472 / 94.",
+        _paper_counts_note(),
     )
     return fig, {"supp_dataset": PanelStatus("ok", source) if counts else PanelStatus("missing", source)}
+
+
+def _paper_counts_note() -> str:
+    """The paper's sequences per count and split sizes, in words, from `repro.data.splits` (not restated)."""
+    from repro.data.splits import PAPER_COUNTS, split_sizes
+
+    sizes = split_sizes(PAPER_COUNTS)
+    total = {
+        split: sum(per_count[split] for per_count in sizes.values())
+        for split in ("train", "train_50", "train_10", "val")
+    }
+    return (
+        f"Paper: {', '.join(str(n) for n in PAPER_COUNTS.values())} sequences for 1-{max(PAPER_COUNTS)} balls; "
+        f"validation {total['val']}, training {total['train']} / {total['train_50']} / {total['train_10']}."
+    )
