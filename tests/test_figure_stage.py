@@ -89,3 +89,11 @@ def test_selections_first_seed_and_the_example_run():
     assert panels.first_seed(runs, "E3", 1.0) is None
     assert panels.example_run([r for r in runs if r.row == "E3"]).seed == 1024  # largest fraction, first seed
     assert [r.row for r in panels.runs_for("fig2c_gradcam", runs)] == ["E3", "E3", "E3", "V1"]
+
+
+def test_docs_list_every_figure_of_the_map():
+    from pathlib import Path
+
+    docs = (Path(__file__).resolve().parents[1] / "docs" / "figures.md").read_text()
+    for spec in panels.FIGURES:
+        assert f"`{spec.name}" in docs, spec.name
