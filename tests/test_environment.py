@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -15,7 +16,9 @@ PROBE = "import repro, repro.config as c; print(repro.__file__); print(c.runs_di
 
 
 def _run(cmd: list[str], cwd: Path) -> str:
-    out = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=900)
+    # as a user would run it: no REPRO_* overrides of where the clone and its outputs are
+    env = {k: v for k, v in os.environ.items() if k not in ("REPRO_RUNS_DIR", "REPRO_ROOT", "REPRO_CONF_DIR")}
+    out = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, f"{' '.join(cmd)} in {cwd}:\n{out.stdout[-3000:]}\n{out.stderr[-3000:]}"
     return out.stdout
 

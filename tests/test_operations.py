@@ -120,7 +120,9 @@ def test_stopped_grid_marks_runs_killed_leaves_no_workers_and_resumes(
         assert log2.read_text().count("[train] resuming") == 2
 
 
-def test_last_epoch_is_validated_and_captured_and_library_lines_go_to_the_run_log(tmp_path, tiny_data, capfd):
+def test_last_epoch_is_validated_and_captured_and_library_lines_go_to_the_run_log(
+    tmp_path, tiny_data, capfd, monkeypatch
+):
     """3 epochs validated every 2: Lightning alone validates epoch 2 only; the last epoch (3) is validated too
     and captured (the epoch of last.pt). Lightning's tip and warnings and MLflow's INFO lines are in the run's
     log artifact, not on the console, where the [train] lines stay."""
@@ -129,7 +131,7 @@ def test_last_epoch_is_validated_and_captured_and_library_lines_go_to_the_run_lo
     from repro.config import compose
     from repro.training.train import train
 
-    os.environ["REPRO_RUNS_DIR"] = str(tmp_path / "runs")
+    monkeypatch.setenv("REPRO_RUNS_DIR", str(tmp_path / "runs"))
     cfg = compose(
         "train",
         [
@@ -245,7 +247,7 @@ def _chromium() -> str | None:
 
 
 @pytest.mark.slow
-def test_mlflow_ui_runs_page_lists_the_runs_in_a_real_browser(tmp_path, tiny_data):
+def test_mlflow_ui_runs_page_lists_the_runs_in_a_real_browser(tmp_path, tiny_data, monkeypatch):
     """`repro mlflow-ui` prints the experiment's runs page; headless Chromium renders it and the run names are in
     the DOM. The screenshot is kept in runs/test-artifacts/ (or $REPRO_TEST_ARTIFACTS)."""
     import socket
@@ -257,7 +259,7 @@ def test_mlflow_ui_runs_page_lists_the_runs_in_a_real_browser(tmp_path, tiny_dat
     if browser is None:
         pytest.skip("Chromium not found (Debian: apt-get install -y chromium; .ci/run installs it)")
     runs_dir = tmp_path / "runs"
-    os.environ["REPRO_RUNS_DIR"] = str(runs_dir)
+    monkeypatch.setenv("REPRO_RUNS_DIR", str(runs_dir))
     cfg = compose(
         "train",
         [
