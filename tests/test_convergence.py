@@ -82,10 +82,25 @@ def test_an_overfitting_run_has_converged_at_its_early_best_epoch():
     assert 55 <= d.best_epoch <= 70
 
 
-def test_training_loss_still_falling_alone_is_still_learning():
+def test_training_loss_still_falling_alone_is_still_learning_while_the_validation_loss_improves():
     train = 1.0 * np.exp(-E / 60)  # falls by far more than 5 % over the last fifth
-    d = diagnose(history(train, np.full(180, 0.9), np.full(180, 0.9)), CHANCE)
+    val_loss = 0.95 - 0.0002 * E  # still improving (slowly) at the end
+    d = diagnose(history(train, val_loss, np.full(180, 0.9)), CHANCE)
     assert d.status == STILL_LEARNING and "training loss" in d.reason and "validation" not in d.reason
+    assert d.best_epoch == 180
+
+
+def test_a_falling_training_loss_after_the_best_validation_epoch_is_overfitting_not_learning():
+    # The cpu grid's E3: validation flat around 0.5 from epoch ~180 of 300, its loss lowest at epoch 140, while
+    # the training loss keeps falling (-46 % over the last fifth) on the 94 training sequences.
+    e = np.arange(1, 301, dtype=float)
+    rise = sigmoid((e - 90) / 20)
+    train = 1.9 * np.exp(-e / 80)
+    val_loss = 1.9 - 0.6 * rise + 0.003 * np.maximum(e - 140, 0)
+    val_acc = CHANCE + 0.18 * rise
+    d = diagnose(history(train, val_loss, val_acc), CHANCE)
+    assert d.train_loss_change_rel < -0.05 and 135 <= d.best_epoch <= 145
+    assert d.status == CONVERGED and "overfitting" in d.reason
 
 
 def test_too_few_validations_in_the_tail_cannot_show_a_plateau():
@@ -118,3 +133,11 @@ def test_majority_rate_of_a_confusion_matrix_and_the_recorded_round_trip():
     back = recorded(d.tags(), d.metrics())
     assert back is not None and back.status == d.status and back.best_epoch == d.best_epoch
     assert recorded({}, {}) is None
+
+
+def test_a_diagnosis_recorded_under_another_rule_version_is_not_reused():
+    d = diagnose(history(np.full(180, 1.9), np.full(180, 1.9), np.full(180, CHANCE)), CHANCE)
+    tags = d.tags()
+    assert recorded(tags, d.metrics()) is not None
+    assert recorded({**tags, "convergence_rule": "1"}, d.metrics()) is None
+    assert recorded({k: v for k, v in tags.items() if k != "convergence_rule"}, d.metrics()) is None

@@ -16,9 +16,10 @@ and tags `convergence` (converged | still learning | not learned) and `convergen
 
 The rule (`ConvergenceRule`, docs/training.md "Convergence"): a run has converged when
 
-1. it has plateaued: over the last fifth of its epochs the training loss fell by less than 5 % of its level
-   and the validation accuracy rose by less than 2 points (a falling validation accuracy, overfitting, is a
-   plateau: the best checkpoint is chosen by validation loss before it), and
+1. it has plateaued: over the last fifth of its epochs the validation accuracy rose by less than 2 points (a
+   falling validation accuracy, overfitting, is a plateau: the best checkpoint is chosen by validation loss
+   before it), and the training loss fell by less than 5 % of its level, unless the lowest validation loss lies
+   before the last fifth (then a falling training loss only fits the training set: overfitting, a plateau), and
 2. it learned: its best validation accuracy is at least 5 points above the majority-class rate.
 
 A run that fails 1 is "still learning" (it stopped while its curves were moving: its numbers are not a
@@ -42,6 +43,10 @@ from repro.training.tracking import Tracker
 PREFIX = "convergence/"
 STATUS_TAG = "convergence"
 REASON_TAG = "convergence_reason"
+RULE_TAG = "convergence_rule"
+# The rule's version: a diagnosis recorded under another version is made again from the run's history, so the
+# tables always apply the current rule. 2: a falling training loss after the best validation epoch is overfitting.
+RULE_VERSION = "2"
 CONVERGED, STILL_LEARNING, NOT_LEARNED = "converged", "still learning", "not learned"
 TRAIN_LOSS, VAL_LOSS, VAL_ACC = "train/loss", "val/loss", "val/final_accuracy"
 
@@ -79,7 +84,7 @@ class Diagnosis:
         }
 
     def tags(self) -> dict[str, str]:
-        return {STATUS_TAG: self.status, REASON_TAG: self.reason}
+        return {STATUS_TAG: self.status, REASON_TAG: self.reason, RULE_TAG: RULE_VERSION}
 
 
 def _tail_change(series: pd.Series) -> tuple[float, int]:
@@ -118,7 +123,10 @@ def diagnose(history: pd.DataFrame, chance_accuracy: float, rule: ConvergenceRul
     if n_val < rule.min_tail_points or math.isnan(loss_rel):
         return Diagnosis(STILL_LEARNING, f"only {n_val} validated epochs in the tail ({tail_txt})", **values)
     moving = []
-    if loss_rel <= -rule.max_train_loss_drop_rel:
+    # A falling training loss is learning only while the validation loss still improves: once the lowest
+    # validation loss (the best checkpoint) lies before the tail, more training only fits the training set.
+    overfitting = 0 < best_epoch < start
+    if loss_rel <= -rule.max_train_loss_drop_rel and not overfitting:
         moving.append(f"training loss {100 * loss_rel:+.0f} %")
     if acc_change >= rule.max_val_acc_rise:
         moving.append(f"validation accuracy {100 * acc_change:+.1f} points")
@@ -130,6 +138,13 @@ def diagnose(history: pd.DataFrame, chance_accuracy: float, rule: ConvergenceRul
         return Diagnosis(
             NOT_LEARNED,
             f"best accuracy {100 * best_acc:.1f} % is {100 * over:+.1f} points from the majority class",
+            **values,
+        )
+    if overfitting and loss_rel <= -rule.max_train_loss_drop_rel:
+        return Diagnosis(
+            CONVERGED,
+            f"validation plateau over {tail_txt}, best epoch {best_epoch}; the training loss still falls "
+            f"({100 * loss_rel:+.0f} %) but the validation loss has not improved since: overfitting",
             **values,
         )
     return Diagnosis(CONVERGED, f"plateau over {tail_txt}, best epoch {best_epoch}", **values)
@@ -152,8 +167,9 @@ def store_history(
 
 
 def recorded(tags: Mapping[str, str], metrics: Mapping[str, float]) -> Diagnosis | None:
-    """The diagnosis a run recorded (its tags and latest metrics), or None for a run from before it."""
-    if STATUS_TAG not in tags:
+    """The diagnosis a run recorded (its tags and latest metrics), or None for a run from before it or recorded
+    under another version of the rule (`RULE_VERSION`)."""
+    if STATUS_TAG not in tags or tags.get(RULE_TAG) != RULE_VERSION:
         return None
 
     def m(name: str) -> float:
