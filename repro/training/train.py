@@ -136,6 +136,7 @@ def _train_locked(
     if finished and t.skip_finished:
         best = {k: v for k, v in finished[0].data.metrics.items() if k.startswith("best/")}
         print(f"[train] {name} already finished (run {finished[0].info.run_id}); skipping", flush=True)
+        shutil.rmtree(run_log_path(cfg, key).parent, ignore_errors=True)  # nothing trained: no log
         return TrainResult("skipped", finished[0].info.run_id, key, best)
     last_ckpt = ckpt_dir / "last.ckpt"
     unfinished = [r for r in runs if r.info.status != "FINISHED"]
