@@ -11,6 +11,7 @@ from repro.experiments import ACC, MSE
 from repro.figures import claims as C
 from repro.figures.baselines import QuantityBaselines
 from repro.store import RunRecord
+from repro.training.convergence import RULE_VERSION
 
 PAPER = {(r, f): 50.0 for r in ("E1", "E2", "E3", "E4", "E5", "E6", "E9", "V1", "V2", "V3") for f in (0.1,)}
 PAPER |= {("E3", 0.1): 90.1, ("E1", 0.1): 80.0, ("E2", 0.1): 70.0}
@@ -25,7 +26,7 @@ def run(row: str, seed: int, acc: float, mse: float = 1.0, status: str = "conver
     for n, values in (per_number or {}).items():
         frame[f"val/acc_number_{n}"] = values
     return RunRecord(f"{row}{seed}", row, fraction, seed, "embodied" if row[0] == "E" else "single_image",
-                     best={ACC: acc, MSE: mse}, tags={"convergence": status, "convergence_reason": "r"},
+                     best={ACC: acc, MSE: mse}, tags={"convergence": status, "convergence_reason": "r", "convergence_rule": RULE_VERSION},
                      history=frame, artifacts=[])  # fmt: skip
 
 

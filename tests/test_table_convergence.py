@@ -11,7 +11,13 @@ import pytest
 
 from repro.grid.table import write_tables
 from repro.store import RunRecord, StoreRuns, load_runs
-from repro.training.convergence import CONVERGED, NOT_CONVERGED_MARK, STILL_LEARNING, UNKNOWN_MARK
+from repro.training.convergence import (
+    CONVERGED,
+    NOT_CONVERGED_MARK,
+    RULE_VERSION,
+    STILL_LEARNING,
+    UNKNOWN_MARK,
+)
 from repro.training.tracking import Tracker
 
 PAPER_CSV = Path(__file__).resolve().parents[1] / "repro" / "reference" / "paper_table1.csv"
@@ -28,7 +34,11 @@ def fake_run(
 ) -> str:
     tags = {"row": row, "fraction": "0.1", "seed": str(seed), "condition": condition}
     if convergence is not None:
-        tags |= {"convergence": convergence, "convergence_reason": f"because {row} s{seed}"}
+        tags |= {
+            "convergence": convergence,
+            "convergence_reason": f"because {row} s{seed}",
+            "convergence_rule": RULE_VERSION,
+        }
     run_id = tracker.create_run(
         f"{row}{seed}{condition}", f"{row}-{seed}", tags, {"trainer.max_epochs": "40"}
     )
@@ -131,7 +141,9 @@ def test_one_condition_alone_writes_no_side_by_side_table(tracker, tmp_path):
 
 
 def record(row: str, seed: int, status: str | None) -> RunRecord:
-    tags = {"convergence": status, "convergence_reason": "r"} if status else {}
+    tags = (
+        {"convergence": status, "convergence_reason": "r", "convergence_rule": RULE_VERSION} if status else {}
+    )
     history = pd.DataFrame({"val/final_accuracy": [0.5, 0.9]}, index=pd.Index([1, 2], name="epoch"))
     return RunRecord(f"{row}{seed}", row, 0.1, seed, "embodied", tags=tags, history=history, artifacts=[],
                      best={"best/val/final_accuracy": 0.9})  # fmt: skip
