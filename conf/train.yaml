@@ -26,7 +26,9 @@ trainer:
   gradient_clip_val: 1.0
   accelerator: auto
   devices: 1
-  precision: 32-true
+  precision: 32-true            # auto-bf16: bf16-mixed on a CPU with native bf16 (AMX / AVX512-BF16), else 32-true
+  channels_last: false          # speed options, measured in `make bench` (docs/training.md, "Benchmark")
+  compile: false                # torch.compile of the visual encoder
   enable_progress_bar: true
   deterministic: false
   check_val_every_n_epoch: 1    # validation (and best-checkpoint selection) every n epochs

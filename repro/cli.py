@@ -76,10 +76,18 @@ def _train(cfg: DictConfig) -> int:
 def _bench(cfg: DictConfig) -> int:
     from repro.config import runs_dir
     from repro.training.bench import report, run_benchmark
+    from repro.training.runlog import route_to_file
 
-    result = run_benchmark(
-        cfg, repeats=int(cfg.get("bench_repeats", 3)), out_path=runs_dir() / "bench" / "train_throughput.json"
-    )
+    out = runs_dir() / "bench"
+    print(f"[bench] timing; Lightning's lines go to {out / 'bench.log'}", flush=True)
+    with route_to_file(out / "bench.log"):
+        result = run_benchmark(
+            cfg,
+            repeats=int(cfg.get("bench_repeats", 3)),
+            out_path=out / "train_throughput.json",
+            n_batches=int(cfg.get("bench_batches", 8)),
+            options=bool(cfg.get("bench_options", True)),
+        )
     print(report(result))
     return 0
 

@@ -47,7 +47,7 @@ DEFAULT_CONDITION = "as_recorded"
 NOT_IDENTITY = {
     "data": ("root", "splits_dir", "cache_dir", "num_workers"),
     "model": ("weights_path",),  # where the ImageNet weights are read from; `pretrained` says whether
-    "trainer": ("enable_progress_bar", "accelerator"),
+    "trainer": ("enable_progress_bar", "accelerator", "channels_last", "compile"),  # speed options too
 }
 TRACKED_PACKAGES = ("repro", "torch", "torchvision", "lightning", "mlflow", "numpy", "mujoco", "dm-control")
 
@@ -106,9 +106,20 @@ def run_identity(cfg: Mapping[str, Any], dataset_fingerprint: str) -> dict[str, 
         "data": data,
         "model": _settings(cfg.get("model"), NOT_IDENTITY["model"]),
         "optim": _settings(cfg.get("optim")),
-        "trainer": _settings(cfg.get("trainer"), NOT_IDENTITY["trainer"]),
+        "trainer": _trainer_identity(cfg.get("trainer")),
         "code": {"training": TRAINING_CODE_VERSION, "cache": CACHE_VERSION},
     }
+
+
+def _trainer_identity(section: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The trainer settings of the identity, precision as this machine runs it (`auto-bf16` is bf16-mixed on a
+    CPU with native bf16 and 32-true elsewhere: different numbers, so different runs)."""
+    settings = _settings(section, NOT_IDENTITY["trainer"])
+    if settings.get("precision") == "auto-bf16":
+        from repro.training.speed import precision_for
+
+        settings["precision"] = precision_for("auto-bf16", str((section or {}).get("accelerator", "cpu")))
+    return settings
 
 
 def run_key(cfg: Mapping[str, Any], dataset_fingerprint: str) -> str:

@@ -39,6 +39,7 @@ from repro.training.callbacks import (
 from repro.training.convergence import ConvergenceDiagnostic
 from repro.training.modules import build_module
 from repro.training.runlog import route_to_file
+from repro.training.speed import apply_options, precision_for
 from repro.training.tracking import (
     Tracker,
     flatten,
@@ -189,6 +190,7 @@ def _train_locked(
             max_count=int(cfg.dataset.max_count),
             joint_dim=len(cfg.data.joint_indices),
         )
+        apply_options(module, cfg.trainer)  # trainer.channels_last / trainer.compile: speed, not the maths
         checkpoint = AtomicModelCheckpoint(
             dirpath=ckpt_dir,
             filename="best",
@@ -224,7 +226,7 @@ def _train_locked(
             max_epochs=int(tc.max_epochs),
             accelerator=str(tc.accelerator),
             devices=tc.devices,
-            precision=tc.precision,
+            precision=precision_for(str(tc.precision), str(tc.accelerator)),  # auto-bf16: by the CPU's flags
             gradient_clip_val=float(tc.gradient_clip_val),
             logger=False,
             callbacks=callbacks,
