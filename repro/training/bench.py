@@ -290,7 +290,10 @@ def paired_floor_ratios(
     out: dict[str, dict[str, float]] = {}
     options = [Variant("fp32 (control)"), Variant("channels_last", channels_last=True)]
     if speed.native_bf16():
-        options += [Variant("bf16 autocast", bf16=True), Variant("bf16 + channels_last", bf16=True, channels_last=True)]
+        options += [
+            Variant("bf16 autocast", bf16=True),
+            Variant("bf16 + channels_last", bf16=True, channels_last=True),
+        ]
     for v in options:
         module = _module(cfg, v)
         _floor_epoch(module, [batch], v.bf16)
