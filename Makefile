@@ -63,8 +63,8 @@ lock:  ## rewrite requirements.lock from the current environment
 clean-venv:  ## remove this clone's .venv (the shared environment in $(VENV_ROOT) stays for the other clones)
 	rm -rf .venv
 
-data: setup  ## simulate the paper's dataset (1188 sequences, 640x480) into runs/data/sim-as_recorded (CONDITIONS=... for another)
-	$(REPRO) simulate
+data: setup  ## simulate the paper's dataset (1188 sequences, 640x480) into runs/data/sim-$(CONDITIONS) (CONDITIONS=as_recorded|shuffled|fixed)
+	$(REPRO) simulate dataset.conditions=$(CONDITIONS)
 
 cache: setup  ## build the training cache of the simulated dataset (PROFILE=auto|cpu|paper|smoke)
 	$(REPRO) cache profile=$(PROFILE)

@@ -270,7 +270,7 @@ def load_runs(
     if cells is not None:
         upgrade_run_keys(tracker)
     by_key = {c.key: c for c in cells} if cells is not None else None
-    groups: dict[tuple[str, float, int], list[RunRecord]] = {}
+    groups: dict[tuple, list[RunRecord]] = {}
     attempts: list[RunRecord] = []
     for run in tracker.runs():  # newest first
         tags = run.data.tags
@@ -282,7 +282,14 @@ def load_runs(
                 continue
             where = (str(cell.row), float(cell.fraction), int(cell.seed))
         else:
-            where = (tags["row"], float(tags["fraction"]), int(tags.get("seed", -1)))
+            # Without keys a cell is also its dataset condition: runs of the control never stand in for the
+            # as-recorded runs (a key already tells them apart).
+            where = (
+                tags["row"],
+                float(tags["fraction"]),
+                int(tags.get("seed", -1)),
+                tags.get("condition", "as_recorded"),
+            )
         if wanted_rows is not None and where[0] not in wanted_rows:
             continue
         record = _record(run, tracker, cache)
@@ -298,7 +305,7 @@ def load_runs(
         if finished:
             runs.append(finished[0])
         else:
-            missing.append(_missing(*where, group))
+            missing.append(_missing(*where[:3], group))
     return StoreRuns(sorted(runs, key=_sort_key), sorted(missing, key=_sort_key), attempts)
 
 

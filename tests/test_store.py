@@ -127,3 +127,14 @@ def test_the_comparisons_bootstrap_interval_on_two_seeds_per_arm():
 
     assert bootstrap_ci(np.array([1.0, 3.0]), np.array([0.0, 0.0])) == (1.0, 3.0)
     assert all(map(np.isnan, bootstrap_ci(np.array([1.0]), np.array([0.0, 1.0]))))
+
+
+def test_without_keys_the_two_dataset_conditions_stay_apart(tmp_path):
+    tracker = Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path / "art", "repro-cpu")
+    cell = Cell("E3", 0.1, 2048, "k-a")
+    recorded = _run(tracker, cell, "FINISHED", 0.55)
+    control = _run(tracker, Cell("E3", 0.1, 2048, "k-b"), "FINISHED", 0.35)
+    tracker.set_tags(recorded, {"condition": "as_recorded"})
+    tracker.set_tags(control, {"condition": "shuffled"})
+    found = load_runs(tracker)
+    assert sorted(r.run_id for r in found.runs) == sorted([recorded, control])
