@@ -102,7 +102,9 @@ def seed_values(runs: Sequence[RunRecord], row: str, metric: str = ACC, scale: f
     return values
 
 
-def compare(a: np.ndarray, b: np.ndarray, sign: int, label: str, digits: int = 1, margin: float = 0.0) -> Part:
+def compare(
+    a: np.ndarray, b: np.ndarray, sign: int, label: str, digits: int = 1, margin: float = 0.0
+) -> Part:
     """Part "a - b has the sign ``sign``" (beyond ``margin``: the difference is compared with -margin for
     sign +1 with a margin, an equivalence bound), from the bootstrap interval of the difference of means."""
     from repro.grid.table import bootstrap_ci
@@ -152,7 +154,11 @@ def claim_embodied_beats_vision(ev: Evidence) -> Outcome:
     verdict, reason = combine(parts)
     ours = f"E3 {_fmt(e3)}; V1 {_fmt(v1)}; V2 {_fmt(v2)}"
     base, meets = "-", None
-    if ev.headline and "accuracy at 10 % data, E3 (%)" in ev.headline and "accuracy at 10 % data, V1 (%)" in ev.headline:
+    if (
+        ev.headline
+        and "accuracy at 10 % data, E3 (%)" in ev.headline
+        and "accuracy at 10 % data, V1 (%)" in ev.headline
+    ):
         b3, b1 = (_hq(ev.headline[f"accuracy at 10 % data, {r} (%)"], "baseline") for r in ("E3", "V1"))
         if not (math.isnan(b3) or math.isnan(b1)):
             base, meets = f"E3 {b3:.1f}, V1 {b1:.1f}", b3 - b1 > 0
@@ -213,7 +219,9 @@ def claim_latent_period(ev: Evidence) -> Outcome:
     t = {r: np.array([rise_epochs(x) for x in converged_runs(ev.runs, r)]) for r in ("E3", "V1", "V2")}
     t50 = {r: v[:, 1] for r, v in t.items()}
     if any(np.isnan(v).any() for v in t50.values()):
-        raise NotTestable("a curve does not rise: " + ", ".join(r for r, v in t50.items() if np.isnan(v).any()))
+        raise NotTestable(
+            "a curve does not rise: " + ", ".join(r for r, v in t50.items() if np.isnan(v).any())
+        )
     e_latent, e_rise = t["E3"][:, 0], t["E3"][:, 2] - t["E3"][:, 0]
     parts = [
         compare(t50["E3"], t50["V1"], +1, "E3 - V1 half-rise epoch", 0),
@@ -267,6 +275,7 @@ def _headline_claim(ev: Evidence, tests: Sequence[tuple[str, Callable[[Callable[
     converged_runs(ev.runs, need, max((r.fraction for r in select(ev.runs, need)), default=FRACTION))
     parts, base_ok, base_txt, ours = [], [], [], []
     for label, test, show in tests:
+
         def value(q: str, kind: str) -> float:
             return _hq(_headline(ev, q), kind)
 
@@ -393,7 +402,7 @@ def render_claims(table: pd.DataFrame, conditions: Sequence[str], note: str = ""
     lines = [
         "# The paper's claims, as verdicts",
         "",
-        "Each verdict comes from a stated rule (`repro/figures/claims.py`, docs/figures.md \"Claims\"): a comparison "
+        'Each verdict comes from a stated rule (`repro/figures/claims.py`, docs/figures.md "Claims"): a comparison '
         "holds when the difference of seed means has the paper's sign and its bootstrap 95 % interval excludes 0; "
         "reproduced = every part holds, mixed = some do, not reproduced = none does; not testable here = a part "
         "cannot be computed or a run it needs has not converged. Baseline: the same rule on each run's earliest "

@@ -218,7 +218,9 @@ def _train_locked(
             ),
             RNGState(),
             ValidateLastEpoch(),
-            ConvergenceDiagnostic(tracker, run_id),  # after the last validation: docs/training.md "Convergence"
+            ConvergenceDiagnostic(
+                tracker, run_id
+            ),  # after the last validation: docs/training.md "Convergence"
             checkpoint,
         ]
         tc = cfg.trainer
