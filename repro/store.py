@@ -133,11 +133,9 @@ class RunRecord:
     def artifact_file(self, path: str) -> Path:
         """A local copy of the run's artifact ``path``, downloaded once into the cache folder."""
         tracker = self._store()
-        if self.cache_dir is None:
-            raise RuntimeError(f"run {self.run_id} was loaded without a cache folder; cannot fetch {path}")
         if path not in self.artifacts:
             raise FileNotFoundError(f"run {self.label} ({self.run_id}) has no artifact {path}")
-        local = Path(self.cache_dir) / self.run_id / path
+        local = Path(self.cache_dir if self.cache_dir is not None else _scratch_dir()) / self.run_id / path
         if not local.is_file():
             local.parent.mkdir(parents=True, exist_ok=True)
             # MLflow writes `dst/<file name>` for a file artifact; download into a scratch folder, then move.
@@ -248,6 +246,22 @@ def _missing(row: str, fraction: float, seed: int, attempts: list[RunRecord]) ->
 
 def _sort_key(r: RunRecord | Missing) -> tuple[int, float, int]:
     return (row_index(r.row), r.fraction, r.seed)
+
+
+_SCRATCH: list[str] = []
+
+
+def _scratch_dir() -> str:
+    """Where a run loaded without a cache folder (e.g. by `repro table`) downloads the small artifacts it reads
+    (the validation confusion matrices for the convergence diagnosis): one temporary folder per process, removed
+    at exit."""
+    if not _SCRATCH:
+        import atexit
+        import shutil
+
+        _SCRATCH.append(tempfile.mkdtemp(prefix="repro-store-"))
+        atexit.register(shutil.rmtree, _SCRATCH[0], True)
+    return _SCRATCH[0]
 
 
 def load_runs(
