@@ -138,3 +138,19 @@ def test_without_keys_the_two_dataset_conditions_stay_apart(tmp_path):
     tracker.set_tags(control, {"condition": "shuffled"})
     found = load_runs(tracker)
     assert sorted(r.run_id for r in found.runs) == sorted([recorded, control])
+
+
+def test_a_run_loaded_without_a_cache_folder_still_reads_its_small_artifacts(tmp_path):
+    # `repro table` loads runs without a cache folder; the convergence diagnosis of a run recorded under an older
+    # rule needs its validation confusion matrices.
+    tracker = Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path / "art", "repro-cpu")
+    run_id = _run(tracker, Cell("E3", 0.1, 2048, "k-a"), "RUNNING", 0.5)
+    tracker.log_dict(run_id, {"300": [[3, 1], [0, 4]]}, "metrics/val_confusion.json")
+    tracker.terminate(run_id, "FINISHED")
+    (run,) = load_runs(tracker).runs
+    assert run.cache_dir is None
+    import json
+
+    assert json.loads(run.artifact_file("metrics/val_confusion.json").read_text()) == {
+        "300": [[3, 1], [0, 4]]
+    }
