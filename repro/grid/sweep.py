@@ -388,8 +388,7 @@ def estimate_wall_time(cell: Cell, steps: int = 5) -> WallTimeEstimate:
     import torch
     from lightning.pytorch.callbacks import ModelCheckpoint
 
-    from repro.training.modules import build_module
-    from repro.training.train import build_datamodule
+    from repro.training.train import build_datamodule, build_module_from_config
 
     cfg = cell.cfg
     assert cfg is not None
@@ -400,14 +399,7 @@ def estimate_wall_time(cell: Cell, steps: int = 5) -> WallTimeEstimate:
     scratch.mkdir(parents=True, exist_ok=True)
     try:
         dm = build_datamodule(cfg)
-        module = build_module(
-            str(cfg.model.kind),
-            model=OmegaConf.to_container(cfg.model, resolve=True),
-            optim=OmegaConf.to_container(cfg.optim, resolve=True),
-            max_epochs=int(cfg.trainer.max_epochs),
-            max_count=int(cfg.dataset.max_count),
-            joint_dim=len(cfg.data.joint_indices),
-        )
+        module = build_module_from_config(cfg)
         timer = _epoch_timer()
         with tempfile.TemporaryDirectory(dir=scratch, prefix=".estimate-") as tmp:
             checkpoint = ModelCheckpoint(

@@ -125,6 +125,7 @@ class CountingRecorder:
         diameter_px = np.full(ball_count + 1, np.nan)
         visible = np.zeros(ball_count + 1, dtype=np.int64)
         gains = np.ones(ball_count + 1)
+        focal = self._task.robot.intrinsics.at_size(self._width, self._height).fy
         render_s = 0.0
         for k in range(ball_count + 1):
             if k > 0:
@@ -136,7 +137,6 @@ class CountingRecorder:
             visible[k] = int(inside.sum())
             if k > 0:
                 visited_px[k] = uv[k - 1]
-                focal = self._task.robot.intrinsics.at_size(self._width, self._height).fy
                 diameter_px[k] = 2 * self._task.balls[0].radius_m * focal / depth[k - 1]
             t0 = time.perf_counter()
             frame = self._wrist_frame()

@@ -59,6 +59,14 @@ def _centre(random_state, workspace):
     return np.array([random_state.uniform(*workspace.x_range_m), random_state.uniform(*workspace.y_range_m)])
 
 
+def _laid_by_hand(shape_xy, random_state, workspace, min_distance_m):
+    """A centred arrangement put down at a random spot with a little hand jitter; None when it does not fit."""
+    xy = shape_xy + _centre(random_state, workspace)
+    xy += random_state.uniform(-POSITION_JITTER_M, POSITION_JITTER_M, xy.shape)
+    points = _on_table(xy)
+    return points if _inside(workspace, points) and _far_enough(points, min_distance_m) else None
+
+
 def row(random_state, count, workspace, min_distance_m, tries):
     """A hand-laid row in any direction, slightly bent, evenly spaced."""
     for _ in range(tries):
@@ -68,10 +76,8 @@ def row(random_state, count, workspace, min_distance_m, tries):
         steps = np.arange(count) - (count - 1) / 2
         angles = heading + bend * steps / max(1, count - 1)
         xy = np.cumsum(spacing * np.column_stack([np.cos(angles), np.sin(angles)]), axis=0)
-        xy = xy - xy.mean(axis=0) + _centre(random_state, workspace)
-        xy += random_state.uniform(-POSITION_JITTER_M, POSITION_JITTER_M, xy.shape)
-        points = _on_table(xy)
-        if _inside(workspace, points) and _far_enough(points, min_distance_m):
+        points = _laid_by_hand(xy - xy.mean(axis=0), random_state, workspace, min_distance_m)
+        if points is not None:
             return points
     return None
 
@@ -84,10 +90,9 @@ def grid(random_state, count, workspace, min_distance_m, tries):
         spacing = random_state.uniform(*GRID_SPACING_M)
         theta = random_state.uniform(0, np.pi / 2)
         rot = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
-        xy = (cells - cells.mean(axis=0)) * spacing @ rot.T + _centre(random_state, workspace)
-        xy += random_state.uniform(-POSITION_JITTER_M, POSITION_JITTER_M, xy.shape)
-        points = _on_table(xy)
-        if _inside(workspace, points) and _far_enough(points, min_distance_m):
+        shape = (cells - cells.mean(axis=0)) * spacing @ rot.T
+        points = _laid_by_hand(shape, random_state, workspace, min_distance_m)
+        if points is not None:
             return points
     return None
 

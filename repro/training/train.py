@@ -61,6 +61,18 @@ class TrainResult:
     best: dict[str, float]
 
 
+def build_module_from_config(cfg: DictConfig):
+    """The LightningModule of a composed run config (model, optimiser, epochs, classes, joint inputs)."""
+    return build_module(
+        str(cfg.model.kind),
+        model=OmegaConf.to_container(cfg.model, resolve=True),
+        optim=OmegaConf.to_container(cfg.optim, resolve=True),
+        max_epochs=int(cfg.trainer.max_epochs),
+        max_count=int(cfg.dataset.max_count),
+        joint_dim=len(cfg.data.joint_indices),
+    )
+
+
 def build_datamodule(cfg: DictConfig) -> CountingDataModule:
     """The run's DataModule, instantiated from `cfg.data` (`repro.data.datamodule.datamodule_from_config`)."""
     return datamodule_from_config(cfg)
@@ -182,14 +194,7 @@ def _train_locked(
         )
         monitor.start()
     try:
-        module = build_module(
-            str(cfg.model.kind),
-            model=OmegaConf.to_container(cfg.model, resolve=True),
-            optim=OmegaConf.to_container(cfg.optim, resolve=True),
-            max_epochs=int(cfg.trainer.max_epochs),
-            max_count=int(cfg.dataset.max_count),
-            joint_dim=len(cfg.data.joint_indices),
-        )
+        module = build_module_from_config(cfg)
         apply_options(module, cfg.trainer)  # trainer.channels_last / trainer.compile: speed, not the maths
         checkpoint = AtomicModelCheckpoint(
             dirpath=ckpt_dir,
