@@ -7,6 +7,7 @@ import datetime as dt
 import numpy as np
 import pytest
 
+from repro.sim.arena import WORKSPACE
 from repro.sim.lab import (
     AE_GAIN_RANGE,
     CameraResponse,
@@ -92,24 +93,10 @@ def test_auto_exposure_brightens_a_dim_frame_within_its_range_and_white_balance_
     )
 
 
-class _Workspace:
-    x_range_m = (0.25, 0.85)
-    y_range_m = (-0.45, 0.45)
-
-    def contains(self, p, margin_m=0.0):
-        p = np.atleast_2d(p)
-        return (
-            (p[:, 0] >= self.x_range_m[0] + margin_m)
-            & (p[:, 0] <= self.x_range_m[1] - margin_m)
-            & (p[:, 1] >= self.y_range_m[0] + margin_m)
-            & (p[:, 1] <= self.y_range_m[1] - margin_m)
-        )
-
-
 @pytest.mark.parametrize("family", list(LAYOUT_FAMILIES))
 @pytest.mark.parametrize("count", [1, 4, 10])
 def test_layout_families_give_valid_layouts(family, count):
-    ws = _Workspace()
+    ws = WORKSPACE
     rs = np.random.RandomState(count)
     spreads = []
     for _ in range(10):
@@ -131,4 +118,4 @@ def test_layout_families_give_valid_layouts(family, count):
 
 def test_unknown_layout_family_is_named():
     with pytest.raises(ValueError, match="unknown layout family 'spiral'"):
-        sample_layout("spiral", np.random.RandomState(0), 3, _Workspace(), 0.06, 10)
+        sample_layout("spiral", np.random.RandomState(0), 3, WORKSPACE, 0.06, 10)
