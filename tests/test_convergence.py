@@ -103,6 +103,41 @@ def test_a_falling_training_loss_after_the_best_validation_epoch_is_overfitting_
     assert d.status == CONVERGED and "overfitting" in d.reason
 
 
+def _noisy_plateau(e: np.ndarray, rise_per_fifth: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The cpu grid's shuffled E3 at 10 % data: validation accuracy around 0.55 from epoch ~150 of 300, jumping
+    by +-7 points between validations, with a transient collapse to 0.30 just after the tail begins (epoch 245),
+    its validation loss lowest at epoch ~160 and rising after; ``rise_per_fifth`` adds a real linear rise."""
+    rng = np.random.default_rng(7)
+    rise = sigmoid((e - 90) / 15)
+    acc = CHANCE + 0.21 * rise + 0.07 * rng.standard_normal(len(e))
+    acc[e == 245] = 0.30
+    acc = acc + rise_per_fifth * np.maximum(e - 180, 0) / 60
+    val_loss = 1.9 - 1.1 * rise + 0.004 * np.maximum(e - 160, 0)
+    return 1.9 * np.exp(-e / 80), val_loss, acc
+
+
+def test_a_noisy_plateau_with_a_dip_early_in_the_tail_has_converged():
+    e = np.arange(1, 301, dtype=float)
+    train, val_loss, acc = _noisy_plateau(e)
+    h = history(train, val_loss, acc)
+    tail = h.loc[241:, "val/final_accuracy"].dropna()
+    slope_change = np.polyfit(tail.index, tail.to_numpy(), 1)[0] * (tail.index[-1] - tail.index[0])
+    assert slope_change > 0.02  # what version 2's least-squares slope read as "still rising"
+    d = diagnose(h, CHANCE)
+    assert d.status == CONVERGED and d.val_acc_change < 0.02
+    prev = h.loc[181:240, "val/final_accuracy"].dropna()
+    assert d.val_acc_change == pytest.approx(tail.mean() - prev.mean())
+
+
+def test_a_real_rise_through_noise_is_still_learning():
+    e = np.arange(1, 301, dtype=float)
+    train, val_loss, acc = _noisy_plateau(e, rise_per_fifth=0.08)  # +8 points per fifth over the last two
+    d = diagnose(history(train, val_loss, acc), CHANCE)
+    assert d.status == STILL_LEARNING and "validation accuracy" in d.reason
+    flat = diagnose(history(*_noisy_plateau(e)), CHANCE)
+    assert d.val_acc_change == pytest.approx(flat.val_acc_change + 0.08)  # a rise of r per fifth reads as r
+
+
 def test_too_few_validations_in_the_tail_cannot_show_a_plateau():
     d = diagnose(history(np.full(3, 1.0), np.full(3, 1.0), np.full(3, 0.9), every=1), CHANCE)
     assert d.status == STILL_LEARNING and "validated epochs" in d.reason

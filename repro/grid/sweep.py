@@ -388,6 +388,7 @@ def estimate_wall_time(cell: Cell, steps: int = 5) -> WallTimeEstimate:
     import torch
     from lightning.pytorch.callbacks import ModelCheckpoint
 
+    from repro.training.speed import precision_for
     from repro.training.train import build_datamodule, build_module_from_config
 
     cfg = cell.cfg
@@ -410,7 +411,7 @@ def estimate_wall_time(cell: Cell, steps: int = 5) -> WallTimeEstimate:
                 limit_train_batches=steps,
                 accelerator=str(cfg.trainer.accelerator),
                 devices=cfg.trainer.devices,
-                precision=cfg.trainer.precision,
+                precision=precision_for(str(cfg.trainer.precision), str(cfg.trainer.accelerator)),
                 logger=False,
                 enable_progress_bar=False,
                 enable_model_summary=False,

@@ -110,9 +110,14 @@ def _trainer(cfg: DictConfig, precision: str) -> L.Trainer:
     )
 
 
+def _precision(cfg: DictConfig) -> str:
+    """The precision the run config trains in on this machine (`auto-bf16` resolved by the CPU's flags)."""
+    return speed.precision_for(str(cfg.trainer.precision), "cpu")
+
+
 def _package_epoch(module: Any, batches: list[dict[str, Any]], cfg: DictConfig, precision: str = "") -> float:
     loader = torch.utils.data.DataLoader(_Batches(batches), batch_size=None, shuffle=False)
-    trainer = _trainer(cfg, precision or str(cfg.trainer.precision))
+    trainer = _trainer(cfg, precision or _precision(cfg))
     t0 = time.perf_counter()
     trainer.fit(module, train_dataloaders=loader)
     return time.perf_counter() - t0
@@ -196,18 +201,22 @@ def run_benchmark(
     threads = torch.get_num_threads()
     module = _module(cfg)
     optim_cfg = OmegaConf.to_container(cfg.optim, resolve=True)
+    # The package step and its floor in the precision the run config trains in (the cpu profile: auto-bf16);
+    # the reference-style step as the official trainer runs it, in fp32.
+    precision = _precision(cfg)
+    bf16 = precision.startswith("bf16")
     # one untimed pass of each: allocation and kernel selection
     _package_epoch(module, batches[:2], cfg)
     _reference_epoch(module, batches[:2], optim_cfg)
-    _floor_epoch(module, batches[:2])
+    _floor_epoch(module, batches[:2], bf16)
     times: dict[str, list[float]] = {"package": [], "reference": [], "floor": []}
     for _ in range(repeats):  # alternately, so that load from other processes falls on all three alike
         times["package"].append(_package_epoch(module, batches, cfg))
         times["reference"].append(_reference_epoch(module, batches, optim_cfg))
-        times["floor"].append(_floor_epoch(module, batches))
+        times["floor"].append(_floor_epoch(module, batches, bf16))
     med = {k: statistics.median(v) for k, v in times.items()}
-    print(f"[bench] floor {med['floor']:.2f} s, package {med['package']:.2f} s, reference {med['reference']:.2f} s "
-          f"(medians of {repeats})", flush=True)  # fmt: skip
+    print(f"[bench] floor {med['floor']:.2f} s, package {med['package']:.2f} s ({precision}), reference "
+          f"{med['reference']:.2f} s (32-true; medians of {repeats})", flush=True)  # fmt: skip
     result: dict[str, Any] = {
         "image_size_px": int(cfg.data.image_size),
         "batch_size": int(cfg.data.batch_size),
@@ -227,7 +236,8 @@ def run_benchmark(
         "step_over_floor": med["package"] / med["floor"],
         "torch_threads": threads,
         "native_bf16": speed.native_bf16(),
-        "precision": str(cfg.trainer.precision),
+        "precision_setting": str(cfg.trainer.precision),
+        "precision": precision,
         "machine": f"{platform.processor() or platform.machine()}, {threads} threads",
         "profile": profile_step(module, batches, cfg),
         "options": [],
@@ -346,8 +356,10 @@ def report(result: dict[str, Any]) -> str:
         f"  floor     {result['floor_sequences_per_s']:8.1f} sequences/s  {med['floor']:.2f} s  (forward + backward "
         "alone, tensors in memory)",
         f"  package   {result['package_sequences_per_s']:8.1f} sequences/s  {med['package']:.2f} s  = "
-        f"{result['step_over_floor']:.2f}x the floor",
-        f"  reference {result['reference_sequences_per_s']:8.1f} sequences/s  {med['reference']:.2f} s",
+        f"{result['step_over_floor']:.2f}x the floor (both {result.get('precision', '32-true')}, the run "
+        f"config's precision: {result.get('precision_setting', result.get('precision', '32-true'))})",
+        f"  reference {result['reference_sequences_per_s']:8.1f} sequences/s  {med['reference']:.2f} s  (the "
+        "official trainer's step, 32-true)",
         f"  speed-up over the reference-style step: {result['speedup']:.2f}x (must stay >= 2.5x)",
     ]
     prof = result.get("profile")

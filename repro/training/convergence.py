@@ -7,7 +7,8 @@ run's epoch history back from the store and logs
 - `convergence/train_loss_change_rel`: the change of the training loss over the last fifth of the epochs, as a
   fraction of its mean there (least-squares slope x the span of the tail; -0.10 = it fell by 10 %);
 - `convergence/val_acc_change`: the change of the validation accuracy (`val/final_accuracy`, a fraction) over
-  the last fifth, the same way, in accuracy units (0.05 = rose by 5 points);
+  the last fifth: its mean over the last fifth of the epochs minus its mean over the fifth before, in accuracy
+  units (0.05 = rose by 5 points);
 - `convergence/best_acc_over_chance`: the best checkpoint's validation accuracy minus the majority-class rate
   of the validation set (what a network that learned nothing but the class prior gets);
 - `convergence/converged`: 1 or 0, by the rule below;
@@ -16,7 +17,8 @@ and tags `convergence` (converged | still learning | not learned) and `convergen
 
 The rule (`ConvergenceRule`, docs/training.md "Convergence"): a run has converged when
 
-1. it has plateaued: over the last fifth of its epochs the validation accuracy rose by less than 2 points (a
+1. it has plateaued: the validation accuracy of the last fifth of its epochs is on average less than 2 points
+   above that of the fifth before (a
    falling validation accuracy, overfitting, is a plateau: the best checkpoint is chosen by validation loss
    before it), and the training loss fell by less than 5 % of its level, unless the lowest validation loss lies
    before the last fifth (then a falling training loss only fits the training set: overfitting, a plateau), and
@@ -24,7 +26,16 @@ The rule (`ConvergenceRule`, docs/training.md "Convergence"): a run has converge
 
 A run that fails 1 is "still learning" (it stopped while its curves were moving: its numbers are not a
 result); one that passes 1 and fails 2 is "not learned" (flat at chance, e.g. still in the latent period).
-Fewer than 3 validated epochs in the tail cannot show a plateau: "still learning".
+Fewer than 3 validated epochs in either window cannot show a plateau: "still learning".
+
+Why window means and not a slope for the validation accuracy (version 3): validated every 5 epochs, the last
+fifth of a 300-epoch run holds 12 points, and on the 94 training sequences of the 10 % split the validation
+accuracy jumps by 5-25 points between validations (a transient collapse and recovery is common). A
+least-squares slope over 12 such points has a standard error of about 7 points over the span, so version 2
+called plateaued runs "still rising" whenever a low point fell early in the tail (the cpu grid's shuffled E3 and
+V2: +5 to +12 points by the slope, while their tail means were 0-3 points *below* the fifth before and their
+validation loss had been rising for 100+ epochs). The difference of two window means has a third of that
+error, and reads a real rise of r points per fifth as r.
 """
 
 from __future__ import annotations
@@ -46,7 +57,8 @@ REASON_TAG = "convergence_reason"
 RULE_TAG = "convergence_rule"
 # The rule's version: a diagnosis recorded under another version is made again from the run's history, so the
 # tables always apply the current rule. 2: a falling training loss after the best validation epoch is overfitting.
-RULE_VERSION = "2"
+# 3: the validation accuracy's change is the difference of the means of the last two fifths, not a slope.
+RULE_VERSION = "3"
 CONVERGED, STILL_LEARNING, NOT_LEARNED = "converged", "still learning", "not learned"
 TRAIN_LOSS, VAL_LOSS, VAL_ACC = "train/loss", "val/loss", "val/final_accuracy"
 
@@ -97,6 +109,18 @@ def _tail_change(series: pd.Series) -> tuple[float, int]:
     return float(slope * (x[-1] - x[0])), len(s)
 
 
+def _window_change(series: pd.Series, start: int, width: int) -> tuple[float, int]:
+    """Mean of ``series`` over epochs [start, start + width) minus its mean over the ``width`` epochs before,
+    and the number of points in the smaller window."""
+    s = series.dropna()
+    tail = s[(s.index >= start) & (s.index < start + width)]
+    before = s[(s.index >= start - width) & (s.index < start)]
+    n = min(len(tail), len(before))
+    if n == 0:
+        return math.nan, n
+    return float(tail.mean() - before.mean()), n
+
+
 def diagnose(history: pd.DataFrame, chance_accuracy: float, rule: ConvergenceRule | None = None) -> Diagnosis:
     """The diagnosis of one run from its epoch history (index: epoch, 1-based; columns `train/loss`,
     `val/loss`, `val/final_accuracy`, NaN on epochs without validation) and the majority-class rate of its
@@ -107,7 +131,8 @@ def diagnose(history: pd.DataFrame, chance_accuracy: float, rule: ConvergenceRul
         raise ValueError(f"history lacks {sorted(missing)}; columns: {sorted(history.columns)}")
     history = history.sort_index()
     epochs = int(history.index.max())
-    start = epochs - max(1, math.ceil(rule.tail_fraction * epochs)) + 1
+    width = max(1, math.ceil(rule.tail_fraction * epochs))
+    start = epochs - width + 1
     tail = history.loc[history.index >= start]
     val = history[VAL_LOSS].dropna()
     best_epoch = int(val.idxmin()) if len(val) else 0
@@ -115,13 +140,17 @@ def diagnose(history: pd.DataFrame, chance_accuracy: float, rule: ConvergenceRul
     loss_change, _ = _tail_change(tail[TRAIN_LOSS])
     level = float(tail[TRAIN_LOSS].dropna().mean()) if tail[TRAIN_LOSS].notna().any() else math.nan
     loss_rel = loss_change / level if level and not math.isnan(level) else math.nan
-    acc_change, n_val = _tail_change(tail[VAL_ACC])
+    acc_change, n_val = _window_change(history[VAL_ACC], start, width)
     over = best_acc - chance_accuracy if not math.isnan(chance_accuracy) else math.nan
     values = dict(best_epoch=best_epoch, train_loss_change_rel=loss_rel, val_acc_change=acc_change,
                   best_acc_over_chance=over, epochs=epochs)  # fmt: skip
     tail_txt = f"epochs {start}-{epochs}"
     if n_val < rule.min_tail_points or math.isnan(loss_rel):
-        return Diagnosis(STILL_LEARNING, f"only {n_val} validated epochs in the tail ({tail_txt})", **values)
+        return Diagnosis(
+            STILL_LEARNING,
+            f"only {n_val} validated epochs in the tail ({tail_txt}) or the fifth before",
+            **values,
+        )
     moving = []
     # A falling training loss is learning only while the validation loss still improves: once the lowest
     # validation loss (the best checkpoint) lies before the tail, more training only fits the training set.
@@ -129,7 +158,7 @@ def diagnose(history: pd.DataFrame, chance_accuracy: float, rule: ConvergenceRul
     if loss_rel <= -rule.max_train_loss_drop_rel and not overfitting:
         moving.append(f"training loss {100 * loss_rel:+.0f} %")
     if acc_change >= rule.max_val_acc_rise:
-        moving.append(f"validation accuracy {100 * acc_change:+.1f} points")
+        moving.append(f"validation accuracy {100 * acc_change:+.1f} points on the fifth before")
     if moving:
         return Diagnosis(STILL_LEARNING, f"over {tail_txt}: {', '.join(moving)}", **values)
     if math.isnan(over):
