@@ -37,6 +37,11 @@ tracking:
   uri: sqlite:///${runs_dir:}/mlflow.db
   artifact_root: ${runs_dir:}/mlartifacts
   checkpoint_dir: ${runs_dir:}/checkpoints
+  # The `last` checkpoint (for resuming) and the `best` one are written at the end of every n-th epoch and of the
+  # last epoch. By default with validation: the best checkpoint can only change when the run validates, and at
+  # 64 px on a CPU writing the 86 MB checkpoint cost more than the epoch's 3 training steps (docs/training.md
+  # "Benchmark"). A run resumed after a kill repeats at most n-1 epochs (the same metrics: tests/test_training.py).
+  checkpoint_every_n_epochs: ${trainer.check_val_every_n_epoch}
   capture_epochs: [1, 30]       # hidden states written at these epochs, plus best and last
   capture_best: true
   capture_last: true

@@ -228,8 +228,9 @@ def test_wall_time_estimate_times_the_slowest_cell(tmp_path, tiny_data, monkeypa
     est = estimate_wall_time(slowest, steps=2)
     assert est.train_step_s > 0 and est.val_pass_s > 0 and est.epoch_overhead_s > 0  # checkpoints cost time
     assert est.epochs == 7 and est.val_epochs == 3  # validated at epochs 3, 6 and the last one, 7
+    assert est.checkpoint_epochs == 3  # checkpointed with validation (tracking.checkpoint_every_n_epochs)
     assert est.run_s == pytest.approx(
-        7 * (est.train_batches * est.train_step_s + est.epoch_overhead_s) + 3 * est.val_pass_s
+        7 * est.train_batches * est.train_step_s + 3 * est.epoch_overhead_s + 3 * est.val_pass_s
     )
     fake = WallTimeEstimate(slowest, 5, 0.5, 0.2, 0.0, 6, 180, 36)
     assert fake.run_s == pytest.approx(180 * 6 * 0.5 + 36 * 0.2)
@@ -237,6 +238,9 @@ def test_wall_time_estimate_times_the_slowest_cell(tmp_path, tiny_data, monkeypa
     assert "9.1 min per run" in fake.line(5, 2) and "2 at a time: about 27.4 min" in fake.line(5, 2)
     with_overhead = WallTimeEstimate(slowest, 5, 0.5, 0.2, 0.25, 6, 180, 36)
     assert with_overhead.run_s == pytest.approx(fake.run_s + 180 * 0.25)
+    every_5th = WallTimeEstimate(slowest, 5, 0.5, 0.2, 0.5, 6, 180, 36, checkpoint_epochs=36)
+    assert every_5th.run_s == pytest.approx(fake.run_s + 36 * 0.5)
+    assert "0.5 s (checkpoints) x 36 checkpointed epochs" in every_5th.line(5, 2)
     assert not list(Path(est.cell.cfg.tracking.checkpoint_dir).parent.glob(".estimate-*"))  # nothing left
 
 

@@ -317,15 +317,18 @@ class WallTimeEstimate:
     steps_measured: int
     train_step_s: float
     val_pass_s: float  # one validation over the whole validation set
-    epoch_overhead_s: float  # per epoch besides its steps and validation: checkpoints, callbacks
+    epoch_overhead_s: float  # per checkpointed epoch besides its steps and validation: checkpoints, callbacks
     train_batches: int
     epochs: int
     val_epochs: int
+    checkpoint_epochs: int | None = None  # epochs that write checkpoints (None: every epoch)
 
     @property
     def run_s(self) -> float:
+        saves = self.epochs if self.checkpoint_epochs is None else self.checkpoint_epochs
         return (
-            self.epochs * (self.train_batches * self.train_step_s + self.epoch_overhead_s)
+            self.epochs * self.train_batches * self.train_step_s
+            + saves * self.epoch_overhead_s
             + self.val_epochs * self.val_pass_s
         )
 
@@ -339,8 +342,9 @@ class WallTimeEstimate:
         return (
             f"[grid] estimate on this machine: {self.cell.name} (the slowest cell) takes {self.train_step_s:.2f} s per "
             f"training step (median of {self.steps_measured}) x {self.train_batches} steps + "
-            f"{self.epoch_overhead_s:.1f} s (checkpoints) per epoch x {self.epochs} epochs, plus {self.val_epochs} "
-            f"validations of {self.val_pass_s:.1f} s = about {minutes(self.run_s)} per run; {runs} runs left, "
+            f"per epoch x {self.epochs} epochs, {self.epoch_overhead_s:.1f} s (checkpoints) x "
+            f"{self.epochs if self.checkpoint_epochs is None else self.checkpoint_epochs} checkpointed epochs, plus "
+            f"{self.val_epochs} validations of {self.val_pass_s:.1f} s = about {minutes(self.run_s)} per run; {runs} runs left, "
             f"{parallel} at a time: about {minutes(self.total_s(runs, parallel))}"
         )
 
@@ -424,6 +428,7 @@ def estimate_wall_time(cell: Cell, steps: int = 5) -> WallTimeEstimate:
         torch.set_num_threads(threads_before)
     epochs = int(cfg.trainer.max_epochs)
     every = int(cfg.trainer.get("check_val_every_n_epoch", 1))
+    ckpt_every = max(1, int(cfg.tracking.get("checkpoint_every_n_epochs", 1)))
     second = timer.epochs[-1]  # the first epoch pays for warm-up
     measured = (timer.epochs[0]["train"][1:] + second["train"]) or second["train"]
     val_pass_s = sum(second["val"])
@@ -436,6 +441,7 @@ def estimate_wall_time(cell: Cell, steps: int = 5) -> WallTimeEstimate:
         train_batches=train_batches,
         epochs=epochs,
         val_epochs=epochs // every + (1 if epochs % every else 0),  # the last epoch is always validated
+        checkpoint_epochs=epochs // ckpt_every + (1 if epochs % ckpt_every else 0),  # and always checkpointed
     )
 
 

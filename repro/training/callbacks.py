@@ -165,6 +165,18 @@ class RNGState(L.Callback):
 
 
 class AtomicModelCheckpoint(ModelCheckpoint):
+    """Lightning's checkpoint written through a temporary file (a kill mid-write leaves the previous one), at
+    every n-th training epoch's end (`every_n_epochs`) and always at the last epoch's."""
+
+    def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        every = self._every_n_epochs
+        if trainer.max_epochs is not None and trainer.current_epoch + 1 >= trainer.max_epochs and every >= 1:
+            self._every_n_epochs = 1
+        try:
+            super().on_train_epoch_end(trainer, pl_module)
+        finally:
+            self._every_n_epochs = every
+
     def _save_checkpoint(self, trainer: L.Trainer, filepath: str) -> None:
         tmp = f"{filepath}.tmp"
         super()._save_checkpoint(trainer, tmp)

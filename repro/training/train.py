@@ -208,6 +208,7 @@ def _train_locked(
             # end, mid-way through the epoch's end, and a run resumed from there diverges from an uninterrupted
             # one (tests/test_training.py, validate-every-2).
             save_on_train_epoch_end=True,
+            every_n_epochs=max(1, int(t.checkpoint_every_n_epochs)),  # and at the last epoch
             auto_insert_metric_name=False,
             enable_version_counter=False,
         )
