@@ -118,3 +118,30 @@ def test_speed_options_stay_out_of_the_run_key_and_auto_bf16_enters_as_what_runs
     )
     monkeypatch.setattr(speed, "native_bf16", lambda cpuinfo="": False)
     assert key("trainer.precision=auto-bf16", "trainer.accelerator=cpu") == key("trainer.accelerator=cpu")
+
+
+def test_the_benchmark_runs_the_configured_precision_and_prices_the_checkpoint(cfg, tmp_path):
+    import json
+
+    from omegaconf import OmegaConf
+
+    from repro.training.bench import report, run_benchmark
+    from repro.training.train import build_datamodule
+
+    cfg = OmegaConf.merge(
+        cfg, {"trainer": {"precision": "auto-bf16"}, "tracking": {"checkpoint_every_n_epochs": 5}}
+    )
+    result = run_benchmark(cfg, repeats=1, n_batches=1, options=False, out_path=tmp_path / "bench.json")
+    # the package step and its floor in the precision a run of this config trains in; the reference in fp32
+    assert result["precision_setting"] == "auto-bf16"
+    assert result["precision"] == speed.precision_for("auto-bf16", "cpu")
+    dm = build_datamodule(cfg)
+    dm.setup("fit")
+    ep = result["epoch"]
+    assert ep["train_batches"] == len(dm.train_dataloader())
+    assert ep["checkpoint_mb"] > 1 and ep["checkpoint_write_s"] > 0  # the model and Adam's state, written
+    assert ep["checkpoint_every_n_epochs"] == 5
+    assert ep["checkpoint_s_per_epoch"] == pytest.approx(ep["checkpoint_write_s"] / 5)
+    text = report(result)
+    assert "must stay >= 2.5x" in text and "every 5 epoch(s)" in text and result["precision"] in text
+    assert json.loads((tmp_path / "bench.json").read_text())["speedup"] == pytest.approx(result["speedup"])

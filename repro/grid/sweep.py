@@ -341,8 +341,8 @@ class WallTimeEstimate:
 
         return (
             f"[grid] estimate on this machine: {self.cell.name} (the slowest cell) takes {self.train_step_s:.2f} s per "
-            f"training step (median of {self.steps_measured}) x {self.train_batches} steps + "
-            f"per epoch x {self.epochs} epochs, {self.epoch_overhead_s:.1f} s (checkpoints) x "
+            f"training step (median of {self.steps_measured}) x {self.train_batches} steps per epoch x {self.epochs} "
+            f"epochs, {self.epoch_overhead_s:.1f} s (checkpoints) x "
             f"{self.epochs if self.checkpoint_epochs is None else self.checkpoint_epochs} checkpointed epochs, plus "
             f"{self.val_epochs} validations of {self.val_pass_s:.1f} s = about {minutes(self.run_s)} per run; {runs} runs left, "
             f"{parallel} at a time: about {minutes(self.total_s(runs, parallel))}"

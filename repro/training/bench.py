@@ -194,6 +194,7 @@ def run_benchmark(
     L.seed_everything(int(cfg.seed), verbose=False)
     dm = build_datamodule(cfg)
     dm.setup("fit")
+    n_train = len(dm.train_dataloader())  # the run config's training batches per epoch
     batches = list(dm.train_dataloader())[: max(1, int(n_batches))]
     n_sequences = sum(len(b["ball_count"]) for b in batches)
     distinct = sum(int(b["frames"].shape[0]) for b in batches)
@@ -242,12 +243,40 @@ def run_benchmark(
         "profile": profile_step(module, batches, cfg),
         "options": [],
     }
+    result["epoch"] = epoch_costs(module, batches, cfg, med["package"] / len(batches), n_train, repeats)
     if options:
         result["options"] = measure_options(cfg, batches, repeats, threads)
     if out_path is not None:
         out_path.parent.mkdir(parents=True, exist_ok=True)
         out_path.write_text(json.dumps(result, indent=2))
     return result
+
+
+def epoch_costs(
+    module: Any, batches: list[dict[str, Any]], cfg: DictConfig, step_s: float, n_train: int, repeats: int = 3
+) -> dict[str, Any]:
+    """What an epoch of the run config costs besides its steps: writing the Lightning checkpoint (the model, the
+    optimiser state, the callbacks' state: what a run writes as `last.ckpt` and `best.ckpt`), median of
+    ``repeats`` writes, against the epoch's training steps, at the run config's checkpoint interval."""
+    import tempfile
+
+    trainer = _trainer(cfg, _precision(cfg))
+    loader = torch.utils.data.DataLoader(_Batches(batches[:1]), batch_size=None, shuffle=False)
+    trainer.fit(module, train_dataloaders=loader)  # a trainer holding the module and its optimiser's state
+    times, size = [], 0
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "last.ckpt"
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            trainer.save_checkpoint(path)
+            times.append(time.perf_counter() - t0)
+            size = path.stat().st_size
+    every = max(1, int(cfg.tracking.get("checkpoint_every_n_epochs", 1)))
+    write = statistics.median(times)
+    return {
+        "checkpoint_write_s": write, "checkpoint_mb": size / 1e6, "train_batches": n_train,
+        "steps_s": n_train * step_s, "checkpoint_every_n_epochs": every, "checkpoint_s_per_epoch": write / every,
+    }  # fmt: skip
 
 
 def measure_options(
@@ -369,6 +398,14 @@ def report(result: dict[str, Any]) -> str:
             "rest is Python: Lightning's loop, hooks, metrics): top ops by self time"
         )
         lines += [f"    {t['self_s']:7.3f} s  {t['calls']:6d}x  {t['op']}" for t in prof["top"]]
+    ep = result.get("epoch")
+    if ep:
+        lines.append(
+            f"  per epoch at the run config's {ep['train_batches']} training batches: steps {ep['steps_s']:.2f} s; "
+            f"a checkpoint ({ep['checkpoint_mb']:.0f} MB) takes {ep['checkpoint_write_s']:.2f} s to write, every "
+            f"{ep['checkpoint_every_n_epochs']} epoch(s) (tracking.checkpoint_every_n_epochs): "
+            f"{ep['checkpoint_s_per_epoch']:.2f} s per epoch"
+        )
     if result.get("options"):
         lines.append(
             "  options, each alone (package step; speed-up against fp32 measured in the same passes):"
