@@ -1,16 +1,15 @@
 # @package _global_
 # What 2 CPU cores can do in under an hour, from nothing: the 10 % data comparison without pretraining, two seeds,
-# on the rows the paper's testable claims need (E3 random order, E1 easy-to-hard, E2 hard-to-easy, E6 shuffled
-# joints, V1 single image, V2 sequence pooling). Chosen from learning curves measured on the simulated twin of the real log (docs/grid.md,
-# 2026-12-16): at 10 % data, 64 px and the paper's learning rate, V1 and V2 reach their lowest validation loss
-# by epoch 45-95, E3 by epoch 140-190 (it leaves its latent period at about epoch 60), after which the
-# validation loss rises (overfitting); so 300 epochs (900 optimizer steps), validated every 5, at a constant
-# learning rate. E4 and E5 (curricula with shuffled joints; no claim rests on them) are left out to keep a
-# margin under the hour: 4 embodied runs more (about 15 min on 2 idle cores); add them with
-# `'grid.rows=[E1,E2,E3,E4,E5,E6,V1,V2]'`. bf16 autocast on
-# CPUs with native bf16 (AMX / AVX512-BF16), fp32 elsewhere: 1.45x on the training step, checked over full runs
-# against fp32 (docs/training.md "Benchmark"). Whether each run converged is recorded per run
-# (repro.training.convergence) and marked in every table.
+# rows E3 (random order), E6 (shuffled joints), V1 (single image) and V2 (sequence pooling). Chosen from learning
+# curves measured on the simulated twin of the real log (docs/grid.md, 2026-12-16): at 10 % data, 64 px and the
+# paper's learning rate, V1 and V2 reach their lowest validation loss by epoch 45-95 and E3 by epoch 140-190 (it
+# leaves its latent period at about epoch 60), after which the validation loss rises (overfitting); so 300
+# epochs (900 optimizer steps), validated every 5, at a constant learning rate. The sorted curricula (E1, E2, and
+# E4, E5 with shuffled joints) are left out: E1 leaves its latent period only at about epoch 150 and was still
+# rising at epoch 300 (best epochs 265 and 290), so they need more epochs than the hour holds; run them with
+# `repro grid profile=cpu 'grid.rows=[E1,E2]' trainer.max_epochs=...` (docs/grid.md). bf16 autocast on CPUs with
+# native bf16 (AMX / AVX512-BF16), fp32 elsewhere (docs/training.md "Benchmark"). Whether each run converged is
+# recorded per run (repro.training.convergence) and marked in every table.
 profile_name: cpu
 optim:
   scheduler: none
@@ -23,7 +22,7 @@ trainer:
 tracking:
   capture_epochs: [5, 50]       # captures happen at validation epochs (multiples of 5), plus best and last
 grid:
-  rows: [E1, E2, E3, E6, V1, V2]
+  rows: [E3, E6, V1, V2]
   fractions: [0.1]
   seeds: [2048, 4096]
   parallel: 2
