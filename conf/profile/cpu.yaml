@@ -8,8 +8,10 @@
 # E4, E5 with shuffled joints) are left out: E1 leaves its latent period only at about epoch 150 and was still
 # rising at epoch 300 (best epochs 265 and 290), so they need more epochs than the hour holds; run them with
 # `repro grid profile=cpu 'grid.rows=[E1,E2]' trainer.max_epochs=...` (docs/grid.md). bf16 autocast on CPUs with
-# native bf16 (AMX / AVX512-BF16), fp32 elsewhere (docs/training.md "Benchmark"). Whether each run converged is
-# recorded per run (repro.training.convergence) and marked in every table.
+# native bf16 (AMX / AVX512-BF16), fp32 elsewhere, except for the sequence-pooling model (V2), which stays in fp32:
+# over full runs against fp32, bf16 kept E3 and V1 (mean paired differences -0.3 and +1.3 points) but put V2
+# 2.1 points lower in 4 of 4 paired runs, enough to move the E3 - V2 comparison (docs/training.md "Benchmark").
+# Whether each run converged is recorded per run (repro.training.convergence) and marked in every table.
 profile_name: cpu
 optim:
   scheduler: none
@@ -18,7 +20,9 @@ data:
 trainer:
   max_epochs: 300
   check_val_every_n_epoch: 5
-  precision: auto-bf16
+  precision: ${oc.select:"cpu_precision_by_model.${model.kind}",auto-bf16}
+cpu_precision_by_model:         # model kinds that keep another precision than auto-bf16 (see above)
+  sequence_pooling: 32-true
 tracking:
   capture_epochs: [5, 50]       # captures happen at validation epochs (multiples of 5), plus best and last
 grid:

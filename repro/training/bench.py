@@ -285,7 +285,7 @@ def measure_options(
     """Each option alone: package step and floor, median of ``repeats``, alternating with the fp32 package
     step in the same pass so that each ratio is against a baseline measured under the same load."""
     base = _module(cfg)
-    _package_epoch(base, batches[:2], cfg)
+    _package_epoch(base, batches[:2], cfg, "32-true")
     out = []
     for v in variants(threads):
         module = _module(cfg, v)
@@ -302,7 +302,7 @@ def measure_options(
                 floor.append(_floor_epoch(module, batches, v.bf16))
                 if v.threads:
                     torch.set_num_threads(threads)
-                fp32.append(_package_epoch(base, batches, cfg))
+                fp32.append(_package_epoch(base, batches, cfg, "32-true"))
                 if v.threads:
                     torch.set_num_threads(v.threads)
         finally:
