@@ -254,6 +254,7 @@ FIGURES = [
     "supp_setup",
     "supp_dataset",
     "supp_learning_curves",
+    "supp_conditions",
     "supp_per_number_heatmaps",
     "supp_jpca_10pct_L1",
     "supp_jpca_10pct_L2",
@@ -379,3 +380,32 @@ def test_capture_option_picks_first_last_or_best_states():
     assert Captures("first").name(bare) is None and Captures("best").name(bare) is None
     with pytest.raises(ValueError, match="capture must be one of"):
         FigureOptions(capture="epoch_005")
+
+
+def test_the_conditions_figure_draws_each_condition_of_each_cell_with_its_best_accuracy():
+    from repro.figures.supplementary import conditions_figure
+
+    by_condition = {
+        "as_recorded": [fake_run("E3", 0.1, 2048, 0.50), fake_run("E3", 0.1, 4096, 0.60),
+                        fake_run("V1", 0.1, 2048, 0.40)],
+        "shuffled": [fake_run("E3", 0.1, 2048, 0.70), fake_run("E3", 0.1, 4096, 0.72)],
+    }  # fmt: skip
+    fig = conditions_figure(by_condition, "footer")
+    panels = [ax for ax in fig.axes if ax.get_visible() and ax.get_title()]
+    assert [ax.get_title().split("\n")[0] for ax in panels] == ["E3 10%", "V1 10%"]  # Table 1's order
+    e3, v1 = panels
+    assert [line.get_linestyle() for line in e3.get_lines()] == [
+        "-",
+        "--",
+    ]  # as recorded solid, shuffled dashed
+    assert np.allclose(e3.get_lines()[0].get_ydata(), 55.0) and np.allclose(
+        e3.get_lines()[1].get_ydata(), 71.0
+    )
+    legend = [t.get_text() for t in e3.get_legend().get_texts()]
+    assert legend[0].startswith("as_recorded: 55.0 (7.1) n=2") and legend[1].startswith(
+        "shuffled: 71.0 (1.4) n=2"
+    )
+    assert [t.get_text().split(":")[0] for t in v1.get_legend().get_texts()] == [
+        "as_recorded"
+    ]  # one condition
+    plt.close(fig)

@@ -280,6 +280,14 @@ def _make_figures(
         supplementary.learning_curves_figure(conditions, describe_runs(runs, None)),
         {"supp_learning_curves": _any_status(runs, "no finished runs")},
     ))  # fmt: skip
+    here = next(iter(runs_by_condition or {}), None) or next((r.condition for r in runs), "as_recorded")
+    by_condition = {here: runs, **{c: v for c, v in (runs_by_condition or {}).items() if c != here}}
+    every = [r for v in by_condition.values() for r in v]
+    build("supp_conditions", lambda: (
+        supplementary.conditions_figure(by_condition, describe_runs(every, None, "conditions: " + ", ".join(by_condition))),
+        {"supp_conditions": _any_status(every, "no finished runs") if len(by_condition) > 1 else PanelStatus(
+            "partial", f"one dataset condition in the store ({here}); `make reproduce-table1 CONDITIONS=shuffled` adds the control")},
+    ))  # fmt: skip
     build("supp_per_number_heatmaps", lambda: (
         supplementary.heatmaps_figure(runs, describe_runs(runs, None)),
         {"supp_per_number_heatmaps": _any_status(runs, "no finished runs")},

@@ -243,3 +243,62 @@ def jpca_grid_figure(
         ax.tick_params(labelsize=6)
     footer(fig, footer_text)
     return fig
+
+
+CONDITION_STYLES = ("-", "--", ":", "-.")  # the configured condition first (solid), then the others
+
+
+def conditions_figure(
+    by_condition: Mapping[str, Sequence[RunRecord]],
+    footer_text: str,
+    metric: str = "val/final_accuracy",
+    best_metric: str = "best/val/final_accuracy",
+) -> Figure:
+    """The dataset conditions side by side: one panel per (row, fraction) that has runs under any condition,
+    each condition's mean validation accuracy over epochs (solid = the first condition given, the configured
+    one), the seeds' range shaded, and in the legend its best-checkpoint accuracy, mean (std) over seeds, n and
+    the convergence mark."""
+    from repro.experiments import row_index
+
+    conditions = list(by_condition)
+    cells = sorted(
+        {(r.row, float(r.fraction)) for runs in by_condition.values() for r in runs},
+        key=lambda c: (row_index(c[0]), c[1]),
+    )
+    n = max(1, len(cells))
+    fig = new_figure(grid_width(n, 3.0, ncols=4), grid_height(n, 2.6, ncols=4), footer_lines=2)
+    suptitle(
+        fig,
+        "The dataset conditions side by side: validation accuracy (final padded step) per epoch, mean over seeds "
+        "(range shaded); " + ", ".join(f"{c} {s}" for c, s in zip(conditions, ("solid", "dashed", "dotted", "dash-dot"), strict=False)),
+        fontsize=10,
+    )  # fmt: skip
+    axes = grid_axes(fig, n, ncols=4, sharey=True)
+    if not cells:
+        missing_panel(axes[0], "no finished runs")
+    for ax, (row, frac) in zip(axes, cells, strict=False):
+        colour = row_colour(row)
+        for condition, style in zip(conditions, CONDITION_STYLES, strict=False):
+            runs = [r for r in by_condition[condition] if r.row == row and math.isclose(r.fraction, frac)]
+            table = history_frame(runs, metric, 100.0)
+            if table.empty:
+                continue
+            best = np.array([100 * r.best[best_metric] for r in runs if best_metric in r.best], dtype=float)
+            mark, _, _ = cell_convergence(runs)
+            sd = f" ({best.std(ddof=1):.1f})" if best.size > 1 else ""
+            label = f"{condition}: {best.mean():.1f}{sd} n={best.size}{mark}" if best.size else condition
+            ax.plot(table.index, table.mean(axis=1), color=colour, ls=style, lw=1.6, label=label)
+            if table.shape[1] > 1:
+                ax.fill_between(
+                    table.index, table.min(axis=1), table.max(axis=1), color=colour, alpha=0.12, lw=0
+                )
+        ax.set_title(
+            f"{row} {pct(frac)}\n{textwrap.fill(row_label(row).split(' (', 1)[1][:-1], 42)}", fontsize=7
+        )
+        ax.legend(fontsize=6, loc="lower right", frameon=False, title="best checkpoint (%)", title_fontsize=6)
+        ax.set_ylim(0, 102)
+        integer_ticks(ax)
+        ax.set_xlabel("epoch", fontsize=7)
+        ax.set_ylabel("accuracy (%)", fontsize=7)
+    footer(fig, footer_text)
+    return fig
