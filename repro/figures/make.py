@@ -285,7 +285,7 @@ def _make_figures(
     every = [r for v in by_condition.values() for r in v]
     build("supp_conditions", lambda: (
         supplementary.conditions_figure(by_condition, describe_runs(every, None, "conditions: " + ", ".join(by_condition))),
-        {"supp_conditions": _any_status(every, "no finished runs") if len(by_condition) > 1 else PanelStatus(
+        {"supp_conditions": _any_status(every, "no finished runs") if len(by_condition) > 1 or not every else PanelStatus(
             "partial", f"one dataset condition in the store ({here}); `make reproduce-table1 CONDITIONS=shuffled` adds the control")},
     ))  # fmt: skip
     build("supp_per_number_heatmaps", lambda: (
