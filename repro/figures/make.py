@@ -280,6 +280,8 @@ def _make_figures(
         supplementary.learning_curves_figure(conditions, describe_runs(runs, None)),
         {"supp_learning_curves": _any_status(runs, "no finished runs")},
     ))  # fmt: skip
+    # This condition first (its runs as loaded here), then the grid's runs under the other dataset conditions
+    # (condition -> runs; None: this condition alone): the conditions figure and the claims.
     here = next(iter(runs_by_condition or {}), None) or next((r.condition for r in runs), "as_recorded")
     by_condition = {here: runs, **{c: v for c, v in (runs_by_condition or {}).items() if c != here}}
     every = [r for v in by_condition.values() for r in v]
@@ -303,11 +305,9 @@ def _make_figures(
     headline = report.headline(
         lambda: headline_numbers(table, per_run, runs, captures, options, headline_paper, e3, paper_acc, extra, first)
     )  # fmt: skip
-    # The claims as verdicts (repro.figures.claims): this condition's runs and headline, and the grid's runs
-    # under the other dataset conditions (condition -> runs; None: this condition alone).
-    condition = next(iter(runs_by_condition or {}), None) or next((r.condition for r in runs), "as_recorded")
+    # The claims as verdicts (repro.figures.claims), with this condition's headline.
     report.files.update(
-        claims.write_claims(out_dir, runs_by_condition or {condition: runs}, headline, condition, paper_acc)
+        claims.write_claims(out_dir, runs_by_condition or {here: runs}, headline, here, paper_acc)
     )
     return report.write(
         headline, runs, str(getattr(tracker, "uri", "")), str(getattr(tracker, "experiment_name", "")), profile,

@@ -55,6 +55,19 @@ TITLE_CHARS = 34  # characters per title line that fit a 2.5 in panel at 7 pt
 EMBODIED_FRAME, VISION_FRAME = "#138d90", "#7b2d8e"  # the paper's teal / purple panel borders
 
 
+def _row_about(row: str) -> str:
+    """The catalogue label of ``row`` without its name: "embodied, random init, shuffled joints"."""
+    return row_label(row).split(" (", 1)[1][:-1]
+
+
+def _accuracy_axes(ax: Axes) -> None:
+    """An accuracy-over-epochs panel's axes: 0-102 %, integer epoch ticks, 7-pt labels."""
+    ax.set_ylim(0, 102)
+    integer_ticks(ax)
+    ax.set_xlabel("epoch", fontsize=7)
+    ax.set_ylabel("accuracy (%)", fontsize=7)
+
+
 def grid_axes(fig: Figure, n: int, ncols: int = NCOLS, **kwargs: Any) -> list[Axes]:
     """``n`` axes in rows of ``ncols`` (fewer columns when n is smaller); unused slots are hidden."""
     ncols = max(1, min(ncols, n))
@@ -163,14 +176,9 @@ def learning_curves_figure(
         mark, _, n_ok = cell_convergence(runs)  # a seed not converged: marked (the footer names it)
         converged = f", {n_ok}/{len(runs)} converged{mark}" if mark else ""
         # the row's description wrapped to the panel's width (E4/E5's one-line titles ran into their neighbours')
-        about = textwrap.fill(
-            f"{row_label(row).split(' (', 1)[1][:-1]}, n={len(runs)}{converged}", TITLE_CHARS
-        )
+        about = textwrap.fill(f"{_row_about(row)}, n={len(runs)}{converged}", TITLE_CHARS)
         ax.set_title(f"{title}{mark}\n{about}", fontsize=7)
-        ax.set_ylim(0, 102)
-        integer_ticks(ax)
-        ax.set_xlabel("epoch", fontsize=7)
-        ax.set_ylabel("accuracy (%)", fontsize=7)
+        _accuracy_axes(ax)
     footer(fig, footer_text)
     return fig
 
@@ -194,7 +202,7 @@ def heatmaps_figure(runs: Sequence[RunRecord], footer_text: str) -> Figure:
         embodied = run.model_kind == "embodied"
         epochs, acc = per_number_matrix([run])
         images["embodied" if embodied else "vision"] = per_number_heatmap(
-            ax, epochs, acc, f"{run.label}\n{row_label(run.row).split(' (', 1)[1][:-1]}",
+            ax, epochs, acc, f"{run.label}\n{_row_about(run.row)}",
             cmap="viridis" if embodied else "magma",
         )  # fmt: skip
         for spine in ax.spines.values():
@@ -292,13 +300,8 @@ def conditions_figure(
                 ax.fill_between(
                     table.index, table.min(axis=1), table.max(axis=1), color=colour, alpha=0.12, lw=0
                 )
-        ax.set_title(
-            f"{row} {pct(frac)}\n{textwrap.fill(row_label(row).split(' (', 1)[1][:-1], 42)}", fontsize=7
-        )
+        ax.set_title(f"{row} {pct(frac)}\n{textwrap.fill(_row_about(row), 42)}", fontsize=7)
         ax.legend(fontsize=6, loc="lower right", frameon=False, title="best checkpoint (%)", title_fontsize=6)
-        ax.set_ylim(0, 102)
-        integer_ticks(ax)
-        ax.set_xlabel("epoch", fontsize=7)
-        ax.set_ylabel("accuracy (%)", fontsize=7)
+        _accuracy_axes(ax)
     footer(fig, footer_text)
     return fig

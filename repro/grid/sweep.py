@@ -324,11 +324,15 @@ class WallTimeEstimate:
     checkpoint_epochs: int | None = None  # epochs that write checkpoints (None: every epoch)
 
     @property
+    def saves(self) -> int:
+        """Epochs that write checkpoints."""
+        return self.epochs if self.checkpoint_epochs is None else self.checkpoint_epochs
+
+    @property
     def run_s(self) -> float:
-        saves = self.epochs if self.checkpoint_epochs is None else self.checkpoint_epochs
         return (
             self.epochs * self.train_batches * self.train_step_s
-            + saves * self.epoch_overhead_s
+            + self.saves * self.epoch_overhead_s
             + self.val_epochs * self.val_pass_s
         )
 
@@ -343,10 +347,16 @@ class WallTimeEstimate:
             f"[grid] estimate on this machine: {self.cell.name} (the slowest cell) takes {self.train_step_s:.2f} s per "
             f"training step (median of {self.steps_measured}) x {self.train_batches} steps per epoch x {self.epochs} "
             f"epochs, {self.epoch_overhead_s:.1f} s (checkpoints) x "
-            f"{self.epochs if self.checkpoint_epochs is None else self.checkpoint_epochs} checkpointed epochs, plus "
+            f"{self.saves} checkpointed epochs, plus "
             f"{self.val_epochs} validations of {self.val_pass_s:.1f} s = about {minutes(self.run_s)} per run; {runs} runs left, "
             f"{parallel} at a time: about {minutes(self.total_s(runs, parallel))}"
         )
+
+
+def _epochs_every(epochs: int, every: int) -> int:
+    """How many of ``epochs`` epochs fall on every ``every``-th one, the last epoch always included."""
+    every = max(1, every)
+    return epochs // every + (1 if epochs % every else 0)
 
 
 def _epoch_timer() -> Any:
@@ -392,7 +402,8 @@ def estimate_wall_time(cell: Cell, steps: int = 5) -> WallTimeEstimate:
     import torch
     from lightning.pytorch.callbacks import ModelCheckpoint
 
-    from repro.training.speed import precision_for
+    from repro.training.callbacks import checkpoint_interval
+    from repro.training.speed import trainer_precision
     from repro.training.train import build_datamodule, build_module_from_config
 
     cfg = cell.cfg
@@ -415,7 +426,7 @@ def estimate_wall_time(cell: Cell, steps: int = 5) -> WallTimeEstimate:
                 limit_train_batches=steps,
                 accelerator=str(cfg.trainer.accelerator),
                 devices=cfg.trainer.devices,
-                precision=precision_for(str(cfg.trainer.precision), str(cfg.trainer.accelerator)),
+                precision=trainer_precision(cfg.trainer),
                 logger=False,
                 enable_progress_bar=False,
                 enable_model_summary=False,
@@ -428,7 +439,6 @@ def estimate_wall_time(cell: Cell, steps: int = 5) -> WallTimeEstimate:
         torch.set_num_threads(threads_before)
     epochs = int(cfg.trainer.max_epochs)
     every = int(cfg.trainer.get("check_val_every_n_epoch", 1))
-    ckpt_every = max(1, int(cfg.tracking.get("checkpoint_every_n_epochs", 1)))
     second = timer.epochs[-1]  # the first epoch pays for warm-up
     measured = (timer.epochs[0]["train"][1:] + second["train"]) or second["train"]
     val_pass_s = sum(second["val"])
@@ -440,8 +450,8 @@ def estimate_wall_time(cell: Cell, steps: int = 5) -> WallTimeEstimate:
         epoch_overhead_s=max(0.0, second["wall"] - sum(second["train"]) - val_pass_s),
         train_batches=train_batches,
         epochs=epochs,
-        val_epochs=epochs // every + (1 if epochs % every else 0),  # the last epoch is always validated
-        checkpoint_epochs=epochs // ckpt_every + (1 if epochs % ckpt_every else 0),  # and always checkpointed
+        val_epochs=_epochs_every(epochs, every),  # the last epoch is always validated
+        checkpoint_epochs=_epochs_every(epochs, checkpoint_interval(cfg.tracking)),  # and always checkpointed
     )
 
 

@@ -37,6 +37,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from repro.models import embodied_losses, padded_images, reference_embodied_forward
 from repro.training import speed
+from repro.training.callbacks import checkpoint_interval
 from repro.training.modules import build_module
 from repro.training.train import build_datamodule
 
@@ -271,7 +272,7 @@ def epoch_costs(
             trainer.save_checkpoint(path)
             times.append(time.perf_counter() - t0)
             size = path.stat().st_size
-    every = max(1, int(cfg.tracking.get("checkpoint_every_n_epochs", 1)))
+    every = checkpoint_interval(cfg.tracking)
     write = statistics.median(times)
     return {
         "checkpoint_write_s": write, "checkpoint_mb": size / 1e6, "train_batches": n_train,

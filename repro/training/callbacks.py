@@ -164,6 +164,12 @@ class RNGState(L.Callback):
         random.setstate((version, tuple(internal), gauss))
 
 
+def checkpoint_interval(tracking: Any) -> int:
+    """Epochs between checkpoint writes, from a run config's `tracking` section (`checkpoint_every_n_epochs`,
+    default 1; the last epoch is always written)."""
+    return max(1, int(tracking.get("checkpoint_every_n_epochs", 1)))
+
+
 class AtomicModelCheckpoint(ModelCheckpoint):
     """Lightning's checkpoint written through a temporary file (a kill mid-write leaves the previous one), at
     every n-th training epoch's end (`every_n_epochs`) and always at the last epoch's."""

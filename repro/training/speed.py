@@ -43,6 +43,12 @@ def precision_for(setting: str, accelerator: str = "cpu", cpuinfo: str | Path = 
     return "bf16-mixed" if on_cpu and native_bf16(cpuinfo) else "32-true"
 
 
+def trainer_precision(trainer: Any) -> str:
+    """Lightning's precision for a run config's `trainer` section (a mapping or DictConfig): `precision_for`
+    of its `precision` on its `accelerator` (default cpu)."""
+    return precision_for(str(trainer.get("precision", "32-true")), str(trainer.get("accelerator", "cpu")))
+
+
 def to_channels_last(module: torch.nn.Module) -> torch.nn.Module:
     """The network's 4-d weights in NHWC; its encoder's input is converted on the way in."""
     net = module.net if hasattr(module, "net") else module

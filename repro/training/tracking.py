@@ -116,9 +116,9 @@ def _trainer_identity(section: Mapping[str, Any] | None) -> dict[str, Any]:
     CPU with native bf16 and 32-true elsewhere: different numbers, so different runs)."""
     settings = _settings(section, NOT_IDENTITY["trainer"])
     if settings.get("precision") == "auto-bf16":
-        from repro.training.speed import precision_for
+        from repro.training.speed import trainer_precision
 
-        settings["precision"] = precision_for("auto-bf16", str((section or {}).get("accelerator", "cpu")))
+        settings["precision"] = trainer_precision(section or {})
     return settings
 
 

@@ -35,11 +35,12 @@ from repro.training.callbacks import (
     HiddenStateCapture,
     RNGState,
     ValidateLastEpoch,
+    checkpoint_interval,
 )
 from repro.training.convergence import ConvergenceDiagnostic
 from repro.training.modules import build_module
 from repro.training.runlog import route_to_file
-from repro.training.speed import apply_options, precision_for
+from repro.training.speed import apply_options, trainer_precision
 from repro.training.tracking import (
     Tracker,
     flatten,
@@ -208,7 +209,7 @@ def _train_locked(
             # end, mid-way through the epoch's end, and a run resumed from there diverges from an uninterrupted
             # one (tests/test_training.py, validate-every-2).
             save_on_train_epoch_end=True,
-            every_n_epochs=max(1, int(t.checkpoint_every_n_epochs)),  # and at the last epoch
+            every_n_epochs=checkpoint_interval(t),  # and at the last epoch
             auto_insert_metric_name=False,
             enable_version_counter=False,
         )
@@ -234,7 +235,7 @@ def _train_locked(
             max_epochs=int(tc.max_epochs),
             accelerator=str(tc.accelerator),
             devices=tc.devices,
-            precision=precision_for(str(tc.precision), str(tc.accelerator)),  # auto-bf16: by the CPU's flags
+            precision=trainer_precision(tc),  # auto-bf16: by the CPU's flags
             gradient_clip_val=float(tc.gradient_clip_val),
             logger=False,
             callbacks=callbacks,
