@@ -1,0 +1,151 @@
+"""How a counting run is read: which prediction is scored (the *reading*) at which epoch (the *selection*).
+
+The paper's Table 1 gives one accuracy per run, "at best checkpoint", named `final_val_count_accuracy`. Three
+predictions could be meant, and they have very different floors (docs/discrepancies.md "The read-out"):
+
+- ``last_real``: the prediction at the sequence's last real frame (step N of a sequence with N balls). The
+  paper's counting head reads "the final hidden state" of a sequence of length T (Methods, Eq. 1); the official
+  aggregator ranks every model by this one (`best_val_true_final_count_accuracy`). The default.
+- ``padded_final``: the prediction at padded step 10, after the model has held its count over the padded
+  repeats of the last frame (the official `final_count_accuracy`).
+- ``all_steps``: every padded step scored against its running count min(t, N) (the official `count_accuracy`;
+  the aggregator's `final_val_count_accuracy` is this one at the last epoch). For the single-image baseline
+  trained on every padded frame it is the official per-frame accuracy (`frame_accuracy`).
+
+A model that makes one prediction per sequence (the single-image baseline on its final frame, sequence
+pooling) reads the same on all three.
+
+And three selections: ``best``, the validation of lowest validation loss (the checkpoint the paper and the
+official code keep); ``last``, the last validation (the last epoch: `ValidateLastEpoch`); ``max``, the best
+accuracy over all validations (an optimistic diagnostic: it selects on the reported set).
+
+Everything here is computed from what a run already logs (its per-epoch validation history, and the
+per-sequence predictions of its hidden-state captures), so runs recorded before this module are read the same way.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+
+import numpy as np
+import pandas as pd
+
+
+@dataclasses.dataclass(frozen=True)
+class Reading:
+    name: str
+    label: str  # as a table column says it
+    history_keys: tuple[str, ...]  # validation metrics that hold it, first present wins
+
+
+READINGS: dict[str, Reading] = {
+    r.name: r
+    for r in (
+        Reading("last_real", "last real frame", ("val/true_final_accuracy", "val/final_accuracy")),
+        Reading("padded_final", "padded step 10", ("val/final_accuracy",)),
+        Reading(
+            "all_steps",
+            "all steps",
+            ("val/count_accuracy", "val/frame_accuracy", "val/final_accuracy"),
+        ),
+    )
+}
+SELECTIONS: dict[str, str] = {
+    "best": "lowest-loss validation",
+    "last": "last epoch",
+    "max": "max over validations",
+}
+DEFAULT_READING = "last_real"
+DEFAULT_SELECTION = "best"
+LOSS_KEY = "val/loss"
+
+
+def check(reading: str, selection: str = DEFAULT_SELECTION) -> None:
+    """A clear error for a reading or selection that does not exist."""
+    if reading not in READINGS:
+        raise ValueError(f"unknown reading {reading!r}; choose one of {', '.join(READINGS)}")
+    if selection not in SELECTIONS:
+        raise ValueError(f"unknown selection {selection!r}; choose one of {', '.join(SELECTIONS)}")
+
+
+def metric_name(reading: str, selection: str) -> str:
+    """The name under which a reading is written beside a run's metrics, e.g. ``last/val/last_real_accuracy``."""
+    check(reading, selection)
+    return f"{selection}/val/{reading}_accuracy"
+
+
+def _validations(history: pd.DataFrame) -> pd.DataFrame:
+    if LOSS_KEY not in history:
+        return history.iloc[0:0]
+    return history[history[LOSS_KEY].notna()].sort_index()
+
+
+def history_key(history: pd.DataFrame | Mapping[str, object], reading: str) -> str | None:
+    """The validation metric of ``history`` that holds ``reading`` (None: the run logged none)."""
+    check(reading)
+    columns = history.columns if isinstance(history, pd.DataFrame) else history.keys()
+    return next((k for k in READINGS[reading].history_keys if k in columns), None)
+
+
+def selected_epoch(history: pd.DataFrame, selection: str, reading: str = DEFAULT_READING) -> int | None:
+    """The validated epoch that ``selection`` picks: lowest validation loss (the first, on a tie, as the best
+    checkpoint is kept), the last one, or the one of highest accuracy under ``reading``."""
+    check(reading, selection)
+    val = _validations(history)
+    if val.empty:
+        return None
+    if selection == "best":
+        return int(val[LOSS_KEY].idxmin())
+    if selection == "last":
+        return int(val.index[-1])
+    key = history_key(val, reading)
+    return None if key is None or val[key].isna().all() else int(val[key].idxmax())
+
+
+def history_readings(history: pd.DataFrame) -> dict[str, float]:
+    """Every reading at every selection of one run's validation history (index: epoch), as fractions, keyed by
+    `metric_name`; plus ``<selection>/epoch``. Readings the run did not log are left out."""
+    out: dict[str, float] = {}
+    for selection in SELECTIONS:
+        for reading in READINGS:
+            epoch = selected_epoch(history, selection, reading)
+            key = history_key(history, reading)
+            if epoch is None or key is None:
+                continue
+            value = float(history.loc[epoch, key])
+            if np.isfinite(value):
+                out[metric_name(reading, selection)] = value
+            if selection != "max" and reading == DEFAULT_READING:
+                out[f"{selection}/epoch"] = float(epoch)
+    return out
+
+
+def running_counts(ball_count: np.ndarray, steps: int) -> np.ndarray:
+    """The per-step count labels min(t, N) of sequences with ``ball_count`` balls, ``[n, steps]``."""
+    return np.minimum(np.arange(steps)[None, :], np.asarray(ball_count)[:, None])
+
+
+def sequence_scores(capture: Mapping[str, np.ndarray], reading: str) -> np.ndarray:
+    """Per validation sequence, the share of its scored predictions that are right under ``reading``, from a
+    hidden-state capture (`ball_count`, `sequence_length`, `final_pred`, and `step_pred` for the embodied model,
+    `frame_pred` for the single-image baseline on every frame). A model without per-step predictions is scored
+    on its one prediction per sequence, as `history_readings` reads it."""
+    check(reading)
+    truth = np.asarray(capture["ball_count"]).astype(np.int64)
+    final = np.asarray(capture["final_pred"]).astype(np.int64)
+    steps = capture.get("step_pred")
+    if steps is None:
+        steps = capture.get("frame_pred")
+        if steps is not None and reading == "last_real":
+            steps = (
+                None  # a single image's frames all predict the count: its final frame is its real last one
+            )
+    if steps is None or reading == "padded_final":
+        return (final == truth).astype(np.float64)
+    steps = np.asarray(steps).astype(np.int64)
+    if reading == "last_real":
+        last = np.asarray(capture["sequence_length"]).astype(np.int64) - 1
+        return (steps[np.arange(len(truth)), last] == truth).astype(np.float64)
+    labels = running_counts(truth, steps.shape[1]) if "step_pred" in capture else truth[:, None]
+    return (steps == labels).mean(axis=1)

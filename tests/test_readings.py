@@ -1,0 +1,109 @@
+"""The three readings at the three selections, from a run's validation history and from its captures."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from repro import readings
+
+
+def _history() -> pd.DataFrame:
+    # epochs 1..6; validations at 2, 4, 6 (the others are training-only rows, as the store's history has them)
+    frame = pd.DataFrame(
+        {
+            "val/loss": [np.nan, 1.0, np.nan, 0.5, np.nan, 0.7],
+            "val/final_accuracy": [np.nan, 0.30, np.nan, 0.40, np.nan, 0.35],
+            "val/true_final_accuracy": [np.nan, 0.50, np.nan, 0.60, np.nan, 0.90],
+            "val/count_accuracy": [np.nan, 0.55, np.nan, 0.80, np.nan, 0.70],
+            "train/loss": [2.0, 1.5, 1.2, 1.0, 0.9, 0.8],
+        },
+        index=pd.Index(range(1, 7), name="epoch"),
+    )
+    return frame
+
+
+def test_history_readings_pick_each_selection_epoch():
+    out = readings.history_readings(_history())
+    # best: epoch 4 (lowest val loss); last: epoch 6 (last validation, not the last history row); max per reading
+    assert out["best/epoch"] == 4 and out["last/epoch"] == 6
+    assert out[readings.metric_name("padded_final", "best")] == 0.40
+    assert out[readings.metric_name("last_real", "best")] == 0.60
+    assert out[readings.metric_name("all_steps", "best")] == 0.80
+    assert out[readings.metric_name("last_real", "last")] == 0.90
+    assert out[readings.metric_name("padded_final", "last")] == 0.35
+    assert out[readings.metric_name("last_real", "max")] == 0.90
+    assert out[readings.metric_name("all_steps", "max")] == 0.80
+    assert out[readings.metric_name("padded_final", "max")] == 0.40
+
+
+def test_best_on_a_tie_is_the_first_epoch_as_the_checkpoint_is_kept():
+    history = _history()
+    history.loc[6, "val/loss"] = 0.5
+    assert readings.selected_epoch(history, "best") == 4
+
+
+def test_one_prediction_models_read_the_same_on_every_reading():
+    history = _history().drop(columns=["val/true_final_accuracy", "val/count_accuracy"])
+    out = readings.history_readings(history)
+    for selection in readings.SELECTIONS:
+        values = {out[readings.metric_name(r, selection)] for r in readings.READINGS}
+        assert len(values) == 1
+
+
+def test_frame_accuracy_is_the_all_steps_reading_of_the_single_image_baseline():
+    history = _history().drop(columns=["val/true_final_accuracy", "val/count_accuracy"])
+    history["val/frame_accuracy"] = [np.nan, 0.7, np.nan, 0.75, np.nan, 0.72]
+    out = readings.history_readings(history)
+    assert out[readings.metric_name("all_steps", "best")] == 0.75
+    assert out[readings.metric_name("last_real", "best")] == 0.40  # its final frame
+
+
+def test_unknown_reading_is_a_clear_error():
+    with pytest.raises(ValueError, match="unknown reading 'final'"):
+        readings.metric_name("final", "best")
+    with pytest.raises(ValueError, match="unknown selection 'top'"):
+        readings.metric_name("last_real", "top")
+
+
+def _capture() -> dict[str, np.ndarray]:
+    # two sequences: N=2 (length 3) and N=1 (length 2), 4 padded steps
+    return {
+        "ball_count": np.array([2, 1]),
+        "sequence_length": np.array([3, 2]),
+        # seq 0: right at every step up to its last real frame (2), then drifts to 3 during the hold
+        # seq 1: says 0, 0 (wrong at its last real frame), then 1, 1 (right at the padded end)
+        "step_pred": np.array([[0, 1, 2, 3], [0, 0, 1, 1]]),
+        "final_pred": np.array([3, 1]),
+    }
+
+
+def test_sequence_scores_read_the_per_step_predictions():
+    cap = _capture()
+    np.testing.assert_array_equal(readings.sequence_scores(cap, "padded_final"), [0.0, 1.0])
+    np.testing.assert_array_equal(readings.sequence_scores(cap, "last_real"), [1.0, 0.0])
+    # labels min(t, N): [0,1,2,2] and [0,1,1,1]
+    np.testing.assert_allclose(readings.sequence_scores(cap, "all_steps"), [0.75, 0.75])
+
+
+def test_sequence_scores_agree_with_the_logged_metric_definitions():
+    rng = np.random.default_rng(0)
+    n, steps = 50, 11
+    counts = rng.integers(1, 11, size=n)
+    pred = rng.integers(0, 11, size=(n, steps))
+    cap = {"ball_count": counts, "sequence_length": counts + 1, "step_pred": pred, "final_pred": pred[:, -1]}
+    labels = np.minimum(np.arange(steps)[None], counts[:, None])
+    assert readings.sequence_scores(cap, "all_steps").mean() == pytest.approx((pred == labels).mean())
+    assert readings.sequence_scores(cap, "last_real").mean() == pytest.approx(
+        (pred[np.arange(n), counts] == counts).mean()
+    )
+
+
+def test_single_image_frames_score_every_frame_against_the_count():
+    cap = {
+        "ball_count": np.array([3, 2]),
+        "sequence_length": np.array([4, 3]),
+        "frame_pred": np.array([[3, 1, 3, 3], [2, 2, 2, 0]]),
+        "final_pred": np.array([3, 0]),
+    }
+    np.testing.assert_allclose(readings.sequence_scores(cap, "all_steps"), [0.75, 0.75])
+    np.testing.assert_array_equal(readings.sequence_scores(cap, "last_real"), [1.0, 0.0])
