@@ -14,7 +14,7 @@ row: custom                     # Table 1 row, set by the experiment files (E1..
 experiment_name: repro-${profile_name}   # MLflow experiment: one per profile
 run_name: null                  # default: <row>-<fraction>pct-s<seed>
 
-optim:                          # Methods "Training" and the official trainer (notes §5)
+optim:                          # Methods "Training" and the official trainer (docs/official_code.md §5)
   _target_: torch.optim.Adam    # instantiated with the model's parameters (repro.training.modules)
   lr: 1.0e-4
   weight_decay: 1.0e-5          # L2 inside Adam (not AdamW)

@@ -48,7 +48,7 @@ def test_sorted_curricula_are_fixed_and_ordered_random_reshuffles_per_epoch():
     s = CurriculumSampler(counts, "easy_to_hard", seed=1)
     first = list(s)
     s.set_epoch(5)
-    assert list(s) == first  # same order every epoch (official, notes §1.7)
+    assert list(s) == first  # same order every epoch (official, docs/official_code.md §1.7)
     r = CurriculumSampler(counts, "random", seed=1)
     e0 = list(r)
     r.set_epoch(1)

@@ -71,7 +71,7 @@ def assert_same_loss_and_grads(
 
 
 def test_parameter_counts_match_official() -> None:
-    """notes §3-§4: counts computed from the official layer sizes."""
+    """docs/official_code.md §3-§4: counts computed from the official layer sizes."""
     model = EmbodiedCountingModel(modality_gate=True)
     assert n_params(model.visual_encoder) == 2_469_696
     assert n_params(model.motor_encoder) == 132_352

@@ -61,7 +61,7 @@ def test_round_trip_gives_back_what_was_written(fake_dataset: Path):
 
 def test_official_style_paths_are_joined_with_the_data_root(fake_dataset: Path, tmp_path: Path):
     """The official CSV's json_path is cluster-relative and its JSON image paths are absolute paths of the
-    recording machine; both must resolve under the data root (reference notes §1.3-1.4)."""
+    recording machine; both must resolve under the data root (docs/official_code.md §1.3-§1.4)."""
     csv_path = fake_dataset / SPLITS_DIR_NAME / "ball_counting_dataset_val.csv"
     csv = pd.read_csv(csv_path, dtype={"sample_id": str})
     csv["json_path"] = "scratch/Ball_counting_CNN/" + csv["json_path"]

@@ -14,7 +14,7 @@ from repro.data.splits import (
     split_sizes,
 )
 
-# Reference notes §1.6, counted from the official CSVs.
+# docs/official_code.md §1.6, counted from the official CSVs.
 OFFICIAL = {
     VAL: [81, 42, 27, 21, 17, 14, 12, 11, 9, 8],
     TRAIN: [324, 164, 107, 81, 64, 52, 46, 40, 36, 32],

@@ -5,7 +5,7 @@ Training reads the cache, never the JPEGs. One cache per (dataset content, image
 place in one rename, so an interrupted build leaves nothing half-written.
 
 Resizing: the official loaders use PIL `Resize((224, 224))` on 640x480 frames (aspect not kept, no crop,
-notes §2). Here OpenCV's area interpolation does the same square resize (an antialiased downscale);
+docs/official_code.md §2). Here OpenCV's area interpolation does the same square resize (an antialiased downscale);
 pixel values differ slightly from PIL's bilinear filter.
 """
 

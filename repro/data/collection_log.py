@@ -7,7 +7,7 @@ splits, and the split CSVs written for the twins are byte-identical to the offic
 `json_path` prefix and line endings).
 
 Settings the real log does not cover (another distribution, counts above 10, another total) get a synthetic log
-made the way the real one was (`../shared/reference/collection_log.md`): one block of recordings per count, in
+made the way the real one was (docs/official_code.md §10): one block of recordings per count, in
 order 1 -> max_count, each recording lasting about 11.6 s per ball, with the real log's pauses between
 recordings and between blocks.
 
@@ -43,7 +43,7 @@ from repro.data.splits import (
 OFFICIAL_JSON_PREFIX = "scratch/Ball_counting_CNN/"  # the cluster path in the official CSVs' json_path
 SAMPLE_ID_FORMAT = "%Y%m%d_%H%M%S_%f"
 
-# The synthetic log's pace, measured on the real one (collection_log.md): median duration about 11.6 s per ball
+# The synthetic log's pace, measured on the real one (docs/official_code.md §10): median duration about 11.6 s per ball
 # with a spread of about +-20 %; pauses between recordings of a block: median 21 s, long-tailed (95th percentile
 # 213 s), with an occasional break of hours (10 breaks over one hour in 1175 gaps); 1-4 minutes between blocks.
 SYNTHETIC_START = dt.datetime(2025, 6, 20, 17, 55, 0)

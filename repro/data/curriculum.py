@@ -1,6 +1,6 @@
 """Sample order within an epoch (paper, "Learning trajectory mirrors human numerical development").
 
-The official code (reference notes §1.7) implements a curriculum as a fixed order: the training rows are
+The official code (docs/official_code.md §1.7) implements a curriculum as a fixed order: the training rows are
 sorted by ball count once (ascending for easy-to-hard, descending for hard-to-easy) and the DataLoader's
 shuffling is turned off, so every epoch sees the same order and batches are (nearly) single-count. There is
 no schedule over epochs. The paper's Figure 4a describes the same thing ("samples are ordered by

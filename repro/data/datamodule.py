@@ -1,7 +1,7 @@
 """The LightningDataModule: training fractions, curricula, joint shuffling, padded batches.
 
 A batch (see `collate_sequences`) holds each sequence's distinct frames once, plus an index that pads
-every sequence to `max_len` steps by repeating its last frame (official semantics, reference notes §2):
+every sequence to `max_len` steps by repeating its last frame (official semantics, docs/official_code.md §2):
 
     frames          uint8   [F, 3, S, S]   distinct frames of the batch, sequence after sequence
     frame_index     int64   [B, L]         step -> row of `frames`

@@ -8,7 +8,7 @@ from pathlib import Path
 class DatasetError(ValueError):
     """A dataset file is missing, unreadable or inconsistent.
 
-    The official research code substitutes zero tensors for such files (reference notes §1.3, §2); this
+    The official research code substitutes zero tensors for such files (docs/official_code.md §1.3, §2); this
     package stops instead and says which file is wrong.
     """
 

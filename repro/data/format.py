@@ -1,6 +1,6 @@
 """The on-disk format of the real dataset (`ball_data_collection`, OSF), written and parsed here.
 
-Layout (reference notes §1.2-1.4)::
+Layout (docs/official_code.md §1.2-§1.4)::
 
     <parent>/ball_data_collection/{N}_balls/metadata/<sample_id>_metadata.json
     <parent>/ball_data_collection/{N}_balls/images/<sample_id>/frame_<k>.jpg     (simulated data; the
@@ -49,7 +49,7 @@ def image_relpath(ball_count: int, sample_id: str, frame: int, ext: str = "jpg")
 
 
 def sample_id_for(time: dt.datetime) -> str:
-    """`YYYYMMDD_HHMMSS_ffffff`, the official id format (notes §1.3)."""
+    """`YYYYMMDD_HHMMSS_ffffff`, the official id format (docs/official_code.md §1.3)."""
     return time.strftime("%Y%m%d_%H%M%S_%f")
 
 
@@ -94,9 +94,9 @@ def resolve_image_path(data_root: Path, image_path: str) -> Path:
     """Where a frame's `image_path` points, on this machine.
 
     The real JSONs hold absolute paths of the recording machine that contain a component named exactly
-    `ball_data_collection`; the part after it is relative to the data root (notes §1.4). A relative path
+    `ball_data_collection`; the part after it is relative to the data root (docs/official_code.md §1.4). A relative path
     is taken relative to the data root. The official loader's legacy `1_ball` -> `1_balls` substring
-    replacement corrupts correct paths (notes §7.18); here only a whole path component `1_ball` is
+    replacement corrupts correct paths (docs/official_code.md §7.18); here only a whole path component `1_ball` is
     renamed, and only when the file does not exist as written.
     """
     parts = PurePosixPath(image_path.replace("\\", "/")).parts

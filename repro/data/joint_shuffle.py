@@ -1,6 +1,6 @@
 """Breaking the visual-motor correspondence (paper, "Motor signals function as structural priors").
 
-Two readings exist (reference notes §2, §7.2):
+Two readings exist (docs/official_code.md §2, §7.2):
 
 - `across_batch` (the paper's text and Figure 3a): "within each training batch, joint position labels were
   randomly permuted across samples, leaving visual inputs and count labels unchanged". Each sequence gets

@@ -1,7 +1,7 @@
 """Read a dataset in the real data's format (simulated, or the OSF recordings with the official CSVs).
 
 Paths are built as `data_root / relative_path` (the official loaders open the CSV's cluster-relative
-`json_path` verbatim and silently return zeros when that fails, reference notes §1.3). Anything
+`json_path` verbatim and silently return zeros when that fails, docs/official_code.md §1.3). Anything
 inconsistent raises a `DatasetError` that names the file.
 """
 

@@ -3,7 +3,7 @@
 The paper (Supplementary, "Data collection") reports 1,188 sequences with the Zipf-like counts
 405, 206, 134, 102, 81, 66, 58, 51, 45, 40 for 1..10 balls, a fixed validation set of 242 and training
 subsets of 94 (10 %), 472 (50 %) and 946 (100 %). The per-count split sizes below are the ones of the
-official CSV files (reference notes §1.6); the paper gives only the totals.
+official CSV files (docs/official_code.md §1.6); the paper gives only the totals.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numpy as np
 # Paper, Supplementary "Data collection".
 PAPER_COUNTS: dict[int, int] = {1: 405, 2: 206, 3: 134, 4: 102, 5: 81, 6: 66, 7: 58, 8: 51, 9: 45, 10: 40}
 
-# Official CSVs, counted per ball count (reference notes §1.6). train_10 does not follow any simple rule
+# Official CSVs, counted per ball count (docs/official_code.md §1.6). train_10 does not follow any simple rule
 # of the official subset script, so it is a table; val and train_50 follow the rules in `split_sizes`.
 OFFICIAL_TRAIN_10: dict[int, int] = {1: 33, 2: 16, 3: 11, 4: 8, 5: 6, 6: 5, 7: 5, 8: 4, 9: 3, 10: 3}
 
@@ -83,7 +83,7 @@ def sequence_counts(
 def split_sizes(counts: dict[int, int]) -> dict[int, dict[str, int]]:
     """Per ball count, the number of sequences in each split.
 
-    Official rules (reference notes §1.6): val = ceil(0.2 n), train = n - val, train_50 = max(1, int(0.5 train)).
+    Official rules (docs/official_code.md §1.6): val = ceil(0.2 n), train = n - val, train_50 = max(1, int(0.5 train)).
     train_10 is the official table for the paper's dataset and max(1, round(0.1 train)) otherwise.
     """
     paper = counts == PAPER_COUNTS
@@ -111,7 +111,7 @@ def plan_splits(counts: dict[int, int], seed: int) -> list[PlannedSequence]:
 
     Per ball count the sequences are permuted; the first `val` go to validation, the rest to training,
     and the training subsets are nested prefixes: train_10 within train_50 within train (the official
-    train_10 ids lie inside train_100, notes §1.6).
+    train_10 ids lie inside train_100, docs/official_code.md §1.6).
     """
     sizes = split_sizes(counts)
     plan: list[PlannedSequence] = []

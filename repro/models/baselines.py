@@ -1,4 +1,4 @@
-"""Vision-only baselines (paper Supplementary, "Baseline models"; notes §4).
+"""Vision-only baselines (paper Supplementary, "Baseline models"; docs/official_code.md §4).
 
 Both use the same AlexNet encoder as the embodied model and the head Linear(256, 128)-ReLU-Dropout-Linear(128, C).
 The encoder runs once per distinct frame of the batch.

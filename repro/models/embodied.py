@@ -30,7 +30,7 @@ class EmbodiedOutput:
 
 
 def motor_encoder_mlp(joint_dim: int, motor_dim: int, dropout: float) -> nn.Sequential:
-    """Linear(J, 256)-ReLU-Dropout-Linear(256, 256)-ReLU-Dropout-Linear(256, 256) (notes §3)."""
+    """Linear(J, 256)-ReLU-Dropout-Linear(256, 256)-ReLU-Dropout-Linear(256, 256) (docs/official_code.md §3)."""
     return nn.Sequential(
         nn.Linear(joint_dim, motor_dim),
         nn.ReLU(),
@@ -43,7 +43,7 @@ def motor_encoder_mlp(joint_dim: int, motor_dim: int, dropout: float) -> nn.Sequ
 
 
 def count_head_mlp(hidden_size: int, num_classes: int, dropout: float) -> nn.Sequential:
-    """Linear(512, 256)-ReLU-Dropout-Linear(256, 128)-ReLU-Linear(128, C) (official MLP, notes §3)."""
+    """Linear(512, 256)-ReLU-Dropout-Linear(256, 128)-ReLU-Linear(128, C) (official MLP, docs/official_code.md §3)."""
     return nn.Sequential(
         nn.Linear(hidden_size, 256),
         nn.ReLU(),
@@ -55,7 +55,7 @@ def count_head_mlp(hidden_size: int, num_classes: int, dropout: float) -> nn.Seq
 
 
 def motor_head_mlp(hidden_size: int, joint_dim: int, dropout: float) -> nn.Sequential:
-    """Linear(512, 256)-ReLU-Dropout-Linear(256, 256)-ReLU-Linear(256, J) (notes §3)."""
+    """Linear(512, 256)-ReLU-Dropout-Linear(256, 256)-ReLU-Linear(256, J) (docs/official_code.md §3)."""
     return nn.Sequential(
         nn.Linear(hidden_size, 256),
         nn.ReLU(),
@@ -67,7 +67,7 @@ def motor_head_mlp(hidden_size: int, joint_dim: int, dropout: float) -> nn.Seque
 
 
 class ModalityGate(nn.Module):
-    """Official softmax gate (notes §3, §7.1): concat -> Linear(512, 256)-ReLU-Linear(256, 2)-Softmax."""
+    """Official softmax gate (docs/official_code.md §3, §7.1): concat -> Linear(512, 256)-ReLU-Linear(256, 2)-Softmax."""
 
     def __init__(self, visual_dim: int, motor_dim: int, hidden: int = 256) -> None:
         super().__init__()
@@ -83,7 +83,7 @@ class StackedLSTM(nn.Module):
 
     Same maths (and, on CPU, the same dropout masks for the same RNG state, because both run time-major and
     drop the [L, B, H] output of each non-top layer), but the per-step hidden states of every layer are
-    returned, which the neural analyses need (notes §6: both layers are analysed).
+    returned, which the neural analyses need (docs/official_code.md §6: both layers are analysed).
     """
 
     def __init__(self, input_size: int, hidden_size: int, num_layers: int, dropout: float) -> None:
@@ -162,7 +162,7 @@ class EmbodiedCountingModel(nn.Module):
         self, visual_features: Tensor, frame_index: Tensor, joints: Tensor
     ) -> EmbodiedOutput:
         """Everything after the visual encoder. ``visual_features [F, 256]``, ``frame_index [B, L]``,
-        ``joints [B, L, J]`` (step t receives the true joints[t]: teacher forcing, notes §7.4)."""
+        ``joints [B, L, J]`` (step t receives the true joints[t]: teacher forcing, docs/official_code.md §7.4)."""
         visual = visual_features[frame_index]  # [B, L, 256]; padded steps share their frame's feature
         x, gate_weights = self.fuse(visual, joints)
         hidden_states = self.lstm(x)

@@ -19,7 +19,7 @@ ALEXNET_WEIGHTS = AlexNet_Weights.IMAGENET1K_V1
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
-# Indices in ``alexnet().features`` of the conv layers used by Grad-CAM (notes §6): conv1, conv3, conv5.
+# Indices in ``alexnet().features`` of the conv layers used by Grad-CAM (docs/official_code.md §6): conv1, conv3, conv5.
 CONV_LAYERS: dict[str, int] = {"conv1": 0, "conv2": 3, "conv3": 6, "conv4": 8, "conv5": 10}
 
 
@@ -67,7 +67,7 @@ def load_alexnet_features_state_dict(path: str | os.PathLike[str]) -> dict[str, 
     state: dict[str, Tensor] = {}
     for key, value in raw.items():
         if key.startswith("classifier."):
-            continue  # the AlexNet classifier is not used (notes §3)
+            continue  # the AlexNet classifier is not used (docs/official_code.md §3)
         state[key.removeprefix("features.")] = value
 
     expected = _expected_feature_shapes()
@@ -91,7 +91,7 @@ class VisualEncoder(nn.Module):
     """``alexnet().features`` (5 convs, ReLUs, 3 max-pools) + ``AdaptiveAvgPool2d(1)`` -> ``[N, 256]``.
 
     Input: ``[N, 3, S, S]`` RGB, uint8 (0..255) or float in [0, 1]; converted and ImageNet-normalised here,
-    also for random init, as the official code does (notes §2, §7.16). The constructor reads no files: the
+    also for random init, as the official code does (docs/official_code.md §2, §7.16). The constructor reads no files: the
     ImageNet weights are loaded into a built encoder by `load_imagenet_weights` (torchvision's `weights=` style,
     kept outside the model), so rebuilding a trained network never needs them.
     """
@@ -132,7 +132,7 @@ class VisualEncoder(nn.Module):
         """Same result as ``forward`` plus the (pre-ReLU) outputs of the conv modules ``features[i]``.
 
         torchvision's ReLUs are in-place: a forward hook on a conv would keep a tensor that the next ReLU
-        overwrites (the official Grad-CAM bug, notes §6). Here ReLUs are applied out of place, so each
+        overwrites (the official Grad-CAM bug, docs/official_code.md §6). Here ReLUs are applied out of place, so each
         returned tensor is the conv output itself and is part of the graph (usable with autograd.grad).
         """
         wanted = set(layers)

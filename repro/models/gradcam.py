@@ -3,7 +3,7 @@
 L = ReLU(sum_k alpha_k A^k), alpha_k = (1/Z) sum_ij dy^c/dA^k_ij, on the conv outputs conv1, conv3, conv5
 (``features[0]``, ``[6]``, ``[10]``), upsampled to the image size and min-max normalised to [0, 1].
 
-Differences from the official ``SequenceGradCAM`` (notes §6, §7.13), on purpose:
+Differences from the official ``SequenceGradCAM`` (docs/official_code.md §6, §7.13), on purpose:
 - standard signed-mean weights, not mean |grad| + 0.1 mean |activation|;
 - activations are the conv outputs themselves (ReLUs applied out of place), not tensors that torchvision's
   in-place ReLUs overwrote;

@@ -1,4 +1,4 @@
-"""Per-sample losses for the three models (paper Methods "Training"; notes §5).
+"""Per-sample losses for the three models (paper Methods "Training"; docs/official_code.md §5).
 
 Every function returns per-sample vectors (reduction left to the caller), so that batch and epoch values can
 be exact per-sample means. Since every sequence has the same padded length L, the mean of the per-sequence

@@ -1,6 +1,6 @@
 """Naive, official-style computation on padded steps: the yardstick for the distinct-frame path.
 
-The official code (notes §2-§3) runs AlexNet on all B*L padded images and calls the LSTM once per step with a
+The official code (docs/official_code.md §2-§3) runs AlexNet on all B*L padded images and calls the LSTM once per step with a
 length-1 input, carrying (h, c). ``reference_*`` do exactly that with the SAME model's modules, so tests can
 check that the distinct-frame forward gives the same loss and gradients, and ``benchmark`` can time both.
 

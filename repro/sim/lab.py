@@ -1,7 +1,7 @@
 """The lab over the week of the real collection: light by the clock, re-placements by block, the camera's response.
 
 The real recordings were made over a week (20-26 June 2025, Manchester), day and night, each ball count in its own
-block of time (`../shared/reference/collection_log.md`). Whatever changed in the lab over that week changed with
+block of time (docs/official_code.md §10). Whatever changed in the lab over that week changed with
 the count. This module models those changes from the things a real lab has, each documented in
 docs/simulation.md ("The lab over the week"):
 

@@ -10,7 +10,7 @@ count, not absolute times):
 - package: the LightningModule's training step through a Lightning `Trainer` (visual encoder once per
   distinct frame, each LSTM layer over the whole sequence in one call, per-sample losses, metrics), gradient
   clipping 1.0, the run's optimiser; printed as a ratio of the floor, with a profile of where the rest goes;
-- reference: what the official trainer does (notes §2-§5): the padded [B, 11, 3, S, S] images through the
+- reference: what the official trainer does (docs/official_code.md §2-§5): the padded [B, 11, 3, S, S] images through the
   encoder (B*11 frames), a per-step Python loop over the LSTM layers with length-1 inputs, the same heads and
   loss, clipping, the optimiser; the package's speed-up over it must stay >= 2.5x;
 - the options, each alone on top of the package step (and on the floor): bf16 autocast (on CPUs with native

@@ -1,5 +1,5 @@
 """Epoch metrics as exact per-sample means (the official embodied trainer averages per-batch means, which
-over-weights the last short batch; reference notes §7.7).
+over-weights the last short batch; docs/official_code.md §7.7).
 
 Names follow the paper and the official history keys:
 

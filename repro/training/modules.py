@@ -1,6 +1,6 @@
 """LightningModules: the embodied model and the two vision-only baselines, with their losses and metrics.
 
-Optimisation follows the paper and the official trainer (Methods "Training"; notes §5): Adam, lr 1e-4,
+Optimisation follows the paper and the official trainer (Methods "Training"; docs/official_code.md §5): Adam, lr 1e-4,
 weight decay 1e-5 (L2 inside Adam, not AdamW), cosine annealing over all epochs stepped once per epoch,
 gradient clipping at norm 1.0 (set on the Trainer), batch 32.
 
