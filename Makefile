@@ -17,11 +17,8 @@ REPRO := $(BIN)/repro
 
 # Offscreen rendering on machines without a display (MuJoCo).
 export MUJOCO_GL ?= egl
-# A local copy of MuJoCo Menagerie beside the clone (offline machines); elsewhere the
-# mujoco-menagerie package downloads the Panda model on first use.
-ifneq ($(wildcard ../shared/menagerie/franka_emika_panda),)
-export MENAGERIE_ROOT ?= $(abspath ../shared/menagerie)
-endif
+# The Panda model: MENAGERIE_ROOT, else the Menagerie copy beside the clone, else a download; the rule is
+# repro.config.menagerie_root, which every command applies itself.
 
 .PHONY: help setup venv-path data cache test lint smoke bench figures mlflow-ui reproduce-table1 lock clean-venv
 

@@ -42,15 +42,23 @@ def runs_dir() -> Path:
     return Path(os.environ.get("REPRO_RUNS_DIR", repo_root() / "runs")).resolve()
 
 
+def menagerie_root() -> Path | None:
+    """The local copy of MuJoCo Menagerie that the Panda model is read from (`repro.sim.robot`): `MENAGERIE_ROOT`
+    when it is set, otherwise the copy beside the clone (`../shared/menagerie`, for offline machines) when it
+    exists; None: the `mujoco-menagerie` package downloads the model on first use. The one place of this rule:
+    the Makefile, CI and the tests rely on it and set nothing themselves."""
+    env = os.environ.get("MENAGERIE_ROOT")
+    if env:
+        return Path(env)
+    shared = repo_root().parent / "shared" / "menagerie"
+    return shared if (shared / "franka_emika_panda").is_dir() else None
+
+
 def sim_environment(base: dict[str, str] | None = None) -> dict[str, str]:
     """The environment the simulator needs (for a subprocess; `base` defaults to this process's): headless EGL
-    rendering unless `MUJOCO_GL` says otherwise, and `MENAGERIE_ROOT` set to the Menagerie copy beside the
-    clone (`../shared/menagerie`, as the Makefile does) when it is not set and that copy exists."""
+    rendering unless `MUJOCO_GL` says otherwise. (The Menagerie copy the subprocess finds itself, `menagerie_root`.)"""
     env = dict(os.environ if base is None else base)
     env.setdefault("MUJOCO_GL", "egl")
-    shared = repo_root().parent / "shared" / "menagerie"
-    if "MENAGERIE_ROOT" not in env and (shared / "franka_emika_panda").is_dir():
-        env["MENAGERIE_ROOT"] = str(shared)
     return env
 
 

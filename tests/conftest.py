@@ -11,10 +11,7 @@ import pytest
 import torch  # noqa: F401 - before any dm_control import: see repro/sim/__init__.py (EGL vs Triton LLVM)
 import torchvision  # noqa: F401
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-_SHARED_MENAGERIE = Path(__file__).resolve().parents[2] / "shared" / "menagerie"
-if "MENAGERIE_ROOT" not in os.environ and (_SHARED_MENAGERIE / "franka_emika_panda").is_dir():
-    os.environ["MENAGERIE_ROOT"] = str(_SHARED_MENAGERIE)
+os.environ.setdefault("MUJOCO_GL", "egl")  # the Menagerie copy: repro.config.menagerie_root
 
 
 @dataclasses.dataclass(frozen=True)

@@ -16,3 +16,8 @@ class DatasetError(ValueError):
         self.path = Path(path)
         self.problem = problem
         super().__init__(f"{self.path}: {problem}")
+
+
+class DatasetConfigError(DatasetError):
+    """A dataset config (conf/dataset/<name>.yaml, with the command line's overrides) has a key the generator
+    does not know, or a value it refuses; the message names the file and the key."""

@@ -13,8 +13,10 @@ resumed by running the same command again: finished sequences are kept, the rest
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import datetime as dt
+import functools
 import hashlib
 import json
 import multiprocessing
@@ -22,13 +24,13 @@ import os
 import platform
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from tqdm.auto import tqdm
 
+from repro import provenance
 from repro.data.collection_log import (
     CollectionLog,
     LogEntry,
@@ -38,7 +40,7 @@ from repro.data.collection_log import (
     select,
     synthetic_log,
 )
-from repro.data.errors import DatasetError
+from repro.data.errors import DatasetConfigError, DatasetError
 from repro.data.format import (
     DATA_DIR_NAME,
     SPLITS_DIR_NAME,
@@ -59,33 +61,39 @@ LAB_TIMEZONE = dt.timezone(dt.timedelta(hours=1), "BST")
 FRAME_TAIL_S = 0.5  # from the last frame to the end of a recording (the log's collection_time), at most
 
 
+def _from_yaml(name: str) -> Any:
+    """A `SimulateConfig` field whose default is the YAML's (`yaml_defaults`)."""
+    return dataclasses.field(default_factory=lambda: copy.deepcopy(yaml_defaults()[name]))
+
+
 @dataclasses.dataclass(frozen=True)
 class SimulateConfig:
+    """What `repro simulate` records. A field left out takes its value from conf/dataset/paper.yaml (the
+    dataset) or conf/simulate.yaml (`workers`, `progress`): the YAML is the one place of every default."""
+
     out_dir: Path
-    seed: int = 0
-    workers: int = 2
-    width: int = 640
-    height: int = 480
-    distribution: str = "zipf"
-    max_count: int = 10
-    total: int | None = None
-    jpeg_quality: int = 95
-    progress: bool = True
-    conditions: str = (
-        "as_recorded"  # as_recorded | shuffled | fixed (docs/simulation.md, "The lab over the week")
-    )
-    fixed_sample_id: str | None = (
-        None  # `fixed`: whose conditions every recording gets (None: the middle one)
-    )
-    # None: the simulator's defaults (repro.sim.task.VIEW_DISTANCE_RANGE_M, every layout family equally likely);
-    # conf/dataset/*.yaml spell them out.
-    view_distance_m: tuple[float, float] | None = None
-    layouts: tuple[tuple[str, float], ...] | None = None
-    sample_ids: tuple[str, ...] = ()  # record only these recordings of the log (regenerate one alone)
+    seed: int = _from_yaml("seed")
+    workers: int = _from_yaml("workers")
+    width: int = _from_yaml("width")
+    height: int = _from_yaml("height")
+    distribution: str = _from_yaml("distribution")
+    max_count: int = _from_yaml("max_count")
+    total: int | None = _from_yaml("total")
+    jpeg_quality: int = _from_yaml("jpeg_quality")
+    progress: bool = _from_yaml("progress")
+    conditions: str = _from_yaml(
+        "conditions"
+    )  # one of CONDITIONS (docs/simulation.md, "The lab over the week")
+    fixed_sample_id: str | None = _from_yaml(
+        "fixed_sample_id"
+    )  # `fixed`: whose conditions all get (None: the middle one)
+    # None: the simulator's defaults (repro.sim.task.VIEW_DISTANCE_RANGE_M, every layout family equally likely).
+    view_distance_m: tuple[float, float] | None = _from_yaml("view_distance_m")
+    layouts: tuple[tuple[str, float], ...] | None = _from_yaml("layouts")
+    sample_ids: tuple[str, ...] = _from_yaml("sample_ids")  # record only these recordings of the log
 
     def __post_init__(self) -> None:
-        if self.conditions not in CONDITIONS:
-            raise ValueError(f"dataset.conditions={self.conditions!r}; choose one of {', '.join(CONDITIONS)}")
+        check_conditions(self.conditions)
         if self.view_distance_m is not None:
             object.__setattr__(self, "view_distance_m", tuple(float(v) for v in self.view_distance_m))
         if self.layouts is not None:
@@ -127,16 +135,73 @@ def normalise_sample_id(value: Any) -> str:
     return text
 
 
+# The run-time options of `repro simulate` (conf/simulate.yaml), not keys of a dataset.
+RUNTIME_FIELDS = ("workers", "progress")
+# Keys of a dataset config that say what the dataset is (run tags, `repro check-data`), not how to record it.
+DESCRIPTIVE_KEYS = ("name", "simulated")
+
+
+@functools.cache
+def yaml_defaults() -> dict[str, Any]:
+    """`SimulateConfig`'s defaults: the keys of conf/dataset/paper.yaml and conf/simulate.yaml that name a field
+    (all but `out_dir`, which the YAML writes with the `${runs_dir:}` resolver)."""
+    from omegaconf import OmegaConf
+
+    from repro.config import conf_dir
+
+    fields = {f.name for f in dataclasses.fields(SimulateConfig)} - {"out_dir"}
+    values: dict[str, Any] = {}
+    for path in (conf_dir() / "dataset" / "paper.yaml", conf_dir() / "simulate.yaml"):
+        values |= {k: v for k, v in OmegaConf.to_container(OmegaConf.load(path)).items() if k in fields}
+    missing = sorted(fields - set(values))
+    if missing:
+        raise DatasetConfigError(
+            conf_dir() / "dataset" / "paper.yaml",
+            f"no default for {', '.join(missing)} (nor in simulate.yaml)",
+        )
+    return values
+
+
+def _config_source(values: dict[str, Any]) -> Path | str:
+    """Where a dataset config comes from, for messages: conf/dataset/<name>.yaml (with any overrides)."""
+    from repro.config import conf_dir, repo_relative
+
+    path = conf_dir() / "dataset" / f"{values.get('name')}.yaml"
+    return repo_relative(path) if path.is_file() else "the dataset config"
+
+
 def simulate_config(dataset: Any, **runtime: Any) -> SimulateConfig:
-    """A `SimulateConfig` from a dataset config (conf/dataset/*.yaml: every key that names a field) plus
-    run-time options (workers, progress)."""
+    """A `SimulateConfig` from a dataset config (conf/dataset/*.yaml, composed with the command line's
+    overrides) plus run-time options (workers, progress). A key the generator does not know (a typo) and a
+    value it refuses are a `DatasetConfigError` naming the file and the key."""
     from omegaconf import OmegaConf
 
     values = OmegaConf.to_container(dataset, resolve=True) if OmegaConf.is_config(dataset) else dict(dataset)
-    fields = {f.name for f in dataclasses.fields(SimulateConfig)}
-    kwargs = {k: v for k, v in values.items() if k in fields and v is not None}
+    source = _config_source(values)
+    known = {f.name for f in dataclasses.fields(SimulateConfig)} - set(RUNTIME_FIELDS)
+    unknown = sorted(set(values) - known - set(DESCRIPTIVE_KEYS))
+    if unknown:
+        raise DatasetConfigError(
+            source,
+            f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(f'dataset.{k}' for k in unknown)}; "
+            f"known keys: {', '.join(sorted(known | set(DESCRIPTIVE_KEYS)))}",
+        )
+    if values.get("out_dir") is None:
+        raise DatasetConfigError(source, "dataset.out_dir is not set")
+    kwargs = {k: v for k, v in values.items() if k in known}
     kwargs["out_dir"] = Path(kwargs["out_dir"])
-    return SimulateConfig(**kwargs, **runtime)
+    try:
+        return SimulateConfig(**kwargs, **runtime)
+    except ValueError as err:
+        raise DatasetConfigError(source, str(err)) from err
+
+
+def check_conditions(conditions: str) -> str:
+    if conditions not in CONDITIONS:
+        raise ValueError(
+            f"dataset.conditions={conditions!r} is not a known condition; known: {', '.join(CONDITIONS)}"
+        )
+    return conditions
 
 
 @dataclasses.dataclass(frozen=True)
@@ -191,7 +256,7 @@ def plan_jobs(cfg: SimulateConfig, log: CollectionLog | None = None) -> list[Job
         donors = np.arange(n)
     elif cfg.conditions == "shuffled":
         donors = np.random.default_rng([cfg.seed, 49157]).permutation(n)
-    else:
+    elif cfg.conditions == "fixed":
         ids = [e.sample_id for e in entries]
         if cfg.fixed_sample_id is None:
             k = n // 2
@@ -202,6 +267,9 @@ def plan_jobs(cfg: SimulateConfig, log: CollectionLog | None = None) -> list[Job
                 f"dataset.fixed_sample_id={cfg.fixed_sample_id!r} is not in the {log.source} log"
             )
         donors = np.full(n, k)
+    else:  # a name that no rule above handles is refused, never taken for one of them
+        check_conditions(cfg.conditions)
+        raise ValueError(f"dataset.conditions={cfg.conditions!r} has no rule in plan_jobs")
     jobs = [
         Job(
             entry=e,
@@ -377,13 +445,12 @@ def _record_star(args: tuple[Job, Path, int]) -> tuple[str, int]:
 
 
 # --- driver --------------------------------------------------------------------------------------
+SIM_PACKAGES = ("repro", "mujoco", "dm-control", "mujoco-menagerie", "numpy", "opencv-python-headless")
+
+
 def package_versions() -> dict[str, str]:
-    out = {"python": platform.python_version()}
-    for name in ("repro", "mujoco", "dm-control", "mujoco-menagerie", "numpy", "opencv-python-headless"):
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = "not installed"
+    """The manifest's provenance: Python, the simulator's packages and the Menagerie commit."""
+    out = {"python": platform.python_version(), **provenance.package_versions(SIM_PACKAGES)}
     try:
         import mujoco_menagerie
 

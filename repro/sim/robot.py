@@ -39,8 +39,11 @@ def panda_model_path() -> Path:
     """Path of the Menagerie Panda XML, downloaded on first use; offline machines need MENAGERIE_ROOT."""
     import mujoco_menagerie
 
+    from repro.config import menagerie_root
+
     try:
-        return Path(mujoco_menagerie.get(MENAGERIE_ROBOT).xml("panda"))
+        cache = mujoco_menagerie.Cache(root=menagerie_root())
+        return Path(mujoco_menagerie.get(MENAGERIE_ROBOT).xml("panda", cache))
     except (mujoco_menagerie.MenagerieError, OSError) as err:
         raise MenagerieModelError(
             f"could not obtain the {MENAGERIE_ROBOT!r} model from MuJoCo Menagerie ({err}). Without network "

@@ -22,13 +22,13 @@ import random
 import subprocess
 import time
 from collections.abc import Callable, Iterable, Mapping
-from importlib import metadata
 from pathlib import Path
 from typing import Any, TypeVar
 
 from mlflow.entities import Metric, Param, RunTag
 from mlflow.tracking import MlflowClient
 
+from repro import provenance
 from repro.data.cache import CACHE_VERSION
 
 T = TypeVar("T")
@@ -171,13 +171,8 @@ def git_state(root: Path) -> dict[str, str]:
 
 
 def package_versions(names: Iterable[str] = TRACKED_PACKAGES) -> dict[str, str]:
-    out = {}
-    for name in names:
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = "not installed"
-    return out
+    """The versions tagged on every run (`repro.provenance`)."""
+    return provenance.package_versions(names)
 
 
 def open_store(uri: str) -> MlflowClient:
