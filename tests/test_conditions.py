@@ -6,6 +6,7 @@ from __future__ import annotations
 import subprocess
 from pathlib import Path
 
+import pytest
 from omegaconf import OmegaConf
 
 from repro.config import compose
@@ -38,3 +39,17 @@ def test_a_cell_under_another_condition_reads_its_dataset_and_has_its_own_key():
     # even on byte-identical data the condition alone separates the runs
     assert run_key(a, "manifest:x") != run_key(b, "manifest:x")
     assert run_tags(b, "manifest:x")["condition"] == "shuffled"
+
+
+def test_an_unknown_condition_name_is_refused_not_taken_for_fixed(tmp_path):
+    from repro.data.generate import CONDITIONS, SimulateConfig, plan_jobs
+
+    with pytest.raises(ValueError, match="dataset.conditions='sunny' is not a known condition; known: "):
+        SimulateConfig(out_dir=tmp_path, conditions="sunny")
+    cfg = SimulateConfig(out_dir=tmp_path, conditions="fixed")
+    object.__setattr__(cfg, "conditions", "fixd")  # past the config's check: plan_jobs has no fallback rule
+    with pytest.raises(
+        ValueError,
+        match=f"dataset.conditions='fixd' is not a known condition; known: {', '.join(CONDITIONS)}",
+    ):
+        plan_jobs(cfg)

@@ -115,6 +115,33 @@ def test_bad_sequence_json_names_the_file(fake_dataset: Path, case: str):
     assert info.value.path == path
 
 
+@pytest.mark.parametrize("split", ["val", "train"])
+@pytest.mark.parametrize("column", ["ball_count", "sample_id"])
+def test_a_row_that_disagrees_with_its_json_names_the_csv_and_the_json(fake_dataset: Path, split, column):
+    splits_dir = fake_dataset / SPLITS_DIR_NAME
+    csv_path = splits_dir / f"ball_counting_dataset_{split}.csv"
+    row = pd.read_csv(csv_path, dtype={"sample_id": str}).iloc[0]
+    path = _root(fake_dataset) / row["relative_path"]
+    _edit_json(path, lambda d: d.update({column: 99 if column == "ball_count" else "20990101_000000_000001"}))
+    with pytest.raises(DatasetError, match=f"{column} .* disagrees with the row in {csv_path}") as info:
+        read_dataset(_root(fake_dataset), splits=[split])
+    assert info.value.path == path  # the JSON, and the CSV in the message
+
+
+def test_a_count_that_disagrees_between_two_splits_names_both_csvs(fake_dataset: Path):
+    splits_dir = fake_dataset / SPLITS_DIR_NAME
+    train, train_50 = (splits_dir / f"ball_counting_dataset_{s}.csv" for s in ("train", "train_50"))
+    rows = pd.read_csv(train_50, dtype=str)
+    sid, count = rows.loc[0, "sample_id"], int(rows.loc[0, "ball_count"])
+    rows.loc[0, ["ball_count", "sequence_length"]] = [str(count + 1), str(count + 2)]
+    rows.to_csv(train_50, index=False)
+    with pytest.raises(
+        DatasetError, match=f"sample {sid}: ball_count {count + 1} disagrees with {count} in {train}"
+    ) as info:
+        read_dataset(_root(fake_dataset))
+    assert info.value.path == train_50
+
+
 def test_unreadable_or_missing_json(fake_dataset: Path):
     path = _first_json(fake_dataset)
     path.write_text("{not json")

@@ -24,7 +24,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from repro.data.errors import DatasetError
-from repro.data.reader import BallCountingDataset
+from repro.data.reader import BallCountingDataset, FrameFormat, check_recording_formats, frame_format
 
 CACHE_VERSION = 1
 RESIZE = "cv2.INTER_AREA"
@@ -94,12 +94,12 @@ def cache_path(dataset: BallCountingDataset, image_size: int, cache_root: str | 
     return Path(cache_root) / f"{cache_key(dataset, image_size)}_{image_size}px"
 
 
-def _decode(path: Path, image_size: int) -> np.ndarray:
+def _decode(path: Path, image_size: int) -> tuple[np.ndarray, FrameFormat]:
     image = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if image is None:
         raise DatasetError(path, "image cannot be read or decoded")
     image = cv2.resize(image, (image_size, image_size), interpolation=cv2.INTER_AREA)
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB), frame_format(path)
 
 
 def build_cache(
@@ -109,7 +109,9 @@ def build_cache(
     workers: int | None = None,
     progress: bool = True,
 ) -> FrameCache:
-    """Return the cache of `dataset` at `image_size`, building it first if it does not exist."""
+    """Return the cache of `dataset` at `image_size`, building it first if it does not exist. A frame that
+    cannot be decoded, or whose size or colour format is not its recording's, stops the build with a
+    `DatasetError` naming the file, and nothing is left behind."""
     if image_size < 63:
         raise ValueError(f"image_size={image_size}: AlexNet's features need at least 63 px")
     target = cache_path(dataset, image_size, cache_root)
@@ -131,12 +133,18 @@ def build_cache(
         workers = workers or min(4, os.cpu_count() or 1)
         with ThreadPoolExecutor(workers) as pool:
             decoded = pool.map(lambda p: _decode(p, image_size), paths)
-            for i, image in enumerate(
+            formats: list[FrameFormat] = []
+            k = 0  # the sequence being read
+            for i, (image, fmt) in enumerate(
                 tqdm(
                     decoded, total=n_frames, desc=f"cache {image_size}px", unit="frame", disable=not progress
                 )
             ):
                 frames[i] = image
+                formats.append(fmt)
+                if i + 1 == offsets[k + 1]:  # its last frame: the recording is checked before the next one
+                    check_recording_formats(sequences[k], formats)
+                    formats, k = [], k + 1
         frames.flush()
         del frames
         row = {sid: i for i, sid in enumerate(sample_ids)}

@@ -120,28 +120,78 @@ class BallCountingDataset:
 _FINGERPRINTS: dict[str, str] = {}  # stat signature -> content fingerprint (this process)
 
 
+# PIL's image modes, in words (a mode not listed is shown as PIL names it).
+_MODE_WORDS = {"RGB": "colour", "L": "grayscale", "RGBA": "colour with alpha", "CMYK": "CMYK colour",
+               "P": "palette colour", "LA": "grayscale with alpha", "1": "black and white",
+               "I;16": "16-bit grayscale"}  # fmt: skip
+
+
+@dataclasses.dataclass(frozen=True)
+class FrameFormat:
+    """A frame's size and colour format as its file stores them (the header, not the decoded pixels: OpenCV
+    decodes a grayscale JPEG to three equal channels, so the pixels alone do not tell)."""
+
+    width_px: int
+    height_px: int
+    mode: str  # PIL's mode: RGB, L, ...
+
+    def __str__(self) -> str:
+        return f"{self.width_px}x{self.height_px} {_MODE_WORDS.get(self.mode, self.mode)}"
+
+
+def frame_format(path: Path) -> FrameFormat:
+    """The size and colour format of the image at `path`, from its header; a `DatasetError` when there is none."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as image:
+            return FrameFormat(int(image.width), int(image.height), str(image.mode))
+    except (OSError, UnidentifiedImageError) as err:
+        raise DatasetError(path, f"image header cannot be read ({err})") from err
+
+
+def check_recording_formats(sequence: Sequence, formats: list[FrameFormat]) -> None:
+    """Every frame of a recording has the recording's size and colour format: that of most of its frames (the
+    first frame's on a tie). A frame of another one would be resized and cached without a word (a 320x240
+    grayscale frame in a 640x480 colour recording becomes a grey frame), so it is a `DatasetError` naming it."""
+    if len(formats) != sequence.sequence_length:
+        raise ValueError(
+            f"{len(formats)} formats for the {sequence.sequence_length} frames of {sequence.json_path}"
+        )
+    recording = max(formats, key=formats.count)  # max keeps the first of equals
+    for k, (path, fmt) in enumerate(zip(sequence.image_paths, formats, strict=True)):
+        if fmt != recording:
+            raise DatasetError(
+                path,
+                f"frame {k} of {sequence.json_path.name} is {fmt}; the recording's frames are {recording}",
+            )
+
+
 def decode_images(dataset: BallCountingDataset, workers: int | None = None, progress: bool = True) -> int:
     """Decode every image of `dataset` as the training cache does (OpenCV), in parallel threads, with a
-    progress bar; raise a `DatasetError` naming the first image that is empty or cannot be decoded."""
+    progress bar, and check that each recording's frames share its size and colour format; raise a
+    `DatasetError` naming the first image that is empty, cannot be decoded or is of another format."""
     from concurrent.futures import ThreadPoolExecutor
 
     import cv2
     from tqdm.auto import tqdm
 
-    def check(path: Path) -> Path | None:
-        if path.stat().st_size == 0 or cv2.imread(str(path), cv2.IMREAD_COLOR) is None:
-            return path
-        return None
+    def check(path: Path) -> FrameFormat:
+        if path.stat().st_size == 0:
+            raise DatasetError(path, "image empty file")
+        if cv2.imread(str(path), cv2.IMREAD_COLOR) is None:
+            raise DatasetError(path, "image cannot be read or decoded")
+        return frame_format(path)
 
     paths = dataset.image_paths()
     workers = workers or min(4, os.cpu_count() or 1)
     with ThreadPoolExecutor(workers) as pool:
-        for bad in tqdm(
-            pool.map(check, paths), total=len(paths), desc="decode", unit="image", disable=not progress
-        ):
-            if bad is not None:
-                problem = "empty file" if bad.stat().st_size == 0 else "cannot be read or decoded"
-                raise DatasetError(bad, f"image {problem}")
+        formats = iter(
+            tqdm(pool.map(check, paths), total=len(paths), desc="decode", unit="image", disable=not progress)
+        )
+        for sid in sorted(dataset.sequences):  # the order of `image_paths()`
+            sequence = dataset.sequences[sid]
+            check_recording_formats(sequence, [next(formats) for _ in sequence.image_paths])
     return len(paths)
 
 
@@ -201,9 +251,16 @@ def _fail(path: Path, problem: str) -> DatasetError:
 
 
 def read_sequence(
-    data_root: Path, json_path: Path, sample_id: str, ball_count: int, check_images: bool = True
+    data_root: Path,
+    json_path: Path,
+    sample_id: str,
+    ball_count: int,
+    check_images: bool = True,
+    csv_path: Path | None = None,
 ) -> Sequence:
-    """Parse and check one sequence JSON against what its CSV row says."""
+    """Parse and check one sequence JSON against what its CSV row says (the row of `csv_path`, named in the
+    message where the two disagree)."""
+    row = f"the row in {csv_path}" if csv_path else "the CSV row"
     if not json_path.is_file():
         raise _fail(json_path, f"sequence JSON of sample {sample_id} not found")
     try:
@@ -216,9 +273,9 @@ def read_sequence(
     if missing:
         raise _fail(json_path, f"missing key(s) {', '.join(missing)}")
     if str(doc["sample_id"]) != sample_id:
-        raise _fail(json_path, f"sample_id {doc['sample_id']!r} disagrees with the CSV's {sample_id!r}")
+        raise _fail(json_path, f"sample_id {doc['sample_id']!r} disagrees with {row}: {sample_id!r}")
     if doc["ball_count"] != ball_count:
-        raise _fail(json_path, f"ball_count {doc['ball_count']!r} disagrees with the CSV's {ball_count}")
+        raise _fail(json_path, f"ball_count {doc['ball_count']!r} disagrees with {row}: {ball_count}")
     frames = doc["frames"]
     if not isinstance(frames, list) or not frames:
         raise _fail(json_path, "frames is not a non-empty list")
@@ -278,6 +335,7 @@ def read_dataset(
     splits_dir = Path(splits_dir).resolve() if splits_dir else default_splits_dir(data_root)
     sequences: dict[str, Sequence] = {}
     membership: dict[str, tuple[str, ...]] = {}
+    listed_in: dict[str, Path] = {}  # sample_id -> the CSV whose row was checked against its JSON
     for split in splits:
         check_split(split)
         csv_path = splits_dir / split_csv_name(split)
@@ -302,11 +360,14 @@ def read_dataset(
             if sid in sequences:
                 if sequences[sid].ball_count != count:
                     raise DatasetError(
-                        csv_path, f"sample {sid}: ball_count {count} disagrees with another split"
+                        csv_path,
+                        f"sample {sid}: ball_count {count} disagrees with {sequences[sid].ball_count} in "
+                        f"{listed_in[sid]}",
                     )
             else:
                 json_path = data_root.joinpath(*_relative_json_path(row, csv_path).parts)
-                sequences[sid] = read_sequence(data_root, json_path, sid, count, check_images)
+                sequences[sid] = read_sequence(data_root, json_path, sid, count, check_images, csv_path)
+                listed_in[sid] = csv_path
             ids.append(sid)
         membership[split] = tuple(ids)
     if VAL in membership:
