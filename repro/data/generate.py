@@ -81,12 +81,10 @@ class SimulateConfig:
     total: int | None = _from_yaml("total")
     jpeg_quality: int = _from_yaml("jpeg_quality")
     progress: bool = _from_yaml("progress")
-    conditions: str = _from_yaml(
-        "conditions"
-    )  # one of CONDITIONS (docs/simulation.md, "The lab over the week")
-    fixed_sample_id: str | None = _from_yaml(
-        "fixed_sample_id"
-    )  # `fixed`: whose conditions all get (None: the middle one)
+    # One of CONDITIONS (docs/simulation.md, "The lab over the week"); `fixed`: every recording gets the
+    # conditions of `fixed_sample_id` (None: the log's middle recording).
+    conditions: str = _from_yaml("conditions")
+    fixed_sample_id: str | None = _from_yaml("fixed_sample_id")
     # None: the simulator's defaults (repro.sim.task.VIEW_DISTANCE_RANGE_M, every layout family equally likely).
     view_distance_m: tuple[float, float] | None = _from_yaml("view_distance_m")
     layouts: tuple[tuple[str, float], ...] | None = _from_yaml("layouts")
