@@ -14,6 +14,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+from repro import experiments
+
 PACKAGE_DIR = Path(__file__).resolve().parent
 
 
@@ -55,9 +57,9 @@ def sim_environment(base: dict[str, str] | None = None) -> dict[str, str]:
 
 
 def _experiment_rows() -> list[str]:
-    from repro.experiments import ROW_ORDER
+    from repro.experiments import paper_rows
 
-    return list(ROW_ORDER)
+    return list(paper_rows())
 
 
 def repo_relative(path: str | Path) -> str:
@@ -81,7 +83,7 @@ def _register_resolvers() -> None:
         "runs_dir": lambda: str(runs_dir()),
         "repo_root": lambda: str(repo_root()),
         "add": lambda *xs: sum(int(x) for x in xs),
-        "experiment_rows": _experiment_rows,  # Table 1's rows, from the catalogue (repro.experiments)
+        "experiment_rows": _experiment_rows,  # the paper's Table 1 rows, from the catalogue (repro.experiments)
     }
     for name, fn in resolvers.items():
         if not OmegaConf.has_resolver(name):
@@ -89,6 +91,16 @@ def _register_resolvers() -> None:
 
 
 _register_resolvers()
+
+
+def register_experiments() -> None:
+    """`experiment=<row>` for every row of the catalogue (repro.experiments), but for the rows that a file
+    `conf/experiment/<row>.yaml` provides."""
+    folder = conf_dir() / "experiment"
+    experiments.register_configs(p.stem for p in folder.glob("*.yaml"))
+
+
+register_experiments()  # before any composition: `compose` below, and `repro grid`'s @hydra.main job
 
 
 def compose(config_name: str, overrides: Sequence[str] = ()) -> DictConfig:
@@ -99,6 +111,7 @@ def compose(config_name: str, overrides: Sequence[str] = ()) -> DictConfig:
 
     if GlobalHydra.instance().is_initialized():
         GlobalHydra.instance().clear()
+    register_experiments()  # again: the catalogue (a test's row) or the config folder may have changed
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
         cfg = hydra_compose(config_name=config_name, overrides=list(overrides))
     return cfg

@@ -1,18 +1,26 @@
-"""The catalogue of the paper's experiments: Table 1's rows, their factors and their labels, in one place.
+"""The catalogue of experiments: every row, of the paper's Table 1 or not, declared once in `ROWS`.
 
-Everything that lists or describes the rows derives from here: the configs' default row list
-(`grid.rows: ${experiment_rows:}`), the tables' order and labels (`repro.grid.table`), the figures' row order,
-legends and the "pretrained rows" of their captions (`repro.figures.style`), the paper's comparisons, and the
-metric keys the tables and figures read. The experiment files `conf/experiment/<row>.yaml` and the design
-columns of `repro/reference/paper_table1.csv` are checked against it (`tests/test_experiments.py`).
+A row's declaration is all there is to it. From it derive:
+
+- its experiment config: `experiment=<row>` is registered in Hydra's ConfigStore (`register_configs`, called by
+  `repro.config` at import), as a `# @package _global_` node that selects the row's model kind
+  (`override /model: <kind>`) and sets `row`, `model.pretrained`, `data.curriculum`, `data.joint_shuffle` and
+  the row's own `overrides`; a file `conf/experiment/<name>.yaml` of a user's comes first in Hydra's search path;
+- the configs' default row list (`grid.rows: ${experiment_rows:}`: the paper's rows, `PAPER_ROWS`);
+- its label (`Row.label`), its colour (`Row.colour`), its model kind, its place in every table and figure
+  (`ROW_ORDER`, `rows_in(view)`), the tables' design columns;
+- its paper value: `repro/reference/paper_table1.csv` lists exactly the paper's rows (`in_paper=True`);
+  a variant or a row beyond the paper has none, and the tables print "-".
+
+Adding a row is adding one `Row(...)` to `ROWS` (tests/test_experiments.py shows it in a test).
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterable, Mapping
+from typing import Any
 
-MODEL_KINDS = ("embodied", "single_image", "sequence_pooling")
-CURRICULA = ("random", "easy_to_hard", "hard_to_easy")
 KIND_LABELS = {"embodied": "embodied", "single_image": "single image", "sequence_pooling": "sequence pooling"}
 CURRICULUM_LABELS = {"easy_to_hard": "easy→hard", "hard_to_easy": "hard→easy", "random": "random"}
 # How Table 1 spells the curricula (plain ASCII arrows, as in the paper's table).
@@ -22,16 +30,46 @@ CURRICULUM_TABLE_NAMES = {"easy_to_hard": "Easy->Hard", "hard_to_easy": "Hard->E
 ACC = "best/val/final_accuracy"  # accuracy of the final padded step (fraction; the tables print %)
 MSE = "best/val/joint_mse_x100"  # joint-prediction MSE x10^2 (embodied rows only)
 
+# The tables and figures a row can appear in (`Row.views`, `rows_in`). Every row is in "table1".
+VIEWS = (
+    "table1",  # Table 1 (repro.grid.table): the paper's rows always, other rows once they have runs
+    "fig2",  # Fig. 2: embodied vs single image, with and without pretraining (bars, curves, PCA, Grad-CAM)
+    "fig3",  # Fig. 3: intact vs shuffled joints
+    "fig4",  # Fig. 4: the curricula
+    "fig5",  # Fig. 5 a-c, h-k: the unit analyses and dynamics of one model
+    "table2",  # Table 2 and Fig. 5 d-g: representational geometry across conditions
+)
+OTHER_COLOUR = "#777777"  # a row declared without a colour, and names outside the catalogue
+
 
 @dataclasses.dataclass(frozen=True)
 class Row:
-    """One Table 1 row: a model kind and the three factors the paper varies."""
+    """One row: a model kind, the three factors the paper varies, and where it is shown.
+
+    ``variant_of`` names the paper row it changes (then ``overrides`` holds the config keys that differ from
+    it, dotted, e.g. ``{"model.frames_mode": "all_padded"}``); ``in_paper`` marks the paper's own rows."""
 
     name: str
-    model_kind: str  # embodied | single_image | sequence_pooling
+    model_kind: str  # embodied | single_image | sequence_pooling (conf/model/<kind>.yaml)
     pretrained: bool  # ImageNet AlexNet encoder (Table 1 "Pretrain")
-    joint_shuffle: bool  # Table 1 "Joint Shuffle" (embodied rows only)
-    curriculum: str  # random | easy_to_hard | hard_to_easy
+    joint_shuffle: bool = False  # Table 1 "Joint Shuffle" (embodied rows only)
+    curriculum: str = "random"  # random | easy_to_hard | hard_to_easy
+    colour: str = OTHER_COLOUR  # figures: embodied in blues, vision-only in reds, pretrained darker
+    in_paper: bool = False  # a row of the paper's Table 1 (repro/reference/paper_table1.csv lists it)
+    variant_of: str | None = None
+    overrides: Mapping[str, Any] = dataclasses.field(default_factory=dict, hash=False)
+    views: tuple[str, ...] = ("table1",)
+    note: str = ""  # what a variant or a row beyond the paper changes, for its label
+
+    def __post_init__(self) -> None:
+        if self.model_kind not in KIND_LABELS:
+            raise ValueError(
+                f"row {self.name}: unknown model kind {self.model_kind!r}; one of {list(KIND_LABELS)}"
+            )
+        if self.curriculum not in CURRICULUM_LABELS:
+            raise ValueError(f"row {self.name}: unknown curriculum {self.curriculum!r}")
+        if unknown := set(self.views) - set(VIEWS):
+            raise ValueError(f"row {self.name}: unknown views {sorted(unknown)}; the views are {VIEWS}")
 
     @property
     def embodied(self) -> bool:
@@ -50,29 +88,116 @@ class Row:
             bits.append("shuffled joints")
         if self.curriculum != "random":
             bits.append(CURRICULUM_LABELS[self.curriculum])
+        if self.note:
+            bits.append(self.note)
         return f"{self.name} ({', '.join(bits)})"
 
+    def config(self) -> dict[str, Any]:
+        """The experiment config node (package `_global_`): the model kind, the factors, the overrides."""
+        node: dict[str, Any] = {
+            "defaults": [{"override /model": self.model_kind}],
+            "row": self.name,
+            "model": {"pretrained": self.pretrained},
+            "data": {"curriculum": self.curriculum, "joint_shuffle": self.joint_shuffle},
+        }
+        for dotted, value in self.overrides.items():
+            *parents, leaf = dotted.split(".")
+            at = node
+            for key in parents:
+                at = at.setdefault(key, {})
+            at[leaf] = value
+        return node
 
-def _rows() -> tuple[Row, ...]:
-    out = []
-    for pretrained, numbers, baselines in (
-        (False, range(1, 7), ("V1", "V2")),
-        (True, range(7, 13), ("V3", "V4")),
-    ):
-        for number, (shuffle, curriculum) in zip(
-            numbers,
-            [(s, c) for s in (False, True) for c in ("easy_to_hard", "hard_to_easy", "random")],
-            strict=True,
-        ):
-            out.append(Row(f"E{number}", "embodied", pretrained, shuffle, curriculum))
-        for name, kind in zip(baselines, ("single_image", "sequence_pooling"), strict=True):
-            out.append(Row(name, kind, pretrained, False, "random"))
-    return tuple(out)
+
+_EMB, _IMG, _POOL = "embodied", "single_image", "sequence_pooling"
+_E2H, _H2E, _RND = "easy_to_hard", "hard_to_easy", "random"
+# The declarations, in the tables' order: Table 1's rows as the paper orders them (E1-E6, V1, V2 random init;
+# E7-E12, V3, V4 pretrained), then the rows the paper does not have.
+ROWS: tuple[Row, ...] = (
+    Row("E1", _EMB, False, False, _E2H, "#7fb9da", True, views=("table1", "fig4")),
+    Row("E2", _EMB, False, False, _H2E, "#b7d4ea", True, views=("table1", "fig4")),
+    Row("E3", _EMB, False, False, _RND, "#3a78c2", True, views=("table1", "fig2", "fig3", "fig4", "fig5", "table2")),
+    Row("E4", _EMB, False, True, _E2H, "#7fb9da", True),
+    Row("E5", _EMB, False, True, _H2E, "#b7d4ea", True),
+    Row("E6", _EMB, False, True, _RND, "#7fb0e0", True, views=("table1", "fig3", "table2")),
+    Row("V1", _IMG, False, colour="#d6453d", in_paper=True, views=("table1", "fig2")),
+    Row("V2", _POOL, False, colour="#f08a7e", in_paper=True),
+    Row("E7", _EMB, True, False, _E2H, "#2e7ebc", True, views=("table1", "fig4")),
+    Row("E8", _EMB, True, False, _H2E, "#5ba3d0", True, views=("table1", "fig4")),
+    Row("E9", _EMB, True, False, _RND, "#0b2f6b", True, views=("table1", "fig2", "fig3", "fig4", "table2")),
+    Row("E10", _EMB, True, True, _E2H, "#2e7ebc", True),
+    Row("E11", _EMB, True, True, _H2E, "#5ba3d0", True),
+    Row("E12", _EMB, True, True, _RND, "#3c5a8a", True, views=("table1", "fig3", "table2")),
+    Row("V3", _IMG, True, colour="#7a0c0c", in_paper=True, views=("table1", "fig2")),
+    Row("V4", _POOL, True, colour="#b8524a", in_paper=True),
+    # Variants of paper rows (the like-with-like comparisons; no paper value).
+    Row("V1-allframes", _IMG, False, colour="#e8736b", variant_of="V1", note="loss on every padded frame",
+        overrides={"model.frames_mode": "all_padded"}),
+    Row("E6-within", _EMB, False, True, _RND, "#a9c9ea", variant_of="E6", note="joints shuffled within the sequence",
+        overrides={"data.joint_shuffle_mode": "within_sequence"}),
+)  # fmt: skip
 
 
-ROWS: tuple[Row, ...] = _rows()  # Table 1's order: E1-E6, V1, V2 (random init), E7-E12, V3, V4 (pretrained)
-ROW_ORDER: tuple[str, ...] = tuple(r.name for r in ROWS)
-_BY_NAME = {r.name: r for r in ROWS}
+def _index(rows: tuple[Row, ...]) -> dict[str, Row]:
+    by_name: dict[str, Row] = {}
+    for r in rows:
+        if r.name in by_name:
+            raise ValueError(f"row {r.name} is declared twice in repro.experiments.ROWS")
+        if r.variant_of is not None and r.variant_of not in by_name:
+            raise ValueError(
+                f"row {r.name} is a variant of {r.variant_of!r}, which is not declared before it"
+            )
+        by_name[r.name] = r
+    return by_name
+
+
+_INDEXED: tuple[tuple[Row, ...], dict[str, Row]] = (ROWS, _index(ROWS))
+
+
+def _by_name() -> dict[str, Row]:
+    """`ROWS` by name; re-read when `ROWS` was extended (a test declaring a row replaces the tuple)."""
+    global _INDEXED
+    if _INDEXED[0] is not ROWS:
+        _INDEXED = (ROWS, _index(ROWS))
+    return _INDEXED[1]
+
+
+def row_order() -> tuple[str, ...]:
+    """Every row's name, in the tables' order."""
+    return tuple(_by_name())
+
+
+def paper_rows() -> tuple[str, ...]:
+    """The paper's Table 1 rows, in its order (the default `grid.rows`)."""
+    return tuple(r.name for r in _by_name().values() if r.in_paper)
+
+
+def rows_in(view: str) -> tuple[str, ...]:
+    """The rows shown in ``view`` (one of `VIEWS`), in the tables' order."""
+    if view not in VIEWS:
+        raise KeyError(f"{view!r} is not a view; the views are {', '.join(VIEWS)}")
+    return tuple(r.name for r in _by_name().values() if view in r.views)
+
+
+ROW_ORDER: tuple[str, ...] = row_order()  # as declared at import; `row_order()` also sees rows added later
+PAPER_ROWS: tuple[str, ...] = paper_rows()
+
+
+def register_configs(files: Iterable[str] = ()) -> None:
+    """Every row as the Hydra config `experiment/<name>` (ConfigStore), so that `experiment=E9` composes the
+    row's declaration. ``files``: the names that `conf/experiment/<name>.yaml` files hold; such a file is used
+    instead of the declaration (Hydra refuses a file and a stored node of the same name)."""
+    from hydra.core.config_store import ConfigStore
+
+    store = ConfigStore.instance()
+    skip = set(files)
+    stored = store.repo.get("experiment", {})
+    for r in _by_name().values():
+        if r.name in skip:
+            stored.pop(f"{r.name}.yaml", None)  # registered by an earlier call, before the file existed
+        else:
+            store.store(group="experiment", name=r.name, node=r.config(), package="_global_")
+
 
 # (label, a, b): the paper's comparisons (Results sections A-C); differences are a - b.
 COMPARISONS: tuple[tuple[str, str, str], ...] = (
@@ -93,17 +218,32 @@ COMPARISONS: tuple[tuple[str, str, str], ...] = (
 
 
 def row(name: str) -> Row:
-    """The catalogue's row ``name``; a clear error for a name that is not a Table 1 row."""
+    """The catalogue's row ``name``; a clear error for a name that is not declared."""
     try:
-        return _BY_NAME[name]
+        return _by_name()[name]
     except KeyError:
-        raise KeyError(f"{name!r} is not a Table 1 row; the rows are {', '.join(ROW_ORDER)}") from None
+        raise KeyError(
+            f"{name!r} is not a row of the catalogue; the rows are {', '.join(row_order())}"
+        ) from None
 
 
 def row_index(name: str) -> int:
-    """Position in Table 1's order (rows outside the catalogue, e.g. "custom", sort last)."""
-    return ROW_ORDER.index(name) if name in _BY_NAME else len(ROW_ORDER)
+    """Position in the tables' order (rows outside the catalogue, e.g. "custom", sort last)."""
+    order = row_order()
+    return order.index(name) if name in order else len(order)
 
 
 def row_label(name: str) -> str:
-    return _BY_NAME[name].label if name in _BY_NAME else name
+    found = _by_name().get(name)
+    return found.label if found else name
+
+
+def row_colour(name: str) -> str:
+    found = _by_name().get(name)
+    return found.colour if found else OTHER_COLOUR
+
+
+def is_embodied(name: str) -> bool:
+    """Whether ``name`` is a row of an embodied model (False for names outside the catalogue)."""
+    found = _by_name().get(name)
+    return found is not None and found.embodied

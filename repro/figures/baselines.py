@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from repro.aggregate import seed_stats
 from repro.figures import fig5
 from repro.figures.style import pct
 
@@ -60,10 +61,8 @@ def unit_geometry_values(capture: Capture, step: str) -> dict[str, float]:
 
 
 def _stats(values: Iterable[float]) -> tuple[float, float, int]:
-    v = np.array([x for x in values if x is not None and not math.isnan(x)], dtype=float)
-    if v.size == 0:
-        return math.nan, math.nan, 0
-    return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else math.nan, int(v.size)
+    s = seed_stats(values)
+    return s.mean, s.std, s.n
 
 
 class HeadlineRows:

@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from repro.aggregate import seed_stats, seed_values
 from repro.experiments import ACC, MSE
 from repro.store import RunRecord, select
 from repro.training.convergence import run_convergence
@@ -72,10 +73,7 @@ class Outcome:
 
 # --- parts -------------------------------------------------------------------------------------------
 def _fmt(values: np.ndarray, digits: int = 1) -> str:
-    if values.size == 0:
-        return "-"
-    sd = f" ({values.std(ddof=1):.{digits}f})" if values.size > 1 else ""
-    return f"{values.mean():.{digits}f}{sd} n={values.size}"
+    return seed_stats(values).text(digits)
 
 
 def converged_runs(runs: Sequence[RunRecord], row: str, fraction: float = FRACTION) -> list[RunRecord]:
@@ -94,9 +92,11 @@ def converged_runs(runs: Sequence[RunRecord], row: str, fraction: float = FRACTI
     return at
 
 
-def seed_values(runs: Sequence[RunRecord], row: str, metric: str = ACC, scale: float = 100.0) -> np.ndarray:
-    at = converged_runs(runs, row)
-    values = np.array([scale * r.best[metric] for r in at if metric in r.best], dtype=float)
+def converged_values(
+    runs: Sequence[RunRecord], row: str, metric: str = ACC, scale: float = 100.0
+) -> np.ndarray:
+    """A claim's values of ``row``: its converged runs' (`converged_runs`), at least 2 of them."""
+    values = seed_values(converged_runs(runs, row), metric, scale)
     if values.size < 2:
         raise NotTestable(f"{row}: {metric} logged by {values.size} seed(s)")
     return values
@@ -149,7 +149,7 @@ def _hq(q: Any, kind: str = "trained") -> float:
 
 # --- the claims --------------------------------------------------------------------------------------
 def claim_embodied_beats_vision(ev: Evidence) -> Outcome:
-    e3, v1, v2 = (seed_values(ev.runs, r) for r in ("E3", "V1", "V2"))
+    e3, v1, v2 = (converged_values(ev.runs, r) for r in ("E3", "V1", "V2"))
     parts = [compare(e3, v1, +1, "E3 - V1 (points)"), compare(e3, v2, +1, "E3 - V2 (points)")]
     verdict, reason = combine(parts)
     ours = f"E3 {_fmt(e3)}; V1 {_fmt(v1)}; V2 {_fmt(v2)}"
@@ -167,18 +167,18 @@ def claim_embodied_beats_vision(ev: Evidence) -> Outcome:
 
 def claim_pretraining(ev: Evidence) -> Outcome:
     try:
-        e9, v3 = seed_values(ev.runs, "E9"), seed_values(ev.runs, "V3")
+        e9, v3 = converged_values(ev.runs, "E9"), converged_values(ev.runs, "V3")
     except NotTestable as err:
         raise NotTestable(f"needs the pretrained rows (ImageNet AlexNet weights): {err}") from None
-    e3, v1 = seed_values(ev.runs, "E3"), seed_values(ev.runs, "V1")
+    e3, v1 = converged_values(ev.runs, "E3"), converged_values(ev.runs, "V1")
     parts = [compare(e9, e3, +1, "E9 - E3 (points)"), compare(v3, v1, -1, "V3 - V1 (points)")]
     verdict, reason = combine(parts)
     return Outcome(verdict, reason, f"E9 {_fmt(e9)}; E3 {_fmt(e3)}; V3 {_fmt(v3)}; V1 {_fmt(v1)}")
 
 
 def claim_shuffled_joints(ev: Evidence) -> Outcome:
-    a3, a6 = seed_values(ev.runs, "E3"), seed_values(ev.runs, "E6")
-    m3, m6 = seed_values(ev.runs, "E3", MSE, 1.0), seed_values(ev.runs, "E6", MSE, 1.0)
+    a3, a6 = converged_values(ev.runs, "E3"), converged_values(ev.runs, "E6")
+    m3, m6 = converged_values(ev.runs, "E3", MSE, 1.0), converged_values(ev.runs, "E6", MSE, 1.0)
     parts = [
         compare(a6, a3, +1, f"E6 - E3 accuracy (points; equivalence bound -{EQUIVALENCE_PTS:g})",
                 margin=EQUIVALENCE_PTS),
@@ -191,7 +191,7 @@ def claim_shuffled_joints(ev: Evidence) -> Outcome:
 
 def claim_curriculum(ev: Evidence, paper_acc: Mapping[tuple[str, float], float]) -> Outcome:
     rows = ("E3", "E1", "E2")  # random, easy-to-hard, hard-to-easy
-    values = {r: seed_values(ev.runs, r) for r in rows}
+    values = {r: converged_values(ev.runs, r) for r in rows}
     parts = []
     for a, b in (("E3", "E1"), ("E3", "E2"), ("E1", "E2")):
         paper = paper_acc[(a, FRACTION)] - paper_acc[(b, FRACTION)]

@@ -20,8 +20,10 @@ import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure, SubFigure
 
+from repro.aggregate import seed_stats, seed_values
 from repro.analysis import VisualFeaturePCA
-from repro.experiments import ACC, MSE  # noqa: F401 - Table 1's metric keys, one definition
+from repro.experiments import ACC, MSE, is_embodied, rows_in  # noqa: F401 - Table 1's metric keys, one definition
+from repro.figures.panels import SPECS
 from repro.figures.runs import RunRecord
 from repro.figures.style import (
     COUNT_CMAP,
@@ -47,11 +49,6 @@ GRADCAM_LAYERS = ("conv1", "conv3", "conv5")
 
 
 # --- data -------------------------------------------------------------------------------------------
-def seed_values(runs: Sequence[RunRecord], metric: str, scale: float = 1.0) -> np.ndarray:
-    """One value per run (seed) of a `best/*` metric, scaled; runs without it are left out."""
-    return np.array([scale * r.best[metric] for r in runs if metric in r.best], dtype=float)
-
-
 def percent(share: float) -> str:
     """A variance share as a label: whole percent, one decimal (or "<0.1%") below 1 %."""
     if share >= 0.01:
@@ -176,7 +173,7 @@ def accuracy_bars(
     legend: bool = True,
 ) -> None:
     """Grouped bars: one group per data fraction, one bar per row; height = mean over seeds, error bar = std
-    over seeds (ddof 1, none for a single seed); the paper's value as a black tick; absent cells say so."""
+    over seeds (`repro.aggregate`: none for a single seed); the paper's value as a black tick; absent cells say so."""
     n = len(rows)
     width = 0.8 / max(n, 1)
     paper = paper or {}
@@ -191,9 +188,9 @@ def accuracy_bars(
                 [r for r in runs_by_row.get(row, []) if math.isclose(r.fraction, f)], metric, scale
             )
             if vals.size:
-                sd = float(np.std(vals, ddof=1)) if vals.size > 1 else 0.0
+                stats = seed_stats(vals)
                 ax.bar(
-                    x, vals.mean(), width * 0.92, yerr=sd if vals.size > 1 else None, capsize=2,
+                    x, stats.mean, width * 0.92, yerr=None if math.isnan(stats.std) else stats.std, capsize=2,
                     color=row_colour(row), edgecolor="white" if row not in hatches else "black",
                     hatch=hatches.get(row), linewidth=0.6, label=None if row in labelled else row_label(row),
                 )  # fmt: skip
@@ -202,7 +199,15 @@ def accuracy_bars(
                     [r for r in runs_by_row.get(row, []) if math.isclose(r.fraction, f)]
                 )
                 if mark:  # a seed has not converged: the bar is not a result (the footer names it)
-                    ax.text(x, vals.mean() + sd, mark, ha="center", va="bottom", fontsize=8, color="#b00000")
+                    ax.text(
+                        x,
+                        stats.mean + np.nan_to_num(stats.std),
+                        mark,
+                        ha="center",
+                        va="bottom",
+                        fontsize=8,
+                        color="#b00000",
+                    )
             else:
                 ax.text(x, 1, "not run", rotation=90, ha="center", va="bottom", fontsize=6, color="#888888")
             p = paper.get((row, float(f)))
@@ -395,7 +400,7 @@ def figure2(
     pca_frames: str = "final",
 ) -> tuple[Figure, dict[str, PanelStatus]]:
     """Fig. 2 a, b, d, e (c, Grad-CAM, is its own file: `gradcam_figure`)."""
-    rows_ev = ("E3", "E9", "V1", "V3")
+    rows_ev = SPECS["fig2"].rows  # embodied first, then vision-only
     at = {row: [r for r in runs_by_row.get(row, []) if math.isclose(r.fraction, fraction)] for row in rows_ev}
     status: dict[str, PanelStatus] = {}
     fig = new_figure(13.5, 11.0, footer_lines=3)
@@ -458,8 +463,8 @@ def figure2(
         fontsize=8.5, x=0.01, ha="left",
     )  # fmt: skip
     absent = []
-    for ax, row in zip(axes_e, ("E3", "V1", "E9", "V3"), strict=True):
-        family = "embodied" if row.startswith("E") else "vision"
+    for ax, row in zip(axes_e, rows_in("fig2"), strict=True):
+        family = "embodied" if is_embodied(row) else "vision"
         if not at[row]:
             why = missing.get(row, f"no finished {row} runs at {pct(fraction)}")
             missing_panel(ax, why, title=row_label(row))

@@ -12,14 +12,16 @@ from collections.abc import Mapping, Sequence
 
 from matplotlib.figure import Figure
 
+from repro.experiments import row as catalogue_row
+from repro.experiments import rows_in
 from repro.figures.fig2 import ACC, MSE, accuracy_bars, coverage_status, learning_curves
 from repro.figures.runs import RunRecord
 from repro.figures.style import PanelStatus, footer, missing_panel, new_figure, pct, suptitle
 from repro.reference import FRACTIONS
 
-ROWS = ("E3", "E6", "E9", "E12")
-SHUFFLED = {"E6": "////", "E12": "////"}
-DASHED = {"E6": "--", "E12": "--"}
+ROWS = rows_in("fig3")
+SHUFFLED = {r: "////" for r in ROWS if catalogue_row(r).joint_shuffle}
+DASHED = {r: "--" for r in ROWS if catalogue_row(r).joint_shuffle}
 
 
 def figure3(

@@ -16,6 +16,8 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from repro.experiments import row as catalogue_row
+from repro.experiments import rows_in
 from repro.figures.fig2 import accuracy_bars, coverage_status, history_frame
 from repro.figures.runs import RunRecord
 from repro.figures.style import (
@@ -29,9 +31,9 @@ from repro.figures.style import (
     suptitle,
 )
 
-PRETRAINED = ("E7", "E8", "E9")
-RANDOM_INIT = ("E1", "E2", "E3")
-CURRICULA = ("easy→hard", "hard→easy", "random")
+# Each in the catalogue's order: easy->hard, hard->easy, random
+PRETRAINED = tuple(r for r in rows_in("fig4") if catalogue_row(r).pretrained)
+RANDOM_INIT = tuple(r for r in rows_in("fig4") if not catalogue_row(r).pretrained)
 COUNTS = tuple(range(1, 11))
 
 

@@ -31,6 +31,7 @@ from repro.analysis import (
     adjacent_distance_fits,
     ratio_distance_fits,
 )
+from repro.experiments import rows_in
 from repro.figures.style import PanelStatus, count_colours, footer, missing_panel, new_figure, pct, suptitle
 from repro.figures.table2 import sequence_states
 
@@ -213,7 +214,7 @@ def conditions_panel(
     metric: str,
     paper_col: str,
     ylabel: str,
-    rows: Sequence[str] = ("E3", "E6", "E9", "E12"),
+    rows: Sequence[str] = rows_in("table2"),
     layers: Sequence[str] = ("L1", "L2"),
     fractions: Sequence[float] = (0.1, 0.5, 1.0),
 ) -> None:

@@ -13,14 +13,19 @@ import math
 from collections.abc import Iterable, Sequence
 from typing import Any
 
-from repro.experiments import ROW_ORDER, row_index
+from repro.experiments import ROW_ORDER, is_embodied, row_index, rows_in
+from repro.experiments import row as catalogue_row
 from repro.figures.style import pct
 from repro.reference import FRACTIONS
 from repro.store import RunRecord, StoreRuns
 
 ALL_ROWS = ROW_ORDER
-EMBODIED_ROWS = tuple(r for r in ROW_ORDER if r.startswith("E"))
-TABLE2_ROWS = ("E3", "E6", "E9", "E12")  # Table 2's conditions (repro.figures.table2.TABLE2_ROWS)
+EMBODIED_ROWS = tuple(r for r in ROW_ORDER if is_embodied(r))
+TABLE2_ROWS = rows_in("table2")  # Table 2's conditions
+# Fig. 2 a, b, d: embodied rows first, then vision-only (random init before pretrained within each)
+FIG2_ROWS = tuple(sorted(rows_in("fig2"), key=lambda n: not catalogue_row(n).embodied))
+# Fig. 4 b: the pretrained panel first
+FIG4_ROWS = tuple(sorted(rows_in("fig4"), key=lambda n: not catalogue_row(n).pretrained))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,23 +38,23 @@ class FigureSpec:
 
 
 FIGURES: tuple[FigureSpec, ...] = (
-    FigureSpec("fig2", ("fig2a", "fig2b", "fig2d", "fig2e"), ("E3", "E9", "V1", "V3"),
+    FigureSpec("fig2", ("fig2a", "fig2b", "fig2d", "fig2e"), FIG2_ROWS,
                "a: every fraction; b, d, e: `fraction` (10 %); d: the first seed",
                "Figure 2 a (accuracy by data fraction: E3, E9, V1, V3), b (learning curves at 10 %), d (visual-encoder PCA), e (per-number accuracy over epochs)"),
-    FigureSpec("fig2c_gradcam", ("fig2c",), ("E3", "V1", "E9", "V3"),
+    FigureSpec("fig2c_gradcam", ("fig2c",), rows_in("fig2"),
                "the first seed of each row at `fraction`; the first validation sequence of each count",
                "Figure 2 c (Grad-CAM, conv1/3/5, counts 1, 2, 4, 8; E3, V1, E9, V3)"),
-    FigureSpec("fig3", ("fig3b", "fig3c", "fig3d"), ("E3", "E6", "E9", "E12"), "every run of the rows",
+    FigureSpec("fig3", ("fig3b", "fig3c", "fig3d"), rows_in("fig3"), "every run of the rows",
                "Figure 3 b (accuracy intact vs shuffled), c (joint MSE x10^2), d (learning curves per fraction); a is a schematic"),
-    FigureSpec("fig4", ("fig4b", "fig4c"), ("E7", "E8", "E9", "E1", "E2", "E3"), "b: every run; c: `fraction`",
+    FigureSpec("fig4", ("fig4b", "fig4c"), FIG4_ROWS, "b: every run; c: `fraction`",
                "Figure 4 b (accuracy by curriculum), c (per-number heatmaps at 10 %); a is a schematic"),
-    FigureSpec("fig5_units", ("fig5a", "fig5b", "fig5c"), ("E3",),
+    FigureSpec("fig5_units", ("fig5a", "fig5b", "fig5c"), rows_in("fig5"),
                "E3 at the largest fraction with a capture (paper: 100 %), first seed, top LSTM layer",
                "Figure 5 a (tuning curves), b (positive/negative detectors vs log n), c (preferred counts, detector shares)"),
     FigureSpec("fig5_geometry", ("fig5d", "fig5e", "fig5f", "fig5g"), TABLE2_ROWS,
                'd-f: as fig5_units, bottom layer (paper "Layer2"); g: Table 2 (every E3/E6/E9/E12 run)',
                "Figure 5 d (adjacent distances), e (RDM), f (distance vs ratio), g (RSA rho and rotation quality across conditions)"),
-    FigureSpec("fig5_dynamics", ("fig5h", "fig5i", "fig5j", "fig5k"), ("E3",),
+    FigureSpec("fig5_dynamics", ("fig5h", "fig5i", "fig5j", "fig5k"), rows_in("fig5"),
                "the first seed of E3 at 100 / 50 / 10 % (one row each), top layer",
                "Figure 5 h (3-D PCA trajectories), i (jPCA projections), j (terminal positions), k (terminal phase vs count), one row per fraction"),
     FigureSpec("supp_setup", ("supp_setup",), (), "none: a render of the simulated set-up",

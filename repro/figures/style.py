@@ -24,8 +24,16 @@ from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.colors import Colormap, to_hex  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-# The rows, their order and labels come from the one catalogue (re-exported for the panel modules).
-from repro.experiments import CURRICULUM_LABELS, KIND_LABELS, ROW_ORDER, ROWS, row_label  # noqa: E402, F401
+# The rows, their order, labels and colours come from the one catalogue (re-exported for the panel modules):
+# embodied rows in blue shades, vision-only rows in red shades, pretrained darker (repro.experiments.ROWS).
+from repro.experiments import (  # noqa: E402, F401
+    CURRICULUM_LABELS,
+    KIND_LABELS,
+    ROW_ORDER,
+    ROWS,
+    row_colour,
+    row_label,
+)
 
 DPI_PNG = 150
 COUNTS = tuple(range(1, 11))
@@ -34,45 +42,7 @@ COUNT_CMAP = "viridis"  # numerosity 1 (purple) -> 10 (yellow), as the paper
 _BLUES = plt.get_cmap("Blues")
 _REDS = plt.get_cmap("Reds")
 
-# Table 1 rows: embodied in blue shades (pretrained darker), vision-only in red shades (pretrained darker).
-ROW_COLOURS: dict[str, str] = {
-    "E1": to_hex(_BLUES(0.45)),
-    "E2": to_hex(_BLUES(0.30)),
-    "E3": "#3a78c2",
-    "E4": to_hex(_BLUES(0.45)),
-    "E5": to_hex(_BLUES(0.30)),
-    "E6": "#7fb0e0",
-    "E7": to_hex(_BLUES(0.70)),
-    "E8": to_hex(_BLUES(0.55)),
-    "E9": "#0b2f6b",
-    "E10": to_hex(_BLUES(0.70)),
-    "E11": to_hex(_BLUES(0.55)),
-    "E12": "#3c5a8a",
-    "V1": "#d6453d",
-    "V2": "#f08a7e",
-    "V3": "#7a0c0c",
-    "V4": "#b8524a",
-}
 PAPER_MARKER = {"marker": "_", "color": "black", "markersize": 14, "markeredgewidth": 2.0, "zorder": 5}
-
-# Table 1's design, from the catalogue (`repro.experiments`): what each row is, in Table 1's order.
-ROW_INFO: dict[str, dict[str, Any]] = {
-    r.name: {
-        "pretrained": r.pretrained,
-        "shuffle": r.joint_shuffle,
-        "curriculum": r.curriculum,
-        "kind": r.model_kind,
-    }
-    for r in ROWS
-}
-
-
-def row_colour(row: str) -> str:
-    return ROW_COLOURS.get(row, "#777777")
-
-
-def is_embodied(row: str) -> bool:
-    return row.startswith("E")
 
 
 def pct(fraction: float) -> str:

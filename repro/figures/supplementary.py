@@ -18,6 +18,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from repro.aggregate import seed_stats
 from repro.analysis import JPCA
 from repro.figures.fig2 import history_frame
 from repro.figures.fig4 import per_number_heatmap, per_number_matrix
@@ -293,8 +294,7 @@ def conditions_figure(
                 continue
             best = np.array([100 * r.best[best_metric] for r in runs if best_metric in r.best], dtype=float)
             mark, _, _ = cell_convergence(runs)
-            sd = f" ({best.std(ddof=1):.1f})" if best.size > 1 else ""
-            label = f"{condition}: {best.mean():.1f}{sd} n={best.size}{mark}" if best.size else condition
+            label = f"{condition}: {seed_stats(best).text(1)}{mark}" if best.size else condition
             ax.plot(table.index, table.mean(axis=1), color=colour, ls=style, lw=1.6, label=label)
             if table.shape[1] > 1:
                 ax.fill_between(

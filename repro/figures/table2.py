@@ -30,10 +30,12 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from repro.aggregate import seed_stats
 from repro.analysis import JPCA, JPCA_METHODS, RepresentationalSimilarity, fit_hidden_states
+from repro.experiments import rows_in
 from repro.reference import FRACTIONS, by_fraction
 
-TABLE2_ROWS = ("E3", "E6", "E9", "E12")
+TABLE2_ROWS = rows_in("table2")
 # paper layer name -> capture array (official naming: "Layer1" = top LSTM layer)
 PAPER_LAYERS: dict[str, str] = {"L1": "hidden_layer2", "L2": "hidden_layer1"}
 LAYER_LABELS = {"L1": "L1 (top LSTM layer)", "L2": "L2 (bottom LSTM layer)"}
@@ -222,15 +224,13 @@ def table2(
         line["seeds"] = ",".join(str(s) for s in sorted(ok["seed"]))
         line["epochs"] = ",".join(str(e) for e in sorted(set(ok["epoch"])))
         for col in VALUE_COLUMNS:
-            vals = ok[col].astype(float).dropna()
-            line[col] = float(vals.mean()) if len(vals) else math.nan
-            line[f"{col}_std"] = float(vals.std(ddof=1)) if len(vals) > 1 else math.nan
+            stats = seed_stats(ok[col].astype(float))
+            line[col], line[f"{col}_std"] = stats.mean, stats.std
         for kind, other in baselines.items():
             theirs = _cell(other, p["row"], p["layer"], p["fraction"])
             theirs = theirs[theirs["note"] == ""]
             for col in VALUE_COLUMNS if kind == "baseline" else STEP_DEPENDENT:
-                vals = theirs[col].astype(float).dropna()
-                line[f"{col}_{kind}"] = float(vals.mean()) if len(vals) else math.nan
+                line[f"{col}_{kind}"] = seed_stats(theirs[col].astype(float)).mean
             if kind == "baseline":
                 line["baseline_n_seeds"] = len(theirs)
                 line["baseline_epochs"] = ",".join(str(e) for e in sorted(set(theirs["epoch"])))

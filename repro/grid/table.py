@@ -1,8 +1,10 @@
 """`repro table`: Table 1 and the comparisons the paper draws, from the MLflow store alone.
 
-For every Table 1 row and data fraction: mean (std over seeds, ddof = 1) of the validation accuracy (%) and
-the joint MSE (x10^2) at the best checkpoint (lowest validation loss; `best/*` metrics), beside the paper's
-value and the difference. A cell that has no finished run says why (not in this profile's grid, or the
+For every Table 1 row and data fraction: mean (std over seeds, ddof = 1; `repro.aggregate`) of the validation
+accuracy (%) and the joint MSE (x10^2) at the best checkpoint (lowest validation loss; `best/*` metrics), beside
+the paper's value and the difference. The paper's rows always have a line; a row of the catalogue that the
+paper does not have (a variant, a row beyond the paper) has one once the store holds a run of it or the grid
+asks for it, with paper value "-". A cell that has no finished run says why (not in this profile's grid, or the
 reason its run failed). A cell with a seed that has not converged (`repro.training.convergence`) is never a
 plain number: it carries a dagger and a footnote naming the seed and why (`?`: convergence cannot be told).
 Writes `paper_figures/table1.{md,csv,tex}` and `table1_comparisons.{md,csv}`; with runs of more than one
@@ -20,12 +22,16 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from repro.aggregate import seed_stats
 from repro.experiments import (
     ACC,
     COMPARISONS,
     CURRICULUM_TABLE_NAMES,
     MSE,
     ROW_ORDER,
+    is_embodied,
+    row_order,
+    rows_in,
 )
 from repro.experiments import row as catalogue_row
 from repro.reference import FRACTIONS, by_fraction
@@ -34,19 +40,26 @@ from repro.training.convergence import NOT_CONVERGED_MARK, UNKNOWN_MARK, cell_co
 from repro.training.tracking import CONDITION_TAG, DEFAULT_CONDITION, Tracker
 
 __all__ = ["ACC", "COMPARISONS", "MSE", "ROW_ORDER", "failure_reason", "paper_table", "write_tables"]
-CURRICULUM_NAMES = CURRICULUM_TABLE_NAMES
+
+
+def _design(name: str, fraction: float) -> dict[str, Any]:
+    """A Table 1 line's first columns, from the catalogue."""
+    r = catalogue_row(name)
+    return {
+        "row": name,
+        "fraction": fraction,
+        "pretrain": int(r.pretrained),
+        "joint_shuffle": int(r.joint_shuffle),
+        "curriculum": r.curriculum,
+        "baseline": r.baseline,
+    }
 
 
 def paper_table(path: str | Path) -> pd.DataFrame:
     """`paper_table1.csv` in long form: one row per (model, fraction), the design from the catalogue."""
     return pd.DataFrame(
         {
-            "row": r["model"],
-            "fraction": f,
-            "pretrain": int(catalogue_row(r["model"]).pretrained),
-            "joint_shuffle": int(catalogue_row(r["model"]).joint_shuffle),
-            "curriculum": catalogue_row(r["model"]).curriculum,
-            "baseline": catalogue_row(r["model"]).baseline,
+            **_design(r["model"], f),
             "paper_acc": r[f"acc{tag}_mean"],
             "paper_acc_std": r[f"acc{tag}_std"],
             "paper_mse": r[f"mse{tag}_mean"],
@@ -56,30 +69,39 @@ def paper_table(path: str | Path) -> pd.DataFrame:
     )
 
 
+def _with_other_rows(paper: pd.DataFrame, found: StoreRuns) -> pd.DataFrame:
+    """``paper`` and, after it, a line per fraction (paper value NaN, printed "-") for every Table 1 row the
+    paper does not have and that the store has a run of or the grid asks for."""
+    present = {r.row for r in found.attempts} | {m.row for m in found.missing}
+    other = [n for n in rows_in("table1") if n in present and n not in set(paper["row"])]
+    lines = [
+        {**_design(n, f), "paper_acc": math.nan, "paper_acc_std": math.nan, "paper_mse": math.nan,
+         "paper_mse_std": math.nan}
+        for n in other
+        for f in FRACTIONS
+    ]  # fmt: skip
+    return pd.concat([paper, pd.DataFrame(lines)], ignore_index=True) if lines else paper
+
+
 def collect_runs(tracker: Tracker, keys: Iterable[CellLike] | None = None) -> StoreRuns:
     """The runs that count (`repro.store.load_runs`: only the cells ``keys`` when given)."""
     return load_runs(tracker, keys)
 
 
-def _sd(values: Iterable[float]) -> float:
-    v = [x for x in values if not math.isnan(x)]
-    return float(np.std(v, ddof=1)) if len(v) > 1 else math.nan
-
-
 def table1(found: StoreRuns, paper: pd.DataFrame) -> pd.DataFrame:
-    """Long table: every (row, fraction) of the paper with our mean/std, n seeds, paper values, differences,
-    and for a cell without a finished run the store's reason (`StoreRuns.reason`)."""
+    """Long table: every (row, fraction) of the paper, and of the other rows with runs (`_with_other_rows`),
+    with our mean/std, n seeds, paper values, differences, and for a cell without a finished run the store's
+    reason (`StoreRuns.reason`)."""
     out = []
     finished = found.frame(finished=True)
-    for _, p in paper.iterrows():
+    for _, p in _with_other_rows(paper, found).iterrows():
         mine = finished[(finished["row"] == p["row"]) & np.isclose(finished["fraction"], p["fraction"])]
         line = dict(p)
         line["n_seeds"] = len(mine)
         line["seeds"] = ",".join(str(s) for s in sorted(mine["seed"]))
-        line["acc"] = float(mine["acc"].mean()) if len(mine) else math.nan
-        line["acc_std"] = _sd(mine["acc"])
-        line["mse"] = float(mine["mse"].mean()) if len(mine) and mine["mse"].notna().any() else math.nan
-        line["mse_std"] = _sd(mine["mse"])
+        acc, mse = seed_stats(mine["acc"]), seed_stats(mine["mse"])
+        line["acc"], line["acc_std"] = acc.mean, acc.std
+        line["mse"], line["mse_std"] = mse.mean, mse.std
         line["acc_diff"] = line["acc"] - p["paper_acc"]
         line["mse_diff"] = line["mse"] - p["paper_mse"] if not math.isnan(line["mse"]) else math.nan
         line["note"] = found.reason(p["row"], p["fraction"]) or ""
@@ -117,9 +139,6 @@ def bootstrap_ci(a: np.ndarray, b: np.ndarray, n: int = 10000, seed: int = 0) ->
     return float(ci.low), float(ci.high)
 
 
-_bootstrap_ci = bootstrap_ci  # its former, private name
-
-
 def comparisons(found: StoreRuns, paper: pd.DataFrame) -> pd.DataFrame:
     """The paper's pairwise comparisons per fraction and metric: difference of means over seeds, Welch's t
     test, Hedges' g and a bootstrap 95% interval of the difference (seeds resampled within each arm)."""
@@ -138,7 +157,7 @@ def comparisons(found: StoreRuns, paper: pd.DataFrame) -> pd.DataFrame:
                     .dropna()
                     .to_numpy()
                 )
-                if metric == "mse" and (a.startswith("V") or b.startswith("V")):
+                if metric == "mse" and not (is_embodied(a) and is_embodied(b)):
                     continue
                 pa = paper[(paper["row"] == a) & np.isclose(paper["fraction"], f)][f"paper_{metric}"]
                 pb = paper[(paper["row"] == b) & np.isclose(paper["fraction"], f)][f"paper_{metric}"]
@@ -181,10 +200,11 @@ def _mean_std(m: float, s: float, digits: int = 1) -> str:
 def _cell(line: pd.Series, metric: str) -> tuple[str, str, str]:
     digits = 1 if metric == "acc" else 2
     paper = _mean_std(line[f"paper_{metric}"], line[f"paper_{metric}_std"], digits)
-    if metric == "acc" and str(line["row"]).startswith("V"):  # the paper prints these stds as fractions
-        paper = f"{line['paper_acc']:.1f} ({line['paper_acc_std']:.2f})"
+    embodied = is_embodied(str(line["row"]))
+    if metric == "acc" and not embodied and not math.isnan(line["paper_acc"]):
+        paper = f"{line['paper_acc']:.1f} ({line['paper_acc_std']:.2f})"  # the paper prints these stds as fractions
     if line["note"]:
-        ours = f"({line['note']})" if metric == "acc" or not str(line["row"]).startswith("V") else "-"
+        ours = f"({line['note']})" if metric == "acc" or embodied else "-"
         return ours, paper, "-"
     ours = _mean_std(line[metric], line[f"{metric}_std"], digits)
     if ours != "-" and isinstance(line.get("mark"), str):
@@ -193,19 +213,27 @@ def _cell(line: pd.Series, metric: str) -> tuple[str, str, str]:
     return ours, paper, "-" if math.isnan(diff) else f"{diff:+.{digits}f}"
 
 
+def _model_cell(name: str) -> str:
+    """Table 1's "Model" cell: the row's name, and for a row the paper does not have, what it is."""
+    r = catalogue_row(name)
+    if r.in_paper:
+        return name
+    return f"{name} (variant of {r.variant_of})" if r.variant_of else f"{name} (not in the paper)"
+
+
 def render_markdown(table: pd.DataFrame, caption: str) -> str:
     head = ["Model", "Pretrain", "Shuffle", "Curriculum"]
     for f in FRACTIONS:
         pct = f"{round(100 * f)}%"
         head += [f"Acc {pct}", "paper", "diff", f"MSE {pct}", "paper", "diff"]
     lines = [caption, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for row in ROW_ORDER:
+    for row in row_order():
         sub = table[table["row"] == row]
         if sub.empty:
             continue
         first = sub.iloc[0]
         cells = [
-            row,
+            _model_cell(row),
             "yes" if first["pretrain"] else "no",
             "yes" if first["joint_shuffle"] else "no",
             CURRICULUM_TABLE_NAMES.get(first["curriculum"], first["curriculum"])
@@ -249,13 +277,13 @@ def render_latex(table: pd.DataFrame, caption: str) -> str:
         + r" \\",
         r"\midrule",
     ]
-    for row in ROW_ORDER:
+    for row in row_order():
         sub = table[table["row"] == row]
         if sub.empty:
             continue
         first = sub.iloc[0]
         cells = [
-            row,
+            _model_cell(row),
             r"\checkmark" if first["pretrain"] else r"$\times$",
             r"\checkmark" if first["joint_shuffle"] else r"$\times$",
         ]
