@@ -8,6 +8,7 @@ import numpy as np
 import pandas as pd
 
 from repro.experiments import ACC, MSE
+from repro.experiments import row as catalogue_row
 from repro.figures import claims as C
 from repro.figures.baselines import QuantityBaselines
 from repro.store import RunRecord
@@ -25,7 +26,7 @@ def run(row: str, seed: int, acc: float, mse: float = 1.0, status: str = "conver
     frame["val/final_accuracy"] = curve if curve is not None else np.full(len(epochs), acc)
     for n, values in (per_number or {}).items():
         frame[f"val/acc_number_{n}"] = values
-    return RunRecord(f"{row}{seed}", row, fraction, seed, "embodied" if row[0] == "E" else "single_image",
+    return RunRecord(f"{row}{seed}", row, fraction, seed, catalogue_row(row).model_kind,
                      best={ACC: acc, MSE: mse}, tags={"convergence": status, "convergence_reason": "r", "convergence_rule": RULE_VERSION},
                      history=frame, artifacts=[])  # fmt: skip
 

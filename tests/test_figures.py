@@ -19,6 +19,7 @@ import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
 from repro.analysis import JPCA, NumberSelectivity  # noqa: E402
+from repro.experiments import row as catalogue_row
 from repro.figures import fig2, fig4, fig5, table2  # noqa: E402
 from repro.figures.runs import RunRecord  # noqa: E402
 from repro.figures.style import PanelStatus, missing_panel, save_figure  # noqa: E402
@@ -37,7 +38,7 @@ def fake_run(
         row=row,
         fraction=fraction,
         seed=seed,
-        model_kind="embodied" if row.startswith("E") else "single_image",
+        model_kind=catalogue_row(row).model_kind,
         profile="smoke",
         params={"trainer.max_epochs": str(epochs), "data.image_size": "64", "profile_name": "smoke"},
         best={"best/val/final_accuracy": acc, "best/val/joint_mse_x100": 2.0},

@@ -52,8 +52,21 @@ READOUTS = (
     "joint_change_rule",
 )
 TRAIN_SPLITS = (TRAIN_10, TRAIN)
-# The paper's vision-only rows (Table 1, random init): what one final frame (V1) or all frames (V2) give.
-PAPER_REFERENCE = {"V1": {TRAIN_10: 75.4, TRAIN: 97.6}, "V2": {TRAIN_10: 77.9, TRAIN: 96.3}}
+# The paper's vision-only rows (Table 1, random init): what one final frame (V1) or all frames (V2) give, as
+# repro/reference/paper_table1.csv has them (accuracy %, by training split).
+PAPER_REFERENCE_ROWS = ("V1", "V2")
+PAPER_REFERENCE_SPLITS = {TRAIN_10: "acc10_mean", TRAIN: "acc100_mean"}
+
+
+def paper_reference() -> dict[str, dict[str, float]]:
+    """row -> training split -> the paper's Table 1 accuracy (%) of that row, read from the shipped CSV."""
+    from repro.reference import REFERENCE_DIR
+
+    table = pd.read_csv(REFERENCE_DIR / "paper_table1.csv").set_index("model")
+    return {
+        r: {split: float(table.loc[r, col]) for split, col in PAPER_REFERENCE_SPLITS.items()}
+        for r in PAPER_REFERENCE_ROWS
+    }
 
 
 @dataclasses.dataclass(frozen=True)
@@ -207,7 +220,7 @@ def audit_table(results: Mapping[str, pd.DataFrame], majority_note: bool = True)
         f.columns = [f"{condition} {split}" for split in f.columns]
         frames.append(f)
     table = pd.concat(frames, axis=1)
-    for row, values in PAPER_REFERENCE.items():
+    for row, values in paper_reference().items():
         ref = {}
         for condition in results:
             for split in TRAIN_SPLITS:
