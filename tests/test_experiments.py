@@ -176,3 +176,28 @@ def test_a_new_row_is_one_declaration(monkeypatch, tmp_path: Path):
     cells = [c.strip() for c in md[0].split("|")[1:-1]]
     assert cells[4:7] == ["92.0 (1.4)?", "-", "-"]  # ours (?: no history), paper "-", no difference
     assert dataclasses.replace(new, name="E3-lr2").config()["optim"] == {"lr": 3.0e-4}
+
+
+# The experiment files the declarations replaced, as they were committed (E9, V2): a file holding them composes
+# byte for byte the config the declaration composes.
+FORMER_FILES = {
+    "E9": "# @package _global_\ndefaults:\n  - override /model: embodied\n\nrow: E9\nmodel:\n  pretrained: true\n"
+    "data:\n  curriculum: random\n  joint_shuffle: false\n",
+    "V2": "# @package _global_\ndefaults:\n  - override /model: sequence_pooling\n\nrow: V2\nmodel:\n  pretrained: false\n"
+    "data:\n  curriculum: random\n",
+}
+
+
+@pytest.mark.parametrize("name", sorted(FORMER_FILES))
+def test_a_declaration_composes_what_its_former_file_did(name, tmp_path, monkeypatch):
+    import shutil
+
+    from repro.config import conf_dir
+
+    overrides = [f"experiment={name}", "profile=smoke", "data.fraction=0.5"]
+    declared = OmegaConf.to_yaml(compose("train", overrides))
+    shutil.copytree(conf_dir(), tmp_path / "conf")
+    (tmp_path / "conf" / "experiment").mkdir(exist_ok=True)
+    (tmp_path / "conf" / "experiment" / f"{name}.yaml").write_text(FORMER_FILES[name])
+    monkeypatch.setenv("REPRO_CONF_DIR", str(tmp_path / "conf"))
+    assert OmegaConf.to_yaml(compose("train", overrides)) == declared
