@@ -56,6 +56,9 @@ tracking:
 table:                          # `repro table`: Table 1 from the MLflow store
   paper_csv: ${repo_root:}/repro/reference/paper_table1.csv
   out_dir: ${repo_root:}/paper_figures
+  # How Table 1 reads a run's accuracy (repro/readings.py; docs/discrepancies.md "The read-out"):
+  reading: last_real            # last_real: the last real frame (paper, official ranking) | padded_final | all_steps
+  selection: best               # best: lowest validation loss (the kept checkpoint) | last: last epoch | max
 
 grid:                           # what `repro grid` sweeps (each profile sets its own)
   rows: ${experiment_rows:}       # every Table 1 row, from the catalogue (repro/experiments.py)

@@ -173,6 +173,8 @@ def _table(cfg: DictConfig, overrides: Sequence[str] = ()) -> int:
         str(cfg.dataset.name),
         keys=keys,
         conditions=condition_runs(tracker, cfg, _cell_overrides(overrides), keys),
+        reading=str(cfg.table.reading),
+        selection=str(cfg.table.selection),
     )
     print(Path(paths["md"]).read_text())
     print(f"[table] wrote {', '.join(str(p) for p in paths.values())}")

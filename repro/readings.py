@@ -121,6 +121,17 @@ def history_readings(history: pd.DataFrame) -> dict[str, float]:
     return out
 
 
+def logged_best(best: Mapping[str, float], reading: str) -> float | None:
+    """``reading`` at the best validation from a run's logged ``best/*`` metrics (the validation metrics of its
+    lowest-loss epoch), without its history; None when the run logged none of its keys."""
+    check(reading)
+    for key in READINGS[reading].history_keys:
+        value = best.get(f"best/{key}")
+        if value is not None and np.isfinite(value):
+            return float(value)
+    return None
+
+
 def running_counts(ball_count: np.ndarray, steps: int) -> np.ndarray:
     """The per-step count labels min(t, N) of sequences with ``ball_count`` balls, ``[n, steps]``."""
     return np.minimum(np.arange(steps)[None, :], np.asarray(ball_count)[:, None])

@@ -112,6 +112,27 @@ class RunRecord:
     def error(self) -> str:
         return self.tags.get("error", "")
 
+    def reading(self, reading: str, selection: str = "best") -> float:
+        """The validation accuracy (fraction) under ``reading`` at ``selection`` (`repro.readings`): at the best
+        validation from the logged `best/*` metrics, otherwise from the run's history; NaN when the run has
+        neither."""
+        from repro import readings
+
+        if selection == "best":
+            value = readings.logged_best(self.best, reading)
+            if value is not None:
+                return value
+        name = readings.metric_name(reading, selection)
+        return self.readings().get(name, math.nan)
+
+    def readings(self) -> dict[str, float]:
+        """Every reading at every selection (`repro.readings.history_readings`), from the run's history."""
+        from repro import readings
+
+        if getattr(self, "_readings", None) is None:
+            self._readings = readings.history_readings(self.history) if len(self.history) else {}
+        return self._readings
+
     def hidden_state_names(self) -> list[str]:
         """Captured epochs: ["epoch_001", ..., "best"]."""
         return sorted(Path(a).stem for a in self.artifacts if a.startswith("hidden_states/"))
@@ -190,11 +211,22 @@ class StoreRuns:
         at = [m for m in self.missing if m.row == row and math.isclose(m.fraction, fraction)]
         return min(at, key=lambda m: MISSING_ORDER.index(m.status)) if at else None
 
-    def frame(self, finished: bool = False) -> pd.DataFrame:
+    def frame(
+        self, finished: bool = False, reading: str | None = None, selection: str = "best", every: bool = False
+    ) -> pd.DataFrame:
         """One line per attempt (per counted run with ``finished``): row, fraction, seed, condition, status,
-        run id, best metrics (accuracy in %), epochs, image size and error."""
+        run id, best metrics (accuracy in %), epochs, image size and error. ``acc`` is the accuracy under
+        ``reading`` at ``selection`` (`repro.readings`; None: the padded final step at the best checkpoint, the
+        logged `best/val/final_accuracy`); with ``every``, one column ``acc_<reading>_<selection>`` for each."""
+        from repro import readings
         from repro.experiments import ACC, MSE
 
+        def acc(r: RunRecord, name: str | None, sel: str) -> float:
+            if name is None:
+                return 100.0 * r.best[ACC] if ACC in r.best else math.nan
+            return 100.0 * r.reading(name, sel)
+
+        extra = [(n, s) for s in readings.SELECTIONS for n in readings.READINGS] if every else []
         lines = [
             {
                 "row": r.row,
@@ -203,8 +235,9 @@ class StoreRuns:
                 "condition": r.condition,
                 "status": r.status,
                 "run_id": r.run_id,
-                "acc": 100.0 * r.best[ACC] if ACC in r.best else math.nan,
+                "acc": acc(r, reading, selection),
                 "mse": r.best.get(MSE, math.nan),
+                **{f"acc_{n}_{s}": acc(r, n, s) for n, s in extra},
                 "best_epoch": r.best.get("best/epoch", math.nan),
                 "epochs": int(r.params.get("trainer.max_epochs", -1)),
                 "image_size": int(r.params.get("data.image_size", -1)),
@@ -213,6 +246,7 @@ class StoreRuns:
             for r in (self.runs if finished else self.attempts)
         ]
         columns = ["row", "fraction", "seed", "condition", "status", "run_id", "acc", "mse", "best_epoch"]
+        columns += [f"acc_{n}_{s}" for n, s in extra]
         return pd.DataFrame(lines, columns=[*columns, "epochs", "image_size", "error"])
 
 

@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from repro import readings
 from repro.aggregate import seed_stats
 from repro.experiments import (
     ACC,
@@ -88,19 +89,32 @@ def collect_runs(tracker: Tracker, keys: Iterable[CellLike] | None = None) -> St
     return load_runs(tracker, keys)
 
 
-def table1(found: StoreRuns, paper: pd.DataFrame) -> pd.DataFrame:
+def table1(
+    found: StoreRuns,
+    paper: pd.DataFrame,
+    reading: str = readings.DEFAULT_READING,
+    selection: str = readings.DEFAULT_SELECTION,
+) -> pd.DataFrame:
     """Long table: every (row, fraction) of the paper, and of the other rows with runs (`_with_other_rows`),
     with our mean/std, n seeds, paper values, differences, and for a cell without a finished run the store's
-    reason (`StoreRuns.reason`)."""
+    reason (`StoreRuns.reason`). ``acc`` is the accuracy under ``reading`` at ``selection`` (`repro.readings`);
+    every other reading and selection is beside it as ``acc_<reading>_<selection>`` (and ``_std``)."""
+    readings.check(reading, selection)
     out = []
-    finished = found.frame(finished=True)
+    finished = found.frame(finished=True, reading=reading, selection=selection, every=True)
     for _, p in _with_other_rows(paper, found).iterrows():
         mine = finished[(finished["row"] == p["row"]) & np.isclose(finished["fraction"], p["fraction"])]
         line = dict(p)
+        line["reading"], line["selection"] = reading, selection
         line["n_seeds"] = len(mine)
         line["seeds"] = ",".join(str(s) for s in sorted(mine["seed"]))
         acc, mse = seed_stats(mine["acc"]), seed_stats(mine["mse"])
         line["acc"], line["acc_std"] = acc.mean, acc.std
+        for sel in readings.SELECTIONS:
+            for name in readings.READINGS:
+                col = f"acc_{name}_{sel}"
+                stat = seed_stats(mine[col]) if col in mine else seed_stats([])
+                line[col], line[f"{col}_std"] = stat.mean, stat.std
         line["mse"], line["mse_std"] = mse.mean, mse.std
         line["acc_diff"] = line["acc"] - p["paper_acc"]
         line["mse_diff"] = line["mse"] - p["paper_mse"] if not math.isnan(line["mse"]) else math.nan
@@ -139,10 +153,16 @@ def bootstrap_ci(a: np.ndarray, b: np.ndarray, n: int = 10000, seed: int = 0) ->
     return float(ci.low), float(ci.high)
 
 
-def comparisons(found: StoreRuns, paper: pd.DataFrame) -> pd.DataFrame:
+def comparisons(
+    found: StoreRuns,
+    paper: pd.DataFrame,
+    reading: str = readings.DEFAULT_READING,
+    selection: str = readings.DEFAULT_SELECTION,
+) -> pd.DataFrame:
     """The paper's pairwise comparisons per fraction and metric: difference of means over seeds, Welch's t
-    test, Hedges' g and a bootstrap 95% interval of the difference (seeds resampled within each arm)."""
-    finished = found.frame(finished=True)
+    test, Hedges' g and a bootstrap 95% interval of the difference (seeds resampled within each arm); the
+    accuracy under ``reading`` at ``selection``."""
+    finished = found.frame(finished=True, reading=reading, selection=selection)
     out = []
     for label, a, b in COMPARISONS:
         for f in FRACTIONS:
@@ -351,15 +371,58 @@ def render_comparisons(comp: pd.DataFrame, caption: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def caption_for(found: StoreRuns, profile: str, dataset: str) -> str:
+def render_readings(table: pd.DataFrame, caption: str) -> str:
+    """Every reading at every selection side by side, one line per (row, fraction) with runs: the table that says
+    which of our numbers depends on how the accuracy is read (`repro.readings`)."""
+    cols = [(n, s) for n in readings.READINGS for s in readings.SELECTIONS]
+    head = [
+        "Model",
+        "Data",
+        "n",
+        *(f"{readings.READINGS[n].label}, {readings.SELECTIONS[s]}" for n, s in cols),
+    ]
+    head.append("paper")
+    lines = [caption, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for row in row_order():
+        for _, line in table[(table["row"] == row) & (table["n_seeds"] > 0)].iterrows():
+            cells = [_model_cell(row), f"{round(100 * line['fraction'])}%", str(int(line["n_seeds"]))]
+            for n, s in cols:
+                cell = _mean_std(line[f"acc_{n}_{s}"], line[f"acc_{n}_{s}_std"])
+                if (n, s) == (line["reading"], line["selection"]):
+                    cell = f"**{cell}**"
+                cells.append(cell)
+            cells.append(_num(line["paper_acc"]))
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def readings_caption(reading: str, selection: str) -> str:
+    return (
+        "Every reading of our validation accuracy (%), mean (std over seeds): the prediction at the sequence's "
+        "last real frame, at padded step 10, or over all padded steps against the running count; at the "
+        "lowest-loss validation (the kept checkpoint), the last epoch, or the best over all validations (an "
+        "optimistic diagnostic: it selects on the reported set). Bold: the reading Table 1 shows "
+        f'(`table.reading={reading}`, `table.selection={selection}`; docs/discrepancies.md "The read-out" says '
+        "why it is the default). A model with one prediction per sequence reads the same on all three."
+    )
+
+
+def caption_for(
+    found: StoreRuns,
+    profile: str,
+    dataset: str,
+    reading: str = readings.DEFAULT_READING,
+    selection: str = readings.DEFAULT_SELECTION,
+) -> str:
     done = found.frame(finished=True)
     seeds = sorted(set(done["seed"]))
     epochs = sorted(set(done["epochs"]))
     sizes = sorted(set(done["image_size"]))
     return (
-        f"Table 1 reproduced (profile `{profile}`, dataset `{dataset}`): validation accuracy (%) at the best "
-        f"checkpoint (lowest validation loss; accuracy of the final padded step, `final_accuracy`) and joint MSE "
-        f"(x10^2), mean (std over seeds, ddof = 1). Seeds {', '.join(map(str, seeds)) or '-'}; "
+        f"Table 1 reproduced (profile `{profile}`, dataset `{dataset}`): validation accuracy (%), read at the "
+        f"{readings.READINGS[reading].label} at the {readings.SELECTIONS[selection]} (`table.reading={reading}`, "
+        f"`table.selection={selection}`; every reading side by side in `table1_readings.md`) and joint MSE "
+        f"(x10^2) at the best checkpoint, mean (std over seeds, ddof = 1). Seeds {', '.join(map(str, seeds)) or '-'}; "
         f"{', '.join(map(str, epochs)) or '-'} epochs; {', '.join(map(str, sizes)) or '-'} px frames; "
         f"{len(done)} finished runs. `paper` is the paper's Table 1 value (its V-row stds are printed as fractions "
         f"there), `diff` = ours - paper."
@@ -375,18 +438,22 @@ def write_tables(
     keys: Iterable[CellLike] | None = None,
     found: StoreRuns | None = None,
     conditions: Mapping[str, StoreRuns] | None = None,
+    reading: str = readings.DEFAULT_READING,
+    selection: str = readings.DEFAULT_SELECTION,
 ) -> dict[str, Path]:
     """Table 1 and the comparisons into ``out_dir``, from the runs of the cells ``keys`` (every run when None),
     or from ``found`` when the caller has read the store already. ``conditions``: dataset condition -> its runs
-    (the configured one included); where more than one has runs, `table1_conditions.{md,csv}` as well."""
+    (the configured one included); where more than one has runs, `table1_conditions.{md,csv}` as well.
+    ``reading``/``selection``: how Table 1 reads the accuracy (`repro.readings`); `table1_readings.md` has every
+    reading."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     found = found if found is not None else collect_runs(tracker, keys)
-    runs = found.frame()
+    runs = found.frame(reading=reading, selection=selection, every=True)
     paper = paper_table(paper_csv)
-    table = table1(found, paper)
-    comp = comparisons(found, paper)
-    caption = caption_for(found, profile, dataset)
+    table = table1(found, paper, reading, selection)
+    comp = comparisons(found, paper, reading, selection)
+    caption = caption_for(found, profile, dataset, reading, selection)
     paths = {
         "md": out_dir / "table1.md",
         "csv": out_dir / "table1.csv",
@@ -394,8 +461,10 @@ def write_tables(
         "comparisons_md": out_dir / "table1_comparisons.md",
         "comparisons_csv": out_dir / "table1_comparisons.csv",
         "runs_csv": out_dir / "table1_runs.csv",
+        "readings_md": out_dir / "table1_readings.md",
     }
     paths["md"].write_text(render_markdown(table, caption))
+    paths["readings_md"].write_text(render_readings(table, readings_caption(reading, selection)))
     table.to_csv(paths["csv"], index=False)
     paths["tex"].write_text(render_latex(table, caption))
     n_seeds = int(runs["seed"].nunique()) if "seed" in runs.columns and len(runs) else 0
@@ -414,7 +483,7 @@ def write_tables(
     runs["convergence"] = [status.get(i, "") for i in runs["run_id"]] if len(runs) else []
     runs.to_csv(paths["runs_csv"], index=False)
     if conditions and len([c for c, f in conditions.items() if f.runs]) > 1:
-        side = conditions_table({c: table1(f, paper) for c, f in conditions.items()})
+        side = conditions_table({c: table1(f, paper, reading, selection) for c, f in conditions.items()})
         paths["conditions_md"] = out_dir / "table1_conditions.md"
         paths["conditions_csv"] = out_dir / "table1_conditions.csv"
         paths["conditions_md"].write_text(render_conditions(side, profile))
