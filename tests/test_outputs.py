@@ -33,6 +33,42 @@ def test_figure_manifest_and_readme_name_the_store_relative_to_the_clone(tmp_pat
     assert "`sqlite:///runs/mlflow.db`" in readme and str(repo_root()) not in readme
 
 
+def test_provenance_never_holds_an_absolute_path(tmp_path: Path, monkeypatch):
+    """A store outside the clone is named relative to REPRO_RUNS_DIR, or not by a path at all."""
+    from repro.figures.report import Report
+
+    runs = tmp_path / "runs"
+    monkeypatch.setenv("REPRO_RUNS_DIR", str(runs))
+    headline = pd.DataFrame([{"quantity": "q", "paper": "-", "ours": 1.0, "ours_std": 0.0, "n_seeds": 1,
+                              "where": "-", "digits": 2}])  # fmt: skip
+    for uri, expected in (
+        (f"sqlite:///{runs}/mlflow.db", "sqlite:///$REPRO_RUNS_DIR/mlflow.db"),
+        (f"sqlite:///{tmp_path}/elsewhere/mlflow.db", "a local store outside the clone and REPRO_RUNS_DIR"),
+        (f"file://{runs}/mlruns", "file://$REPRO_RUNS_DIR/mlruns"),
+        ("http://tracking:5000", "http://tracking:5000"),
+    ):
+        out = tmp_path / "out"
+        Report(out if out.mkdir(exist_ok=True) is None else out).write(
+            headline, [], uri, "repro-cpu", "cpu", {}
+        )
+        manifest = json.loads((out / "manifest.json").read_text())
+        assert manifest["store"].startswith(expected), uri
+        for name in ("manifest.json", "README.md"):
+            text = (out / name).read_text()
+            assert str(tmp_path) not in text and "sqlite:////" not in text, (uri, name)
+
+
+def test_committed_outputs_hold_no_absolute_path():
+    """paper_figures/ (committed) reads the same on every clone: no `sqlite:////...` or `/work/...` path."""
+    import re
+
+    folder = repo_root() / "paper_figures"
+    for path in sorted(folder.glob("*.md")) + sorted(folder.glob("*.json")):
+        text = path.read_text()
+        assert "sqlite:////" not in text and "file:///" not in text, path.name
+        assert not re.search(r"(?<![\w.])/(work|home|root|tmp|Users)/", text), path.name
+
+
 def test_learning_curve_titles_do_not_overlap_at_saved_size():
     from repro.figures import supplementary
     from repro.store import RunRecord

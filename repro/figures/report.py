@@ -15,10 +15,10 @@ from typing import Any
 
 import pandas as pd
 
-from repro.config import repo_relative_uri
 from repro.figures import baselines, fig2, table2
 from repro.figures.analyses import Captures
 from repro.figures.panels import FIGURES, SPECS, family
+from repro.figures.sources import store_provenance
 from repro.figures.style import PanelStatus, missing_panel, new_figure, pct, save_figure
 from repro.store import RunRecord
 
@@ -81,7 +81,7 @@ class Report:
         self.files["headline.csv"] = self.out_dir / "headline.csv"
         manifest = {
             "generated": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-            "store": repo_relative_uri(store),  # the same text on every clone
+            "store": store_provenance(store),  # never a path of the machine that made the files
             "experiment": experiment,
             "profile": profile,
             "options": dict(options),

@@ -15,13 +15,39 @@ from typing import Any
 
 import numpy as np
 
-from repro.config import repo_relative, repo_root, sim_environment
+from repro.config import repo_root, runs_dir, sim_environment
 from repro.figures import fig2, supplementary
 from repro.figures.panels import SPECS, describe_runs
 from repro.figures.style import PanelStatus, pct
 from repro.store import RunRecord
 
 FrameSource = Callable[[int], Any]  # image size (px) -> validation `SequenceDataset` over the frame cache
+
+
+def provenance_path(path: str | Path) -> str | None:
+    """A path as committed outputs write it, never absolute: relative to the clone (`runs/cache/...`), else
+    relative to `REPRO_RUNS_DIR` (`$REPRO_RUNS_DIR/cache/...`); None for a path outside both."""
+    resolved = Path(path).resolve()
+    for root, prefix in ((repo_root(), ""), (runs_dir(), "$REPRO_RUNS_DIR/")):
+        try:
+            return prefix + resolved.relative_to(root).as_posix()
+        except ValueError:
+            continue
+    return None
+
+
+def store_provenance(uri: str) -> str:
+    """The store as committed outputs name it, never by an absolute path: relative to the clone
+    (`sqlite:///runs/mlflow.db`), else relative to `REPRO_RUNS_DIR` (`sqlite:///$REPRO_RUNS_DIR/mlflow.db`),
+    else only as a local store elsewhere (the manifest's experiment and run ids name the runs). A server URI
+    (`http://...`) is not a path of this machine and is kept."""
+    scheme = next((s for s in ("sqlite:///", "file://") if uri.startswith(s)), None)
+    if scheme is None:
+        return uri
+    path = provenance_path(uri.removeprefix(scheme))
+    if path is None:
+        return "a local store outside the clone and REPRO_RUNS_DIR (named by the experiment and run ids)"
+    return scheme + path
 
 
 def gradcam_figure(
@@ -152,8 +178,8 @@ def dataset_figure(
             counts["total"] = dict(
                 zip(*np.unique(cache.ball_count[everything], return_counts=True), strict=True)
             )
-            data_root = repo_relative(cache.meta["data_root"]) if "data_root" in cache.meta else "?"
-            source = f"frame cache index {repo_relative(cache.path)} (dataset {data_root})"
+            data_root = _shown(cache.meta["data_root"]) if "data_root" in cache.meta else "?"
+            source = f"frame cache index {_shown(cache.path)} (dataset {data_root})"
         except Exception as err:  # noqa: BLE001 - fall back to the manifest
             source = f"frame cache unavailable ({type(err).__name__}: {err})"
     if counts is None:
@@ -163,7 +189,7 @@ def dataset_figure(
                 data = json.loads(manifest.read_text())
                 counts = {s: {int(k): v for k, v in c.items()} for s, c in data["split_counts"].items()}
                 counts["total"] = {int(k): v for k, v in data["sequences_per_count"].items()}
-                source = f"dataset manifest {repo_relative(manifest)}"
+                source = f"dataset manifest {_shown(manifest)}"
                 break
     counts = {s: {int(k): int(v) for k, v in c.items()} for s, c in counts.items()} if counts else None
     fig = supplementary.dataset_figure(
@@ -173,6 +199,11 @@ def dataset_figure(
         _paper_counts_note(),
     )
     return fig, {"supp_dataset": PanelStatus("ok", source) if counts else PanelStatus("missing", source)}
+
+
+def _shown(path: str | Path) -> str:
+    """A path in a panel's message (committed in manifest.json): `provenance_path`, or its last two parts."""
+    return provenance_path(path) or f".../{'/'.join(Path(path).parts[-2:])}"
 
 
 def _paper_counts_note() -> str:
