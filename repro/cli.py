@@ -183,7 +183,7 @@ def _figures(cfg: DictConfig, overrides: Sequence[str] = ()) -> int:
     import torch  # noqa: F401 - before the simulator's EGL context (repro/sim/__init__.py)
     import torchvision  # noqa: F401
 
-    from repro.figures.make import main as figures_main
+    from repro.figures.command import main as figures_main
 
     return figures_main(cfg, _cell_overrides(overrides))
 

@@ -15,7 +15,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
-from repro.figures import baselines, fig5, table2  # noqa: E402
+from repro.figures import compute, fig5, table2, untrained  # noqa: E402
 from repro.reference import REFERENCE_DIR  # noqa: E402
 from tests.test_figures import fake_run, rotating_capture  # noqa: E402
 
@@ -50,7 +50,7 @@ def test_step_matched_state_separates_drift_from_count():
     assert at_final["rsa_rho"] > 0.8  # the drift orders the counts at their true final step
     assert abs(at_padded["rsa_rho"]) < 0.5  # after the same 10 steps nothing is left
     # the jPCA fits use all 11 steps: only the phase depends on the state step
-    for method in table2.JPCA_VARIANTS:
+    for method in compute.JPCA_VARIANTS:
         assert at_final[f"r2_{method}"] == at_padded[f"r2_{method}"]
         assert at_final[f"quality_{method}"] == at_padded[f"quality_{method}"]
     assert set(table2.STEP_DEPENDENT) < set(table2.VALUE_COLUMNS)
@@ -87,7 +87,7 @@ def test_table2_has_baseline_and_step_matched_columns(tmp_path):
     assert cells[7] == f"{e3['rsa_rho_baseline']:.2f}" and cells[8] == f"{e3['rsa_rho_step_matched']:.2f}"
     assert "epoch 1: a near-untrained network" in md
     # the jPCA-methods table: every method, trained / baseline (/ step-matched for the phase)
-    for method in table2.JPCA_VARIANTS:
+    for method in compute.JPCA_VARIANTS:
         assert f"R² ({method})" in md and f"phase r ({method})" in md
     methods_row = next(line for line in md.splitlines() if line.startswith("| E3, L1, 10% |"))
     expected = f"{e3['phase_r_churchland']:.2f} / {e3['phase_r_churchland_baseline']:.2f} / "
@@ -136,10 +136,10 @@ def test_headline_rows_give_trained_baseline_and_step_matched_values():
     per_run = table2.per_run_table(entries, n_permutations=0)
     extra = table2.baseline_tables(entries, [(r, first[r.run_id]) for r in runs])
     table = table2.table2(per_run, table2.paper_table2(PAPER_CSV), baselines=extra)
-    rows = baselines.HeadlineRows()
+    rows = untrained.HeadlineRows()
     paper = json.loads((REFERENCE_DIR / "headline.json").read_text())
     capture_of = {"trained": lambda r: trained[r.run_id], "baseline": lambda r: first[r.run_id]}
-    baselines.representational_rows(
+    untrained.representational_rows(
         rows,
         table,
         {"trained": per_run, **extra},
@@ -147,19 +147,19 @@ def test_headline_rows_give_trained_baseline_and_step_matched_values():
         capture_of,
         "true_final",
         paper,
-        table2.JPCA_VARIANTS,
+        compute.JPCA_VARIANTS,
     )
     head = rows.frame().set_index("quantity")
     # detector shares: the baseline is the first captures' analysis, the step-matched the trained at step 10
-    shares = [baselines.unit_geometry_values(first[r.run_id], "true_final")["positive"] for r in runs]
+    shares = [untrained.unit_geometry_values(first[r.run_id], "true_final")["positive"] for r in runs]
     assert head.loc["positive detector share", "baseline"] == pytest.approx(np.mean(shares))
-    padded = [baselines.unit_geometry_values(trained[r.run_id], "padded_last")["ratio_weber"] for r in runs]
+    padded = [untrained.unit_geometry_values(trained[r.run_id], "padded_last")["ratio_weber"] for r in runs]
     assert head.loc["distance vs ratio: Weber R²", "step_matched"] == pytest.approx(np.mean(padded))
     assert head.loc["RSA ρ, highest condition", "baseline_n"] == 2
     assert head.loc["RSA ρ, highest condition", "baseline"] == pytest.approx(
         table.loc[table["n_seeds"] > 0, "rsa_rho_baseline"].max()
     )
-    for method in table2.JPCA_VARIANTS:
+    for method in compute.JPCA_VARIANTS:
         line = head.loc[f"phase vs count r (10%, {method})"]
         l1 = extra["step_matched"].query("layer == 'L1'")
         assert line["step_matched"] == pytest.approx(l1[f"phase_r_{method}"].mean())
@@ -177,22 +177,22 @@ def test_claim_check_says_whether_the_baseline_already_meets_a_claim(tmp_path):
          "step_matched": math.nan, "where": "E3"},
     ])  # fmt: skip
     frame.to_csv(tmp_path / "headline.csv", index=False)
-    check = baselines.claim_check(tmp_path / "headline.csv", "RSA ρ, lowest condition", lambda v: v >= 0.66)
+    check = untrained.claim_check(tmp_path / "headline.csv", "RSA ρ, lowest condition", lambda v: v >= 0.66)
     assert check["trained"] and check["baseline"] and check["step_matched"]
     assert check["values"].baseline == pytest.approx(0.72)
-    values = baselines.baseline_values(frame)
+    values = untrained.baseline_values(frame)
     phase = values["phase vs count r (10%, churchland)"]
     assert phase.baseline_meets(lambda r: r >= 0.873) is True
     assert phase.meets(lambda r: r >= 0.873) == {"trained": False, "baseline": True, "step_matched": None}
     with pytest.raises(KeyError, match="no headline quantity"):
-        baselines.claim_check(frame, "accuracy", lambda v: v > 0)
+        untrained.claim_check(frame, "accuracy", lambda v: v > 0)
     with pytest.raises(ValueError, match="lacks the columns"):
-        baselines.baseline_values(frame.drop(columns=["baseline"]))
+        untrained.baseline_values(frame.drop(columns=["baseline"]))
 
 
 def test_first_capture_accuracy_reads_the_history_at_the_capture_epoch():
     run = fake_run("E3", 0.1, 1, 0.5, epochs=4)
     run.history.loc[2, "val/final_accuracy"] = 0.335
-    assert baselines.first_capture_accuracy(run, {"epoch": np.int64(2)}, "val/final_accuracy") == 0.335
-    assert math.isnan(baselines.first_capture_accuracy(run, None, "val/final_accuracy"))
-    assert math.isnan(baselines.first_capture_accuracy(run, {"epoch": np.int64(9)}, "val/final_accuracy"))
+    assert untrained.first_capture_accuracy(run, {"epoch": np.int64(2)}, "val/final_accuracy") == 0.335
+    assert math.isnan(untrained.first_capture_accuracy(run, None, "val/final_accuracy"))
+    assert math.isnan(untrained.first_capture_accuracy(run, {"epoch": np.int64(9)}, "val/final_accuracy"))

@@ -9,7 +9,7 @@ import pandas as pd
 
 from repro.experiments import ACC, MSE
 from repro.figures import claims as C
-from repro.figures.baselines import QuantityBaselines
+from repro.figures.untrained import QuantityBaselines
 from repro.store import RunRecord
 from repro.training.convergence import RULE_VERSION
 

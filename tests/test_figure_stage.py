@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from repro.experiments import ROW_ORDER
-from repro.figures import analyses, panels
+from repro.figures import analyses, figure_map
 from repro.figures.analyses import AnalysisCache
 from repro.store import RunRecord
 
@@ -73,27 +73,29 @@ def test_a_real_jpca_fit_is_reused_and_an_impossible_one_raises_each_time(monkey
 
 
 def test_the_panel_map_names_every_file_once_with_catalogue_rows():
-    names = [s.name for s in panels.FIGURES]
+    names = [s.name for s in figure_map.FIGURES]
     assert len(names) == len(set(names))
-    keys = [k for s in panels.FIGURES for k in s.panels]
+    keys = [k for s in figure_map.FIGURES for k in s.panels]
     assert len(keys) == len(set(keys))
-    for spec in panels.FIGURES:
+    for spec in figure_map.FIGURES:
         assert set(spec.rows) <= set(ROW_ORDER) and spec.paper
-    assert panels.family("supp_jpca_50pct_L2") == "supp_jpca"
-    assert panels.SPECS["fig5_geometry"].rows == ("E3", "E6", "E9", "E12")
+    assert figure_map.family("supp_jpca_50pct_L2") == "supp_jpca"
+    assert figure_map.SPECS["fig5_geometry"].rows == ("E3", "E6", "E9", "E12")
 
 
 def test_selections_first_seed_and_the_example_run():
     runs = [run(4096, 0.1), run(2048, 0.5), run(1024, 0.5), run(7, 0.1, "V1")]
-    assert panels.first_seed(runs, "E3", 0.1).seed == 4096
-    assert panels.first_seed(runs, "E3", 1.0) is None
-    assert panels.example_run([r for r in runs if r.row == "E3"]).seed == 1024  # largest fraction, first seed
-    assert [r.row for r in panels.runs_for("fig2c_gradcam", runs)] == ["E3", "E3", "E3", "V1"]
+    assert figure_map.first_seed(runs, "E3", 0.1).seed == 4096
+    assert figure_map.first_seed(runs, "E3", 1.0) is None
+    assert (
+        figure_map.example_run([r for r in runs if r.row == "E3"]).seed == 1024
+    )  # largest fraction, first seed
+    assert [r.row for r in figure_map.runs_for("fig2c_gradcam", runs)] == ["E3", "E3", "E3", "V1"]
 
 
 def test_docs_list_every_figure_of_the_map():
     from pathlib import Path
 
     docs = (Path(__file__).resolve().parents[1] / "docs" / "figures.md").read_text()
-    for spec in panels.FIGURES:
+    for spec in figure_map.FIGURES:
         assert f"`{spec.name}" in docs, spec.name

@@ -19,9 +19,9 @@ import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
 from repro.analysis import JPCA, NumberSelectivity  # noqa: E402
-from repro.figures import fig2, fig4, fig5, table2  # noqa: E402
-from repro.figures.runs import RunRecord  # noqa: E402
+from repro.figures import compute, fig5, plots, table2  # noqa: E402
 from repro.figures.style import PanelStatus, missing_panel, save_figure  # noqa: E402
+from repro.store import RunRecord  # noqa: E402
 
 
 def fake_run(
@@ -97,7 +97,7 @@ def test_phase_panel_draws_the_regression_with_the_given_slope():
 def test_accuracy_bars_show_seed_means_paper_ticks_and_absent_cells():
     runs = {"E3": [fake_run("E3", 0.1, 1, 0.5), fake_run("E3", 0.1, 2, 0.7)]}
     fig, ax = plt.subplots()
-    fig2.accuracy_bars(
+    plots.accuracy_bars(
         ax, runs, ["E3", "V1"], paper={("E3", 0.1): 90.1}, missing={"V1": "no finished V1 runs"}
     )
     heights = [p.get_height() for p in ax.patches if p.get_height() > 0]
@@ -113,7 +113,7 @@ def test_accuracy_bars_show_seed_means_paper_ticks_and_absent_cells():
 def test_learning_curves_mean_over_seeds():
     runs = {"E3": [fake_run("E3", 0.1, 1, 0.2), fake_run("E3", 0.1, 2, 0.4)]}
     fig, ax = plt.subplots()
-    assert fig2.learning_curves(ax, runs, ["E3", "V1"]) == ["E3"]
+    assert plots.learning_curves(ax, runs, ["E3", "V1"]) == ["E3"]
     np.testing.assert_allclose(ax.get_lines()[0].get_ydata(), 30.0)
     plt.close(fig)
 
@@ -129,35 +129,35 @@ def sparse_validation(run: RunRecord, every: int) -> RunRecord:
 def test_curves_and_heatmaps_use_only_validated_epochs():
     runs = [sparse_validation(fake_run("E3", 0.1, s, 0.2 * s, epochs=20), 5) for s in (1, 2)]
     fig, ax = plt.subplots()
-    assert fig2.learning_curves(ax, {"E3": runs}, ["E3"]) == ["E3"]
+    assert plots.learning_curves(ax, {"E3": runs}, ["E3"]) == ["E3"]
     line = ax.get_lines()[0]
     assert list(line.get_xdata()) == [5, 10, 15, 20]  # a line through NaN gaps would draw nothing
     np.testing.assert_allclose(line.get_ydata(), 30.0)
-    epochs, acc = fig4.per_number_matrix(runs)
+    epochs, acc = compute.per_number_matrix(runs)
     assert list(epochs) == [5, 10, 15, 20] and not np.isnan(acc[:3]).any()
     plt.close(fig)
 
 
 def test_per_number_matrix_averages_seeds_and_leaves_absent_counts_empty():
-    epochs, acc = fig4.per_number_matrix([fake_run("E3", 0.1, 1, 0.5), fake_run("E3", 0.1, 2, 0.5)])
+    epochs, acc = compute.per_number_matrix([fake_run("E3", 0.1, 1, 0.5), fake_run("E3", 0.1, 2, 0.5)])
     assert list(epochs) == [1, 2, 3, 4] and acc.shape == (10, 4)
     np.testing.assert_allclose(acc[:3], np.array([[0.1], [0.2], [0.3]]).repeat(4, 1))
     assert np.isnan(acc[3:]).all()
     fig, ax = plt.subplots()
-    fig4.per_number_heatmap(ax, epochs, acc, "E3")
+    plots.per_number_heatmap(ax, epochs, acc, "E3")
     assert [t.get_text() for t in ax.get_yticklabels()][:2] == ["1", "2"]  # numerosity 1 on top
     plt.close(fig)
 
 
 def test_sequence_states_true_final_and_padded_last_step():
     cap = rotating_capture()
-    true_final = table2.sequence_states(cap, "hidden_layer1", "true_final")
-    padded = table2.sequence_states(cap, "hidden_layer1", "padded_last")
+    true_final = compute.sequence_states(cap, "hidden_layer1", "true_final")
+    padded = compute.sequence_states(cap, "hidden_layer1", "padded_last")
     H = cap["hidden_layer1"].astype(float)
     np.testing.assert_array_equal(true_final, H[np.arange(H.shape[0]), cap["ball_count"]])
     np.testing.assert_array_equal(padded, H[:, -1])
     with pytest.raises(ValueError):
-        table2.sequence_states(cap, "hidden_layer1", "middle")
+        compute.sequence_states(cap, "hidden_layer1", "middle")
 
 
 def test_example_units_spread_over_low_mid_high_preferred_counts():
@@ -168,13 +168,13 @@ def test_example_units_spread_over_low_mid_high_preferred_counts():
     X = np.exp(-((counts[:, None] - peaks[None, :]) ** 2) / (2 * widths**2))
     X = X + 0.01 * rng.standard_normal((40, 30))
     sel = NumberSelectivity().fit(X, counts)
-    units = fig5.example_units(sel)
+    units = compute.example_units(sel)
     assert sorted(sel.preferred_count_[units]) == [2, 5, 8]
 
 
 def test_dynamics_panels_draw_a_fitted_jpca():
     cap = rotating_capture()
-    fit = table2.fit_jpca(cap, "hidden_layer1", "churchland")
+    fit = compute.fit_jpca(cap, "hidden_layer1", "churchland")
     assert isinstance(fit, JPCA) and fit.phase_slope_deg_per_count_ > 0
     fig, ax_dyn = plt.subplots(1, 3)
     ax3d = fig.add_subplot(2, 2, 4, projection="3d")
@@ -215,7 +215,8 @@ def test_save_figure_writes_png_and_pdf(tmp_path):
 
 
 def test_missing_reasons_name_failed_and_not_run_rows():
-    from repro.figures.make import FigureOptions, missing_reasons
+    from repro.figures.figure_map import missing_reasons
+    from repro.figures.options import FigureOptions
     from repro.store import Missing, StoreRuns
 
     found = StoreRuns(
@@ -236,10 +237,10 @@ def test_missing_reasons_name_failed_and_not_run_rows():
 
 def test_coverage_status():
     runs = {"E3": [fake_run("E3", 0.1, 1, 0.5)]}
-    assert fig2.coverage_status(["E3"], runs, {}) == PanelStatus("ok")
-    st = fig2.coverage_status(["E3", "E9"], runs, {"E9": "no finished E9 runs (x)"})
+    assert plots.coverage_status(["E3"], runs, {}) == PanelStatus("ok")
+    st = plots.coverage_status(["E3", "E9"], runs, {"E9": "no finished E9 runs (x)"})
     assert st.status == "partial" and "E9: no finished E9 runs (x)" in st.message
-    assert fig2.coverage_status(["E9"], runs, {}, [0.1]).status == "missing"
+    assert plots.coverage_status(["E9"], runs, {}, [0.1]).status == "missing"
 
 
 # --- end to end ---------------------------------------------------------------------------------------
@@ -265,7 +266,7 @@ FIGURES = [
 def smoke_figures(tmp_path_factory):
     """A tiny store (E3 x 2 seeds, E6 and V1 at 10 %, 3 epochs, 64 px) and the figure stage run on it."""
     from repro.config import compose
-    from repro.figures.make import main
+    from repro.figures.command import main
     from repro.training.train import train
     from tests.conftest import write_fake_dataset
 
@@ -367,7 +368,8 @@ def test_an_empty_store_gives_every_file_with_missing_panels(tmp_path):
 
 
 def test_capture_option_picks_first_last_or_best_states():
-    from repro.figures.make import Captures, FigureOptions
+    from repro.figures.analyses import Captures
+    from repro.figures.options import FigureOptions
 
     run = dataclasses.replace(
         fake_run("E3", 0.1, 1, 0.5),

@@ -91,7 +91,7 @@ def test_without_keys_every_tagged_run_counts_newest_per_cell(store):
 
 
 def test_the_grid_the_table_and_the_figures_agree(store, tmp_path):
-    from repro.figures.make import missing_reasons
+    from repro.figures.figure_map import missing_reasons
 
     tracker, cells, _ = store
     status = grid_status(tracker, list(cells.values()))

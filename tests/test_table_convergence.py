@@ -153,7 +153,7 @@ def test_figures_mark_and_name_the_runs_that_have_not_converged():
     import matplotlib.pyplot as plt
 
     from repro.figures.fig2 import accuracy_bars
-    from repro.figures.panels import describe_runs
+    from repro.figures.figure_map import describe_runs
 
     runs = [record("E3", 1, CONVERGED), record("E3", 2, STILL_LEARNING), record("V1", 1, CONVERGED)]
     footer = describe_runs(runs, None)

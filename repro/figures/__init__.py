@@ -1,23 +1,30 @@
 """The figure stage: the paper's figures and Table 2 regenerated from the tracked runs (docs/figures.md).
 
-`repro.figures.make.make_figures` (and `main(cfg)` for the `repro figures` command) orchestrates the three
-parts: `panels` (which runs feed which panel), `analyses` (the analysis cache) and `report` (README, manifest,
-headline); `sources` reads the networks, frames and renders; the runs come from `repro.store.load_runs`
-(`runs` re-exports `RunRecord`); `fig2` ... `fig5`, `supplementary` and `table2` hold the data preparation
-(through `repro.analysis`) and the panel functions; `style` the colours, footers and file saving.
+Layers, each importing only those before it:
+
+- sources: `repro.store.load_runs` (the runs), `sources` (networks, frames, the set-up render, the dataset's
+  counts, the paper's values);
+- compute: `compute` (runs and capture arrays -> frames, arrays, fitted analyses; no drawing) and `analyses`
+  (the cache that computes each fit of a run once); `table2` and `untrained` (Table 2 and the near-untrained
+  baseline's headline rows);
+- drawing: `style`, `plots` (panels shared by several figures), `fig2` ... `fig5`, `supplementary`;
+- assembly and report: `figure_map` (which runs feed which panel), `builders` (one builder per figure file),
+  `report` (README, manifest, headline, claims), `claims` (the verdicts);
+- `make.make_figures` orchestrates, `command.main(cfg)` is the `repro figures` command, `options` the choices.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["FigureOptions", "main", "make_figures"]
+_WHERE = {"FigureOptions": "options", "main": "command", "make_figures": "make"}
+__all__ = list(_WHERE)
 
 
 def __getattr__(name: str) -> Any:
     # Lazy: `repro.figures.make` imports torch and torchvision (before any simulator import, see repro/sim).
-    if name in __all__:
-        from repro.figures import make
+    if name in _WHERE:
+        import importlib
 
-        return getattr(make, name)
+        return getattr(importlib.import_module(f"repro.figures.{_WHERE[name]}"), name)
     raise AttributeError(name)

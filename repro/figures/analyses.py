@@ -2,9 +2,9 @@
 
     cache = AnalysisCache("last")
     cache.fit(run, "official", layer="hidden_layer2", step="true_final")   # a fitted jPCA (official variant)
-    cache.fit(run, "units", layer="hidden_layer2", step="true_final")      # fig5.unit_analysis
-    cache.fit(run, "geometry", layer="hidden_layer1", step="true_final")   # fig5.geometry_analysis
-    cache.fit(run, "visual_pca", step="final")                             # fig2.visual_pca (step: pca_frames)
+    cache.fit(run, "units", layer="hidden_layer2", step="true_final")      # compute.unit_analysis
+    cache.fit(run, "geometry", layer="hidden_layer1", step="true_final")   # compute.geometry_analysis
+    cache.fit(run, "visual_pca", step="final")                             # compute.visual_pca (step: pca_frames)
 
 A fit is keyed by (run, capture, layer, step, method) and kept, so a run that feeds several panels (Fig. 5h-k
 and the supplementary jPCA grid, say) is fitted once. An analysis that cannot run on the capture raises its
@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from repro.figures import compute
+from repro.figures.compute import JPCA_VARIANTS
 from repro.store import RunRecord
 
 CAPTURES = ("last", "best", "first")  # which hidden-state capture of each run the figures analyse
@@ -60,27 +62,19 @@ class Captures:
 
 
 def _jpca(arrays: Capture, layer: str | None, step: str | None, method: str) -> Any:
-    from repro.figures.table2 import fit_jpca
-
-    return fit_jpca(arrays, str(layer), method, str(step))
+    return compute.fit_jpca(arrays, str(layer), method, str(step))
 
 
 def _units(arrays: Capture, layer: str | None, step: str | None, method: str) -> Any:
-    from repro.figures.fig5 import unit_analysis
-
-    return unit_analysis(arrays, str(layer), str(step))
+    return compute.unit_analysis(arrays, str(layer), str(step))
 
 
 def _geometry(arrays: Capture, layer: str | None, step: str | None, method: str) -> Any:
-    from repro.figures.fig5 import geometry_analysis
-
-    return geometry_analysis(arrays, str(layer), str(step))
+    return compute.geometry_analysis(arrays, str(layer), str(step))
 
 
 def _visual_pca(arrays: Capture, layer: str | None, step: str | None, method: str) -> Any:
-    from repro.figures.fig2 import visual_pca
-
-    return visual_pca(arrays, str(step))
+    return compute.visual_pca(arrays, str(step))
 
 
 ANALYSES: dict[str, Analysis] = {"units": _units, "geometry": _geometry, "visual_pca": _visual_pca}
@@ -94,8 +88,6 @@ def register(method: str, fn: Analysis) -> None:
 def _analysis(method: str) -> Analysis:
     if method in ANALYSES:
         return ANALYSES[method]
-    from repro.figures.table2 import JPCA_VARIANTS
-
     if method in JPCA_VARIANTS:
         return _jpca
     known = sorted([*ANALYSES, *JPCA_VARIANTS])

@@ -14,7 +14,7 @@ verdict from a stated rule, never written by hand:
   than 2 seeds, no capture) or a run it needs has not converged (`repro.training.convergence`: such a run is not
   a result).
 - **Baseline**: where the claim is about a quantity that the near-untrained network (each run's earliest
-  capture, `repro.figures.baselines`) also has, the same rule is applied to the baseline's value; a claim the
+  capture, `repro.figures.untrained`) also has, the same rule is applied to the baseline's value; a claim the
   baseline already meets is flagged (`baseline_meets`), and `reproduced` becomes `mixed` (the trained value alone
   cannot show that it was learned).
 """
@@ -58,7 +58,7 @@ class Evidence:
 
     condition: str
     runs: Sequence[RunRecord]
-    headline: Mapping[str, Any] | None = None  # quantity -> repro.figures.baselines.QuantityBaselines
+    headline: Mapping[str, Any] | None = None  # quantity -> repro.figures.untrained.QuantityBaselines
 
 
 @dataclasses.dataclass(frozen=True)
@@ -437,7 +437,7 @@ def write_claims(
     """claims.md / claims.csv in ``out_dir``. ``headline``: the configured condition's headline numbers (also
     saved as `headline_<condition>.csv`, so that a later `make figures` of another condition finds them); the
     other conditions' headline numbers are read from their `headline_<condition>.csv` where present."""
-    from repro.figures.baselines import baseline_values
+    from repro.figures.untrained import baseline_values
 
     out_dir = Path(out_dir)
     heads: dict[str, Any] = {}

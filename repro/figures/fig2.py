@@ -1,31 +1,28 @@
 """Figure 2: embodied vs vision-only learning (accuracy, learning curves, Grad-CAM, visual PCA, per-number curves).
 
 Paper, Results "Embodied learning enhances counting performance and data efficiency", Figure 2 a-e.
-The bar chart and the mean +- std learning curves drawn here are reused by Figures 3 and 4.
-
-Data preparation (`visual_pca`, `compute_gradcam`) calls the package's analyses and Grad-CAM; the panel
-functions (`accuracy_bars`, `learning_curves`, `gradcam_grid`, `visual_pca_panel`, `per_number_curves`) only draw
-what they are given, with means and stds over seeds as their only arithmetic.
+Drawing only: the visual PCA and the Grad-CAM maps come computed (`repro.figures.compute`: `visual_pca`,
+`compute_gradcam`); the bars and learning curves are the shared panels of `repro.figures.plots`. The panel
+functions (`gradcam_grid`, `visual_pca_panel`, `per_number_curves`) draw what they are given, with means over
+seeds as their only arithmetic.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure, SubFigure
 
 from repro.analysis import VisualFeaturePCA
 from repro.experiments import ACC, MSE  # noqa: F401 - Table 1's metric keys, one definition
-from repro.figures.runs import RunRecord
+from repro.figures.compute import GradCAMData, history_frame
+from repro.figures.plots import accuracy_bars, coverage_status, learning_curves
 from repro.figures.style import (
     COUNT_CMAP,
-    PAPER_MARKER,
     PanelStatus,
     count_colours,
     footer,
@@ -33,23 +30,11 @@ from repro.figures.style import (
     missing_panel,
     new_figure,
     pct,
-    row_colour,
     row_label,
     shades,
     suptitle,
 )
-from repro.reference import FRACTIONS
-from repro.training.convergence import cell_convergence
-
-CURVE = "val/final_accuracy"
-GRADCAM_COUNTS = (1, 2, 4, 8)
-GRADCAM_LAYERS = ("conv1", "conv3", "conv5")
-
-
-# --- data -------------------------------------------------------------------------------------------
-def seed_values(runs: Sequence[RunRecord], metric: str, scale: float = 1.0) -> np.ndarray:
-    """One value per run (seed) of a `best/*` metric, scaled; runs without it are left out."""
-    return np.array([scale * r.best[metric] for r in runs if metric in r.best], dtype=float)
+from repro.store import RunRecord
 
 
 def percent(share: float) -> str:
@@ -59,210 +44,7 @@ def percent(share: float) -> str:
     return f"{100 * share:.1f}%" if share >= 0.001 else "<0.1%"
 
 
-def history_frame(runs: Sequence[RunRecord], metric: str, scale: float = 1.0) -> pd.DataFrame:
-    """Epoch x seed table of one logged metric (columns = run labels).
-
-    Only the epochs where the metric was logged: validation metrics exist every `check_val_every_n_epoch`
-    epochs while training metrics fill every epoch of the run's history, and a curve through NaN gaps would
-    draw nothing.
-    """
-    cols = {r.label: scale * r.history[metric].dropna() for r in runs if metric in r.history.columns}
-    return pd.DataFrame(cols).sort_index().dropna(how="all")
-
-
-def final_frame_mask(capture: Mapping[str, np.ndarray]) -> np.ndarray:
-    """Rows of ``visual_features`` that are the final real frame of their sequence."""
-    last = capture["sequence_length"][capture["visual_sequence"]] - 1
-    return capture["visual_step"] == last
-
-
-def visual_pca(
-    capture: Mapping[str, np.ndarray], frames: str = "final"
-) -> tuple[VisualFeaturePCA, np.ndarray]:
-    """PCA of the encoder features of a capture (Fig. 2d); ``frames`` "final" (the final real frame of each
-    sequence: the same images for every model kind) or "all" (every captured distinct frame; the single-image
-    baseline captures only final frames). Returns the fitted analysis and each frame's numerosity."""
-    feats = np.asarray(capture["visual_features"], dtype=float)
-    counts = np.asarray(capture["visual_ball_count"])
-    if frames == "final":
-        keep = final_frame_mask(capture)
-        feats, counts = feats[keep], counts[keep]
-    elif frames != "all":
-        raise ValueError(f"frames must be 'final' or 'all'; got {frames!r}")
-    return VisualFeaturePCA(n_components=2).fit(feats, counts), counts
-
-
-@dataclasses.dataclass
-class GradCAMModel:
-    """Grad-CAM overlays of one model for the chosen validation sequences (or why there are none)."""
-
-    label: str  # e.g. "E3 embodied, random init (s2048, epoch 3)"
-    row: str
-    overlays: dict[tuple[int, str], np.ndarray] = dataclasses.field(default_factory=dict)  # (count, layer)
-    predictions: dict[int, int] = dataclasses.field(default_factory=dict)
-    message: str = ""  # non-empty: the model's row is drawn as missing with this text
-
-
-@dataclasses.dataclass
-class GradCAMData:
-    counts: tuple[int, ...]
-    layers: tuple[str, ...]
-    frames: dict[int, np.ndarray]  # count -> RGB uint8 [S, S, 3] (the final real frame)
-    sample_ids: dict[int, str]
-    models: list[GradCAMModel]
-    frame_message: str = ""
-
-
-def gradcam_sequences(val_set: Any, counts: Sequence[int]) -> dict[int, int]:
-    """Index in ``val_set`` of the first validation sequence of each count (counts absent are left out)."""
-    ball_count = np.asarray(val_set.ball_count)
-    return {int(n): int(np.flatnonzero(ball_count == n)[0]) for n in counts if np.any(ball_count == n)}
-
-
-def compute_gradcam(
-    model: Any, kind: str, val_set: Any, picks: Mapping[int, int], layers: Sequence[str] = GRADCAM_LAYERS
-) -> tuple[dict[tuple[int, str], np.ndarray], dict[int, int], dict[int, np.ndarray], dict[int, str]]:
-    """Grad-CAM at the final real step of one validation sequence per count (Fig. 2c).
-
-    Embodied: the count logit at step ``ball_count`` (the last real frame), gradient w.r.t. that step's own
-    conv activation, target = the model's prediction at the final step (``embodied_gradcam``). Single image /
-    sequence pooling: the final real frame. Returns overlays (count, layer), predictions, frames, sample ids.
-    """
-    from repro.data.datamodule import collate_sequences
-    from repro.models.gradcam import (
-        embodied_gradcam,
-        overlay_heatmap,
-        sequence_pooling_gradcam,
-        single_image_gradcam,
-    )
-    from repro.models.reference import padded_images
-
-    overlays: dict[tuple[int, str], np.ndarray] = {}
-    preds: dict[int, int] = {}
-    frames: dict[int, np.ndarray] = {}
-    ids: dict[int, str] = {}
-    for n, index in picks.items():
-        batch = collate_sequences([val_set[index]], val_set.max_len)
-        images = padded_images(batch)[0]  # [L, 3, S, S] uint8
-        step = int(batch["sequence_length"][0]) - 1  # the final real frame
-        if kind == "embodied":
-            res = embodied_gradcam(model, images, batch["joints"][0], step=step, layers=layers)
-        elif kind == "sequence_pooling":
-            res = sequence_pooling_gradcam(
-                model, images, int(batch["sequence_length"][0]), step=step, layers=layers
-            )
-        else:
-            res = single_image_gradcam(model, images[step], layers=layers)
-        frame = images[step].permute(1, 2, 0).numpy()
-        frames[n], ids[n], preds[n] = frame, batch["sample_id"][0], res.target_class
-        for layer in layers:
-            overlays[(n, layer)] = overlay_heatmap(frame, res.heatmaps[layer])
-    return overlays, preds, frames, ids
-
-
 # --- panels -----------------------------------------------------------------------------------------
-def accuracy_bars(
-    ax: Axes,
-    runs_by_row: Mapping[str, Sequence[RunRecord]],
-    rows: Sequence[str],
-    paper: Mapping[tuple[str, float], float] | None = None,
-    missing: Mapping[str, str] | None = None,
-    metric: str = ACC,
-    scale: float = 100.0,
-    fractions: Sequence[float] = FRACTIONS,
-    ylabel: str = "validation accuracy (%)",
-    hatches: Mapping[str, str] | None = None,
-    ylim: tuple[float, float] | None = (0, 105),
-    legend: bool = True,
-) -> None:
-    """Grouped bars: one group per data fraction, one bar per row; height = mean over seeds, error bar = std
-    over seeds (ddof 1, none for a single seed); the paper's value as a black tick; absent cells say so."""
-    n = len(rows)
-    width = 0.8 / max(n, 1)
-    paper = paper or {}
-    missing = missing or {}
-    hatches = hatches or {}
-    shown_paper = False
-    labelled: set[str] = set()
-    for i, row in enumerate(rows):
-        for j, f in enumerate(fractions):
-            x = j + (i - (n - 1) / 2) * width
-            vals = seed_values(
-                [r for r in runs_by_row.get(row, []) if math.isclose(r.fraction, f)], metric, scale
-            )
-            if vals.size:
-                sd = float(np.std(vals, ddof=1)) if vals.size > 1 else 0.0
-                ax.bar(
-                    x, vals.mean(), width * 0.92, yerr=sd if vals.size > 1 else None, capsize=2,
-                    color=row_colour(row), edgecolor="white" if row not in hatches else "black",
-                    hatch=hatches.get(row), linewidth=0.6, label=None if row in labelled else row_label(row),
-                )  # fmt: skip
-                labelled.add(row)
-                mark, _, _ = cell_convergence(
-                    [r for r in runs_by_row.get(row, []) if math.isclose(r.fraction, f)]
-                )
-                if mark:  # a seed has not converged: the bar is not a result (the footer names it)
-                    ax.text(x, vals.mean() + sd, mark, ha="center", va="bottom", fontsize=8, color="#b00000")
-            else:
-                ax.text(x, 1, "not run", rotation=90, ha="center", va="bottom", fontsize=6, color="#888888")
-            p = paper.get((row, float(f)))
-            if p is not None and not math.isnan(p):
-                ax.plot(x, p, **PAPER_MARKER, label="paper" if not shown_paper else None)
-                shown_paper = True
-    ax.set_xticks(range(len(fractions)), [pct(f) for f in fractions])
-    ax.set_xlabel("training data")
-    ax.set_ylabel(ylabel)
-    if ylim:
-        ax.set_ylim(*ylim)
-    if legend:
-        from matplotlib.patches import Patch
-
-        handles, labels = ax.get_legend_handles_labels()
-        for row in rows:
-            if row in missing and row not in labelled:  # rows without runs say why, in the legend
-                handles.append(Patch(facecolor="none", edgecolor="#aaaaaa", linestyle="--"))
-                labels.append(missing[row])
-        ax.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, fontsize=6.5)
-
-
-def learning_curves(
-    ax: Axes,
-    runs_by_row: Mapping[str, Sequence[RunRecord]],
-    rows: Sequence[str],
-    metric: str = CURVE,
-    scale: float = 100.0,
-    linestyles: Mapping[str, str] | None = None,
-    ylabel: str = "validation accuracy (%)",
-    legend: bool = True,
-    missing: Mapping[str, str] | None = None,
-) -> list[str]:
-    """Mean over seeds of a per-epoch metric with a +- std band (Fig. 2b, 3d); rows in ``missing`` without runs
-    get a legend line saying why. Returns the rows drawn."""
-    drawn = []
-    linestyles = linestyles or {}
-    for row in rows:
-        table = history_frame(runs_by_row.get(row, []), metric, scale)
-        if table.empty:
-            continue
-        mean, sd = table.mean(axis=1), table.std(axis=1, ddof=1)
-        colour = row_colour(row)
-        ax.plot(
-            mean.index, mean.values, color=colour, ls=linestyles.get(row, "-"), lw=1.6,
-            label=f"{row_label(row)}, n={table.shape[1]}",
-        )  # fmt: skip
-        if table.shape[1] > 1:
-            ax.fill_between(mean.index, mean - sd, mean + sd, color=colour, alpha=0.18, lw=0)
-        drawn.append(row)
-    ax.set_xlabel("epoch")
-    ax.set_ylabel(ylabel)
-    ax.set_ylim(0, 102)
-    integer_ticks(ax)
-    for row in rows:
-        if missing and row in missing and row not in drawn:
-            ax.plot([], [], color="#aaaaaa", ls=":", label=missing[row])
-    if legend and ax.get_legend_handles_labels()[1]:
-        ax.legend(loc="upper left", fontsize=6.5)
-    return drawn
 
 
 def gradcam_grid(fig: Figure | SubFigure, data: GradCAMData) -> None:
@@ -362,27 +144,6 @@ def per_number_curves(
 
 
 # --- status and composition --------------------------------------------------------------------------
-def coverage_status(
-    rows: Sequence[str],
-    runs_by_row: Mapping[str, Sequence[RunRecord]],
-    missing: Mapping[str, str],
-    fractions: Sequence[float] | None = None,
-) -> PanelStatus:
-    """Status "ok" when every row has runs (at ``fractions`` if given), "partial" / "missing" otherwise, with
-    the reasons of the rows that have none."""
-
-    def has(row: str) -> bool:
-        runs = runs_by_row.get(row, [])
-        if fractions is None:
-            return bool(runs)
-        return any(math.isclose(r.fraction, f) for r in runs for f in fractions)
-
-    absent = [row for row in rows if not has(row)]
-    if not absent:
-        return PanelStatus("ok")
-    where = f" at {', '.join(pct(f) for f in fractions)}" if fractions else ""
-    message = "; ".join(f"{row}: {missing.get(row, f'no finished {row} runs{where}')}" for row in absent)
-    return PanelStatus("missing" if len(absent) == len(rows) else "partial", message)
 
 
 def figure2(

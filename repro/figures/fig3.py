@@ -12,10 +12,11 @@ from collections.abc import Mapping, Sequence
 
 from matplotlib.figure import Figure
 
-from repro.figures.fig2 import ACC, MSE, accuracy_bars, coverage_status, learning_curves
-from repro.figures.runs import RunRecord
+from repro.experiments import ACC, MSE
+from repro.figures.plots import accuracy_bars, coverage_status, learning_curves
 from repro.figures.style import PanelStatus, footer, missing_panel, new_figure, pct, suptitle
 from repro.reference import FRACTIONS
+from repro.store import RunRecord
 
 ROWS = ("E3", "E6", "E9", "E12")
 SHUFFLED = {"E6": "////", "E12": "////"}

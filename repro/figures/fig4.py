@@ -10,74 +10,25 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
 
-import numpy as np
-from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from repro.figures.fig2 import accuracy_bars, coverage_status, history_frame
-from repro.figures.runs import RunRecord
+from repro.figures.compute import per_number_matrix
+from repro.figures.plots import accuracy_bars, coverage_status, per_number_heatmap
 from repro.figures.style import (
     PanelStatus,
     footer,
-    integer_ticks,
     missing_panel,
     new_figure,
     pct,
     row_label,
     suptitle,
 )
+from repro.store import RunRecord
 
 PRETRAINED = ("E7", "E8", "E9")
 RANDOM_INIT = ("E1", "E2", "E3")
 CURRICULA = ("easy→hard", "hard→easy", "random")
-COUNTS = tuple(range(1, 11))
-
-
-def per_number_matrix(
-    runs: Sequence[RunRecord], counts: Sequence[int] = COUNTS
-) -> tuple[np.ndarray, np.ndarray]:
-    """(epochs, accuracy [n_counts, n_epochs]) of `val/acc_number_<n>`, mean over the runs (seeds); NaN for a
-    count absent from the validation set."""
-    tables = {n: history_frame(runs, f"val/acc_number_{n}") for n in counts}
-    epochs = sorted({int(e) for t in tables.values() for e in t.index})
-    out = np.full((len(counts), len(epochs)), np.nan)
-    for i, n in enumerate(counts):
-        if not tables[n].empty:
-            out[i] = tables[n].mean(axis=1).reindex(epochs).to_numpy()
-    return np.array(epochs), out
-
-
-def per_number_heatmap(
-    ax: Axes,
-    epochs: np.ndarray,
-    accuracy: np.ndarray,
-    title: str,
-    cmap: str = "viridis",
-    counts: Sequence[int] = COUNTS,
-    colorbar: bool = False,
-) -> Any:
-    """Heatmap of per-number accuracy (rows = numerosity, 1 at the top; columns = epochs; 0..1), counts with no
-    validation sequence in grey. Returns the image (for a shared colour bar)."""
-    masked = np.ma.masked_invalid(accuracy)
-    cm = _cmap_with_grey(cmap)
-    extent = (epochs.min() - 0.5, epochs.max() + 0.5, len(counts) + 0.5, 0.5) if epochs.size else None
-    im = ax.imshow(masked, aspect="auto", cmap=cm, vmin=0, vmax=1, extent=extent, interpolation="nearest")
-    ax.set_yticks(range(1, len(counts) + 1), [str(c) for c in counts])
-    ax.set_ylabel("numerosity")
-    ax.set_xlabel("epoch")
-    ax.set_title(title, fontsize=8)
-    integer_ticks(ax)
-    if colorbar:
-        ax.figure.colorbar(im, ax=ax, label="accuracy")
-    return im
-
-
-def _cmap_with_grey(name: str) -> Any:
-    import matplotlib.pyplot as plt
-
-    return plt.get_cmap(name).with_extremes(bad="#d9d9d9")
 
 
 def figure4(

@@ -5,8 +5,8 @@ Paper, Results "Biologically plausible representations and dynamics emerge spont
 geometry (d-f from paper "Layer2" = bottom LSTM layer, g across conditions from Table 2) and dynamics (h-k,
 top layer, one row per data fraction).
 
-The data functions (`unit_analysis`, `geometry_analysis`, `example_units`) run `repro.analysis`; the panel
-functions draw the fitted quantities they are given.
+Drawing only: the panel functions draw the fitted quantities they are given (`repro.figures.compute`:
+`unit_analysis`, `geometry_analysis`; the jPCA fits of `compute.fit_jpca`).
 """
 
 from __future__ import annotations
@@ -21,80 +21,11 @@ import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from repro.analysis import (
-    JPCA,
-    AdjacentDistances,
-    MonotonicDetectors,
-    NumberSelectivity,
-    RatioDistances,
-    RepresentationalSimilarity,
-    adjacent_distance_fits,
-    ratio_distance_fits,
-)
+from repro.analysis import JPCA, AdjacentDistances, RatioDistances
+from repro.figures.compute import GeometryAnalysis, UnitAnalysis
 from repro.figures.style import PanelStatus, count_colours, footer, missing_panel, new_figure, pct, suptitle
-from repro.figures.table2 import sequence_states
 
-EXAMPLE_PREFERRED = (2, 5, 8)  # the paper's example units prefer 2, 5 and 8 (Fig. 5a)
 BASELINE_GREY = "#8c8c8c"  # the near-untrained baseline in Fig. 5g and 5k
-
-
-# --- data -------------------------------------------------------------------------------------------
-@dataclasses.dataclass
-class UnitAnalysis:
-    selectivity: NumberSelectivity
-    detectors: MonotonicDetectors
-    examples: list[int]  # unit indices shown in Fig. 5a
-
-
-def example_units(sel: NumberSelectivity, targets: Sequence[int] = EXAMPLE_PREFERRED) -> list[int]:
-    """Number-selective units (above the 90th percentile) whose preferred counts are nearest to ``targets``
-    (low / mid / high), the most selective first; distinct units; all units if none is selective."""
-    pool = np.flatnonzero(sel.selective_)
-    if pool.size == 0:
-        pool = np.arange(sel.selectivity_index_.size)
-    chosen: list[int] = []
-    for t in targets:
-        free = [u for u in pool if u not in chosen]
-        if not free:
-            break
-        free_arr = np.array(free)
-        distance = np.abs(sel.preferred_count_[free_arr] - t)
-        best = free_arr[distance == distance.min()]
-        chosen.append(int(best[np.argmax(sel.selectivity_index_[best])]))
-    return chosen
-
-
-def unit_analysis(
-    capture: Mapping[str, np.ndarray], layer: str = "hidden_layer2", step: str = "true_final"
-) -> UnitAnalysis:
-    """Tuning curves, selectivity and positive/negative detectors of one layer (Fig. 5a-c; default the top
-    LSTM layer, the paper's "layer 1")."""
-    X = sequence_states(capture, layer, step)
-    n = capture["ball_count"]
-    sel = NumberSelectivity().fit(X, n)
-    det = MonotonicDetectors().fit(X, n)
-    return UnitAnalysis(sel, det, example_units(sel))
-
-
-@dataclasses.dataclass
-class GeometryAnalysis:
-    rsa: RepresentationalSimilarity
-    adjacent: AdjacentDistances | None
-    ratio: RatioDistances
-    adjacent_message: str = ""
-
-
-def geometry_analysis(
-    capture: Mapping[str, np.ndarray], layer: str = "hidden_layer1", step: str = "true_final"
-) -> GeometryAnalysis:
-    """RDM, adjacent-number distances and the ratio effect of one layer (Fig. 5d-f; default the bottom LSTM
-    layer, the paper's "Layer2")."""
-    rsa = RepresentationalSimilarity().fit(sequence_states(capture, layer, step), capture["ball_count"])
-    try:
-        adjacent, message = adjacent_distance_fits(rsa.rdm_, rsa.counts_), ""
-    except ValueError as err:
-        adjacent, message = None, str(err)
-    return GeometryAnalysis(rsa, adjacent, ratio_distance_fits(rsa.rdm_, rsa.counts_), message)
 
 
 # --- panels: units ----------------------------------------------------------------------------------

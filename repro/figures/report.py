@@ -1,6 +1,6 @@
 """The figure stage's report: the files written and every panel's status, `headline.csv` (the numbers the
 paper states in its text, ours beside them), `manifest.json` and the README that maps every file to the
-paper's panels (`repro.figures.panels.FIGURES`)."""
+paper's panels (`repro.figures.figure_map.FIGURES`)."""
 
 from __future__ import annotations
 
@@ -15,9 +15,10 @@ from typing import Any
 
 import pandas as pd
 
-from repro.figures import baselines, fig2, table2
+from repro.experiments import ACC
+from repro.figures import compute, table2, untrained
 from repro.figures.analyses import Captures
-from repro.figures.panels import FIGURES, SPECS, family
+from repro.figures.figure_map import FIGURES, SPECS, family
 from repro.figures.sources import store_provenance
 from repro.figures.style import PanelStatus, missing_panel, new_figure, pct, save_figure
 from repro.store import RunRecord
@@ -97,6 +98,20 @@ class Report:
         return dict(self.files)
 
 
+def write_claims(
+    out_dir: Path,
+    stage: Any,  # repro.figures.builders.Stage
+    runs_by_condition: Mapping[str, Sequence[RunRecord]] | None,
+    headline: pd.DataFrame,
+) -> dict[str, Path]:
+    """claims.md / claims.csv (`repro.figures.claims`) with this condition's headline numbers; every dataset
+    condition with runs of the grid, else this one alone."""
+    from repro.figures import claims
+
+    by_condition = runs_by_condition or {stage.condition: stage.runs}
+    return claims.write_claims(out_dir, by_condition, headline, stage.condition, stage.paper_acc)
+
+
 def table2_status(table: pd.DataFrame) -> PanelStatus:
     absent = sorted({f"{r} {pct(f)}" for r, f, n in zip(table["row"], table["fraction"], table["n_seeds"], strict=True) if n == 0},
                     key=lambda s: (table2.TABLE2_ROWS.index(s.split()[0]), s))  # fmt: skip
@@ -119,15 +134,15 @@ def headline_numbers(
     first: Any = None,
 ) -> pd.DataFrame:
     """The numbers the paper states in its text, ours beside them (mean, std over seeds, n seeds), each with the
-    near-untrained baseline and the step-matched value (`repro.figures.baselines`, docs/analysis.md)."""
+    near-untrained baseline and the step-matched value (`repro.figures.untrained`, docs/analysis.md)."""
     first = first or Captures("first")
     capture_of = {"trained": captures.get, "baseline": first.get}
-    rows = baselines.HeadlineRows()
-    baselines.representational_rows(
+    rows = untrained.HeadlineRows()
+    untrained.representational_rows(
         rows, table, {"trained": per_run, **(baseline_runs or {})}, e3, capture_of, options.state_step, paper,
-        table2.JPCA_VARIANTS,
+        compute.JPCA_VARIANTS,
     )  # fmt: skip
-    baselines.accuracy_rows(rows, runs, capture_of, paper_acc, fig2.ACC, fig2.CURVE)
+    untrained.accuracy_rows(rows, runs, capture_of, paper_acc, ACC, compute.CURVE)
     return rows.frame()
 
 

@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 
 from repro.config import repo_root, runs_dir, sim_environment
-from repro.figures import fig2, supplementary
-from repro.figures.panels import SPECS, describe_runs
-from repro.figures.style import PanelStatus, pct
+from repro.figures import compute
+from repro.figures.figure_map import SPECS
+from repro.figures.style import pct
 from repro.store import RunRecord
 
 FrameSource = Callable[[int], Any]  # image size (px) -> validation `SequenceDataset` over the frame cache
@@ -50,19 +50,19 @@ def store_provenance(uri: str) -> str:
     return scheme + path
 
 
-def gradcam_figure(
+def gradcam_data(
     by_row: Mapping[str, Sequence[RunRecord]],
     missing: Mapping[str, str],
     frames_source: FrameSource | None,
     options: Any,  # FigureOptions
-    captures: Any = None,
-) -> tuple[Any, dict[str, PanelStatus]]:
-    """Fig. 2c: Grad-CAM of the first seed of E3, V1, E9 and V3 at `fraction`, from each run's exported network
-    (`checkpoints/last.pt`, or `best.pt` with capture=best) on validation frames of the run's dataset."""
+) -> tuple[compute.GradCAMData, list[RunRecord], str]:
+    """Fig. 2c's maps: Grad-CAM of the first seed of E3, V1, E9 and V3 at `fraction`, from each run's exported
+    network (`checkpoints/last.pt`, or `best.pt` with capture=best) on validation frames of the run's dataset.
+    Returns the maps, the runs used and the footer's note."""
 
     f = options.fraction
     weights = "best" if options.capture == "best" else "last"
-    models: list[fig2.GradCAMModel] = []
+    models: list[compute.GradCAMModel] = []
     frames: dict[int, np.ndarray] = {}
     ids: dict[int, str] = {}
     used: list[RunRecord] = []
@@ -72,7 +72,9 @@ def gradcam_figure(
         at = sorted([r for r in by_row.get(row, []) if math.isclose(r.fraction, f)], key=lambda r: r.seed)
         if not at:
             models.append(
-                fig2.GradCAMModel(row, row, message=missing.get(row, f"no finished {row} runs at {pct(f)}"))
+                compute.GradCAMModel(
+                    row, row, message=missing.get(row, f"no finished {row} runs at {pct(f)}")
+                )
             )
             continue
         run = at[0]
@@ -80,7 +82,7 @@ def gradcam_figure(
             f"{run.row} s{run.seed}\n{'embodied' if run.model_kind == 'embodied' else 'single image'}, "
             + ("pretrained" if run.pretrained else "random init")
         )
-        model = fig2.GradCAMModel(label, row)
+        model = compute.GradCAMModel(label, row)
         models.append(model)
         if options.capture == "first":
             model.message = (
@@ -103,8 +105,8 @@ def gradcam_figure(
                 )
                 continue
             net, _ = run.network(weights)
-            picks = fig2.gradcam_sequences(val_set, fig2.GRADCAM_COUNTS)
-            overlays, preds, fr, sid = fig2.compute_gradcam(net, run.model_kind, val_set, picks)
+            picks = compute.gradcam_sequences(val_set, compute.GRADCAM_COUNTS)
+            overlays, preds, fr, sid = compute.compute_gradcam(net, run.model_kind, val_set, picks)
         except Exception as err:  # noqa: BLE001 - one model's failure is shown in its row
             model.message = f"{type(err).__name__}: {err}"
             continue
@@ -115,17 +117,17 @@ def gradcam_figure(
         used.append(run)
     if not frames:
         frame_message = "no frames (see the model rows)"
-    data = fig2.GradCAMData(fig2.GRADCAM_COUNTS, fig2.GRADCAM_LAYERS, frames, ids, models, frame_message)
-    absent = [n for n in fig2.GRADCAM_COUNTS if n not in frames and any(not m.message for m in models)]
-    note = f"counts without a validation sequence: {absent}" if absent else ""
-    fig, st = fig2.gradcam_figure(
-        data, "", describe_runs(used, None, f"weights: {weights}.pt; first seed per row at {pct(f)}. {note}")
+    data = compute.GradCAMData(
+        compute.GRADCAM_COUNTS, compute.GRADCAM_LAYERS, frames, ids, models, frame_message
     )
-    return fig, {"fig2c": st}
+    absent = [n for n in compute.GRADCAM_COUNTS if n not in frames and any(not m.message for m in models)]
+    note = f"counts without a validation sequence: {absent}" if absent else ""
+    return data, used, f"weights: {weights}.pt; first seed per row at {pct(f)}. {note}"
 
 
-def setup_figure(options: Any, profile: str) -> tuple[Any, dict[str, PanelStatus]]:
-    """Render the simulated set-up with `repro.sim.gallery` in a subprocess (keeps EGL out of this process)."""
+def setup_images(options: Any) -> tuple[dict[str, np.ndarray] | None, str]:
+    """Render the simulated set-up with `repro.sim.gallery` in a subprocess (keeps EGL out of this process):
+    view name -> image, or None and why."""
     import matplotlib.image as mpimg
 
     images, message = None, ""
@@ -148,19 +150,15 @@ def setup_figure(options: Any, profile: str) -> tuple[Any, dict[str, PanelStatus
             message = f"rendering failed: {err}"
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
-    fig = supplementary.setup_figure(
-        images, message, f"Rendered by repro.sim.gallery (seed 0, a 5-ball episode) for profile {profile}; the "
-        "blue rectangle marks the workspace (an annotation, not simulated)."
-    )  # fmt: skip
-    return fig, {"supp_setup": PanelStatus("ok") if images else PanelStatus("missing", message)}
+    return images, message
 
 
-def dataset_figure(
+def dataset_counts(
     runs: Sequence[RunRecord], frames_source: FrameSource | None
-) -> tuple[Any, dict[str, PanelStatus]]:
-    """Sequences per count in each split: from the frame cache's index (frames_source), else the manifest of
-    the runs' dataset (`<dataset.out_dir>/manifest.json`)."""
-    from repro.data.splits import PAPER_COUNTS
+) -> tuple[dict[str, dict[int, int]] | None, str]:
+    """Sequences per count in each split (and "total"): from the frame cache's index (frames_source), else the
+    manifest of the runs' dataset (`<dataset.out_dir>/manifest.json`); None when neither is found. Returns the
+    counts and where they were read, in words."""
 
     counts: dict[str, dict[int, int]] | None = None
     source = "no frame cache and no dataset manifest found"
@@ -192,13 +190,7 @@ def dataset_figure(
                 source = f"dataset manifest {_shown(manifest)}"
                 break
     counts = {s: {int(k): int(v) for k, v in c.items()} for s, c in counts.items()} if counts else None
-    fig = supplementary.dataset_figure(
-        counts,
-        PAPER_COUNTS,
-        source,
-        _paper_counts_note(),
-    )
-    return fig, {"supp_dataset": PanelStatus("ok", source) if counts else PanelStatus("missing", source)}
+    return counts, source
 
 
 def _shown(path: str | Path) -> str:
@@ -206,7 +198,25 @@ def _shown(path: str | Path) -> str:
     return provenance_path(path) or f".../{'/'.join(Path(path).parts[-2:])}"
 
 
-def _paper_counts_note() -> str:
+def paper_table1() -> tuple[dict[tuple[str, float], float], dict[tuple[str, float], float]]:
+    """The paper's Table 1: (row, fraction) -> accuracy (%) and -> joint MSE (x10^2), for the ticks on the bars."""
+    from repro.grid.table import paper_table
+    from repro.reference import REFERENCE_DIR
+
+    paper = paper_table(REFERENCE_DIR / "paper_table1.csv")
+    acc = {(r.row, float(r.fraction)): float(r.paper_acc) for r in paper.itertuples()}
+    mse = {(r.row, float(r.fraction)): float(r.paper_mse) for r in paper.itertuples()}
+    return acc, mse
+
+
+def paper_headline() -> dict[str, Any]:
+    """The numbers the paper states in its text (`repro/reference/headline.json`)."""
+    from repro.reference import REFERENCE_DIR
+
+    return json.loads((REFERENCE_DIR / "headline.json").read_text())
+
+
+def paper_counts_note() -> str:
     """The paper's sequences per count and split sizes, in words, from `repro.data.splits` (not restated)."""
     from repro.data.splits import PAPER_COUNTS, split_sizes
 

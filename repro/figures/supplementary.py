@@ -19,10 +19,9 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from repro.analysis import JPCA
-from repro.figures.fig2 import history_frame
-from repro.figures.fig4 import per_number_heatmap, per_number_matrix
+from repro.figures.compute import history_frame, per_number_matrix
 from repro.figures.fig5 import jpca_panel
-from repro.figures.runs import RunRecord
+from repro.figures.plots import per_number_heatmap
 from repro.figures.style import (
     footer,
     integer_ticks,
@@ -33,6 +32,7 @@ from repro.figures.style import (
     row_label,
     suptitle,
 )
+from repro.store import RunRecord
 from repro.training.convergence import cell_convergence
 
 NCOLS = 6

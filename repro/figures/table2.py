@@ -30,43 +30,16 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from repro.analysis import JPCA, JPCA_METHODS, RepresentationalSimilarity, fit_hidden_states
+from repro.analysis import RepresentationalSimilarity
+from repro.figures.compute import JPCA_VARIANTS, STATE_STEPS, fit_jpca, sequence_states  # noqa: F401 - as before
 from repro.reference import FRACTIONS, by_fraction
 
 TABLE2_ROWS = ("E3", "E6", "E9", "E12")
 # paper layer name -> capture array (official naming: "Layer1" = top LSTM layer)
 PAPER_LAYERS: dict[str, str] = {"L1": "hidden_layer2", "L2": "hidden_layer1"}
 LAYER_LABELS = {"L1": "L1 (top LSTM layer)", "L2": "L2 (bottom LSTM layer)"}
-STATE_STEPS = ("true_final", "padded_last")
 PAPER_METRICS = {"rsa": "rsa_rho", "r2": "r2_official", "quality": "quality_official"}
-JPCA_VARIANTS = ("official", "churchland", "midpoint")  # every table reports all three
 BASELINES = ("baseline", "step_matched")  # column suffixes beside the trained value
-
-
-def sequence_states(capture: Mapping[str, np.ndarray], layer: str, step: str = "true_final") -> np.ndarray:
-    """One hidden state per sequence, (n_sequences, 512): at the true final step (index ``ball_count`` =
-    ``sequence_length - 1``, the last real frame; default) or the padded last step (index 10, the official
-    analysis's "step-10 state"). ``layer`` is a capture array name (``hidden_layer1`` bottom, ``hidden_layer2`` top)."""
-    H = np.asarray(capture[layer], dtype=float)
-    if step == "true_final":
-        index = np.asarray(capture["sequence_length"]) - 1
-    elif step == "padded_last":
-        index = np.full(H.shape[0], H.shape[1] - 1)
-    else:
-        raise ValueError(f"step must be one of {STATE_STEPS}; got {step!r}")
-    return H[np.arange(H.shape[0]), index]
-
-
-def fit_jpca(
-    capture: Mapping[str, np.ndarray], layer: str, method: str, step: str = "true_final", n_null: int = 0
-) -> JPCA:
-    """jPCA of the count-mean trajectories of one layer (Fig. 5h-k, Table 2), with the method's settings
-    (`repro.analysis.JPCA_METHODS`; "official": PCA fitted on all N*T states as the official analysis,
-    "churchland" and "midpoint": on the condition means). Terminal phase read at the true final step
-    (``step="true_final"``, step n for count n) or the padded last step."""
-    if method not in JPCA_METHODS:
-        raise ValueError(f"jPCA method must be one of {tuple(JPCA_METHODS)}; got {method!r}")
-    return fit_hidden_states(capture[layer], capture["ball_count"], method, terminal=step, n_null=n_null)
 
 
 _JPCA_VALUES = {

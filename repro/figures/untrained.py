@@ -28,15 +28,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from repro.figures import fig5
+from repro.figures import compute
 from repro.figures.style import pct
 
 KINDS = ("trained", "baseline", "step_matched")
 Capture = Mapping[str, np.ndarray]
 CaptureOf = Callable[[Any], Capture | None]  # RunRecord -> capture arrays, None when the run has none
 
-# Headline quantity -> attribute path into the unit / geometry analyses (fig5.unit_analysis: top layer;
-# fig5.geometry_analysis: bottom layer, the paper's "Layer2").
+# Headline quantity -> attribute path into the unit / geometry analyses (compute.unit_analysis: top layer;
+# compute.geometry_analysis: bottom layer, the paper's "Layer2").
 UNIT_VALUES = ("positive", "negative", "non_selective", "log_pos", "lin_pos", "log_neg", "lin_neg")
 GEOMETRY_VALUES = ("adj_log", "adj_lin", "ratio_lin", "ratio_weber")
 
@@ -44,14 +44,14 @@ GEOMETRY_VALUES = ("adj_log", "adj_lin", "ratio_lin", "ratio_weber")
 def unit_geometry_values(capture: Capture, step: str) -> dict[str, float]:
     """Detector shares and their log / linear fits (top LSTM layer), adjacent-distance and ratio fits (bottom
     layer) of one capture at ``step``; NaN for what cannot be fitted. Raises ValueError like the analyses."""
-    unit = fig5.unit_analysis(capture, "hidden_layer2", step)
+    unit = compute.unit_analysis(capture, "hidden_layer2", step)
     det = unit.detectors
     out = {k: float(det.shares_[k]) for k in ("positive", "negative", "non_selective")}
     out["log_pos"] = det.fits_["positive"]["log"].r2
     out["lin_pos"] = det.fits_["positive"]["linear"].r2
     out["log_neg"] = det.fits_["negative"]["log"].r2
     out["lin_neg"] = det.fits_["negative"]["linear"].r2
-    geom = fig5.geometry_analysis(capture, "hidden_layer1", step)
+    geom = compute.geometry_analysis(capture, "hidden_layer1", step)
     out["adj_log"] = geom.adjacent.log_fit.r2 if geom.adjacent is not None else math.nan
     out["adj_lin"] = geom.adjacent.linear_fit.r2 if geom.adjacent is not None else math.nan
     out["ratio_lin"] = geom.ratio.linear_fit.r2
@@ -196,13 +196,12 @@ def representational_rows(
 
 
 def jpca_or_reason(capture: Capture | None, layer: str, method: str, step: str) -> Any:
-    """The jPCA fit of a baseline capture (`table2.fit_jpca`), or why there is none (a string)."""
-    from repro.figures import table2
+    """The jPCA fit of a baseline capture (`compute.fit_jpca`), or why there is none (a string)."""
 
     if capture is None:
         return "no earliest capture"
     try:
-        return table2.fit_jpca(capture, layer, method, step)
+        return compute.fit_jpca(capture, layer, method, step)
     except ValueError as err:
         return str(err)
 

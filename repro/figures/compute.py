@@ -1,0 +1,255 @@
+"""The figure stage's compute layer: runs and capture arrays in, frames, arrays and fitted analyses out.
+
+No drawing and no store access: the figure modules (`fig2` ... `supplementary`) draw what these functions
+return, `analyses.AnalysisCache` keeps each fit of a run once, and `sources` reads what they are given (a run's
+capture, its network, the validation frames). The analyses themselves are `repro.analysis` (and
+`repro.models.gradcam`); this module selects the states and metrics they are applied to.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from repro.analysis import (
+    JPCA,
+    JPCA_METHODS,
+    AdjacentDistances,
+    MonotonicDetectors,
+    NumberSelectivity,
+    RatioDistances,
+    RepresentationalSimilarity,
+    VisualFeaturePCA,
+    adjacent_distance_fits,
+    fit_hidden_states,
+    ratio_distance_fits,
+)
+from repro.store import RunRecord
+
+# --- hidden states (Table 2, Fig. 5) ---
+STATE_STEPS = ("true_final", "padded_last")
+JPCA_VARIANTS = ("official", "churchland", "midpoint")  # every table reports all three
+
+
+def sequence_states(capture: Mapping[str, np.ndarray], layer: str, step: str = "true_final") -> np.ndarray:
+    """One hidden state per sequence, (n_sequences, 512): at the true final step (index ``ball_count`` =
+    ``sequence_length - 1``, the last real frame; default) or the padded last step (index 10, the official
+    analysis's "step-10 state"). ``layer`` is a capture array name (``hidden_layer1`` bottom, ``hidden_layer2`` top)."""
+    H = np.asarray(capture[layer], dtype=float)
+    if step == "true_final":
+        index = np.asarray(capture["sequence_length"]) - 1
+    elif step == "padded_last":
+        index = np.full(H.shape[0], H.shape[1] - 1)
+    else:
+        raise ValueError(f"step must be one of {STATE_STEPS}; got {step!r}")
+    return H[np.arange(H.shape[0]), index]
+
+
+def fit_jpca(
+    capture: Mapping[str, np.ndarray], layer: str, method: str, step: str = "true_final", n_null: int = 0
+) -> JPCA:
+    """jPCA of the count-mean trajectories of one layer (Fig. 5h-k, Table 2), with the method's settings
+    (`repro.analysis.JPCA_METHODS`; "official": PCA fitted on all N*T states as the official analysis,
+    "churchland" and "midpoint": on the condition means). Terminal phase read at the true final step
+    (``step="true_final"``, step n for count n) or the padded last step."""
+    if method not in JPCA_METHODS:
+        raise ValueError(f"jPCA method must be one of {tuple(JPCA_METHODS)}; got {method!r}")
+    return fit_hidden_states(capture[layer], capture["ball_count"], method, terminal=step, n_null=n_null)
+
+
+# --- metrics over epochs and seeds (Fig. 2-4, supplementary) ---
+CURVE = "val/final_accuracy"
+
+
+def seed_values(runs: Sequence[RunRecord], metric: str, scale: float = 1.0) -> np.ndarray:
+    """One value per run (seed) of a `best/*` metric, scaled; runs without it are left out."""
+    return np.array([scale * r.best[metric] for r in runs if metric in r.best], dtype=float)
+
+
+def history_frame(runs: Sequence[RunRecord], metric: str, scale: float = 1.0) -> pd.DataFrame:
+    """Epoch x seed table of one logged metric (columns = run labels).
+
+    Only the epochs where the metric was logged: validation metrics exist every `check_val_every_n_epoch`
+    epochs while training metrics fill every epoch of the run's history, and a curve through NaN gaps would
+    draw nothing.
+    """
+    cols = {r.label: scale * r.history[metric].dropna() for r in runs if metric in r.history.columns}
+    return pd.DataFrame(cols).sort_index().dropna(how="all")
+
+
+COUNTS = tuple(range(1, 11))
+
+
+def per_number_matrix(
+    runs: Sequence[RunRecord], counts: Sequence[int] = COUNTS
+) -> tuple[np.ndarray, np.ndarray]:
+    """(epochs, accuracy [n_counts, n_epochs]) of `val/acc_number_<n>`, mean over the runs (seeds); NaN for a
+    count absent from the validation set."""
+    tables = {n: history_frame(runs, f"val/acc_number_{n}") for n in counts}
+    epochs = sorted({int(e) for t in tables.values() for e in t.index})
+    out = np.full((len(counts), len(epochs)), np.nan)
+    for i, n in enumerate(counts):
+        if not tables[n].empty:
+            out[i] = tables[n].mean(axis=1).reindex(epochs).to_numpy()
+    return np.array(epochs), out
+
+
+# --- visual encoder (Fig. 2d) and Grad-CAM (Fig. 2c) ---
+GRADCAM_COUNTS = (1, 2, 4, 8)
+GRADCAM_LAYERS = ("conv1", "conv3", "conv5")
+
+
+def final_frame_mask(capture: Mapping[str, np.ndarray]) -> np.ndarray:
+    """Rows of ``visual_features`` that are the final real frame of their sequence."""
+    last = capture["sequence_length"][capture["visual_sequence"]] - 1
+    return capture["visual_step"] == last
+
+
+def visual_pca(
+    capture: Mapping[str, np.ndarray], frames: str = "final"
+) -> tuple[VisualFeaturePCA, np.ndarray]:
+    """PCA of the encoder features of a capture (Fig. 2d); ``frames`` "final" (the final real frame of each
+    sequence: the same images for every model kind) or "all" (every captured distinct frame; the single-image
+    baseline captures only final frames). Returns the fitted analysis and each frame's numerosity."""
+    feats = np.asarray(capture["visual_features"], dtype=float)
+    counts = np.asarray(capture["visual_ball_count"])
+    if frames == "final":
+        keep = final_frame_mask(capture)
+        feats, counts = feats[keep], counts[keep]
+    elif frames != "all":
+        raise ValueError(f"frames must be 'final' or 'all'; got {frames!r}")
+    return VisualFeaturePCA(n_components=2).fit(feats, counts), counts
+
+
+@dataclasses.dataclass
+class GradCAMModel:
+    """Grad-CAM overlays of one model for the chosen validation sequences (or why there are none)."""
+
+    label: str  # e.g. "E3 embodied, random init (s2048, epoch 3)"
+    row: str
+    overlays: dict[tuple[int, str], np.ndarray] = dataclasses.field(default_factory=dict)  # (count, layer)
+    predictions: dict[int, int] = dataclasses.field(default_factory=dict)
+    message: str = ""  # non-empty: the model's row is drawn as missing with this text
+
+
+@dataclasses.dataclass
+class GradCAMData:
+    counts: tuple[int, ...]
+    layers: tuple[str, ...]
+    frames: dict[int, np.ndarray]  # count -> RGB uint8 [S, S, 3] (the final real frame)
+    sample_ids: dict[int, str]
+    models: list[GradCAMModel]
+    frame_message: str = ""
+
+
+def gradcam_sequences(val_set: Any, counts: Sequence[int]) -> dict[int, int]:
+    """Index in ``val_set`` of the first validation sequence of each count (counts absent are left out)."""
+    ball_count = np.asarray(val_set.ball_count)
+    return {int(n): int(np.flatnonzero(ball_count == n)[0]) for n in counts if np.any(ball_count == n)}
+
+
+def compute_gradcam(
+    model: Any, kind: str, val_set: Any, picks: Mapping[int, int], layers: Sequence[str] = GRADCAM_LAYERS
+) -> tuple[dict[tuple[int, str], np.ndarray], dict[int, int], dict[int, np.ndarray], dict[int, str]]:
+    """Grad-CAM at the final real step of one validation sequence per count (Fig. 2c).
+
+    Embodied: the count logit at step ``ball_count`` (the last real frame), gradient w.r.t. that step's own
+    conv activation, target = the model's prediction at the final step (``embodied_gradcam``). Single image /
+    sequence pooling: the final real frame. Returns overlays (count, layer), predictions, frames, sample ids.
+    """
+    from repro.data.datamodule import collate_sequences
+    from repro.models.gradcam import (
+        embodied_gradcam,
+        overlay_heatmap,
+        sequence_pooling_gradcam,
+        single_image_gradcam,
+    )
+    from repro.models.reference import padded_images
+
+    overlays: dict[tuple[int, str], np.ndarray] = {}
+    preds: dict[int, int] = {}
+    frames: dict[int, np.ndarray] = {}
+    ids: dict[int, str] = {}
+    for n, index in picks.items():
+        batch = collate_sequences([val_set[index]], val_set.max_len)
+        images = padded_images(batch)[0]  # [L, 3, S, S] uint8
+        step = int(batch["sequence_length"][0]) - 1  # the final real frame
+        if kind == "embodied":
+            res = embodied_gradcam(model, images, batch["joints"][0], step=step, layers=layers)
+        elif kind == "sequence_pooling":
+            res = sequence_pooling_gradcam(
+                model, images, int(batch["sequence_length"][0]), step=step, layers=layers
+            )
+        else:
+            res = single_image_gradcam(model, images[step], layers=layers)
+        frame = images[step].permute(1, 2, 0).numpy()
+        frames[n], ids[n], preds[n] = frame, batch["sample_id"][0], res.target_class
+        for layer in layers:
+            overlays[(n, layer)] = overlay_heatmap(frame, res.heatmaps[layer])
+    return overlays, preds, frames, ids
+
+
+# --- units and geometry (Fig. 5a-f, headline) ---
+EXAMPLE_PREFERRED = (2, 5, 8)  # the paper's example units prefer 2, 5 and 8 (Fig. 5a)
+
+
+@dataclasses.dataclass
+class UnitAnalysis:
+    selectivity: NumberSelectivity
+    detectors: MonotonicDetectors
+    examples: list[int]  # unit indices shown in Fig. 5a
+
+
+def example_units(sel: NumberSelectivity, targets: Sequence[int] = EXAMPLE_PREFERRED) -> list[int]:
+    """Number-selective units (above the 90th percentile) whose preferred counts are nearest to ``targets``
+    (low / mid / high), the most selective first; distinct units; all units if none is selective."""
+    pool = np.flatnonzero(sel.selective_)
+    if pool.size == 0:
+        pool = np.arange(sel.selectivity_index_.size)
+    chosen: list[int] = []
+    for t in targets:
+        free = [u for u in pool if u not in chosen]
+        if not free:
+            break
+        free_arr = np.array(free)
+        distance = np.abs(sel.preferred_count_[free_arr] - t)
+        best = free_arr[distance == distance.min()]
+        chosen.append(int(best[np.argmax(sel.selectivity_index_[best])]))
+    return chosen
+
+
+def unit_analysis(
+    capture: Mapping[str, np.ndarray], layer: str = "hidden_layer2", step: str = "true_final"
+) -> UnitAnalysis:
+    """Tuning curves, selectivity and positive/negative detectors of one layer (Fig. 5a-c; default the top
+    LSTM layer, the paper's "layer 1")."""
+    X = sequence_states(capture, layer, step)
+    n = capture["ball_count"]
+    sel = NumberSelectivity().fit(X, n)
+    det = MonotonicDetectors().fit(X, n)
+    return UnitAnalysis(sel, det, example_units(sel))
+
+
+@dataclasses.dataclass
+class GeometryAnalysis:
+    rsa: RepresentationalSimilarity
+    adjacent: AdjacentDistances | None
+    ratio: RatioDistances
+    adjacent_message: str = ""
+
+
+def geometry_analysis(
+    capture: Mapping[str, np.ndarray], layer: str = "hidden_layer1", step: str = "true_final"
+) -> GeometryAnalysis:
+    """RDM, adjacent-number distances and the ratio effect of one layer (Fig. 5d-f; default the bottom LSTM
+    layer, the paper's "Layer2")."""
+    rsa = RepresentationalSimilarity().fit(sequence_states(capture, layer, step), capture["ball_count"])
+    try:
+        adjacent, message = adjacent_distance_fits(rsa.rdm_, rsa.counts_), ""
+    except ValueError as err:
+        adjacent, message = None, str(err)
+    return GeometryAnalysis(rsa, adjacent, ratio_distance_fits(rsa.rdm_, rsa.counts_), message)
