@@ -99,3 +99,31 @@ def test_docs_list_every_figure_of_the_map():
     docs = (Path(__file__).resolve().parents[1] / "docs" / "figures.md").read_text()
     for spec in figure_map.FIGURES:
         assert f"`{spec.name}" in docs, spec.name
+
+
+def test_docs_name_every_module_of_the_stage():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    docs = (root / "docs" / "figures.md").read_text()
+    for module in sorted((root / "repro" / "figures").glob("*.py")):
+        if module.name != "__init__.py":
+            assert f"`{module.name}`" in docs, module.name
+
+
+def test_layers_import_one_way():
+    """The compute layer draws nothing (no matplotlib); the drawing modules read no store, network or cache."""
+    import subprocess
+    import sys
+
+    probe = "import sys, repro.figures.compute, repro.figures.analyses;print('matplotlib' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
+    from pathlib import Path
+
+    folder = Path(__file__).resolve().parents[1] / "repro" / "figures"
+    readers = ("repro.figures.sources", "repro.figures.analyses", "repro.figures.builders", "load_runs",
+               "repro.figures.make", "repro.figures.report")  # fmt: skip
+    for name in ("style", "plots", "fig2", "fig3", "fig4", "fig5", "supplementary"):
+        text = (folder / f"{name}.py").read_text()
+        assert not [r for r in readers if r in text], name

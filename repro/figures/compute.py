@@ -98,6 +98,22 @@ def per_number_matrix(
     return np.array(epochs), out
 
 
+def per_number_long(
+    runs: Sequence[RunRecord], counts: Sequence[int] = COUNTS, scale: float = 1.0
+) -> pd.DataFrame:
+    """`val/acc_number_<n>` of every run in long form (epoch, count, run, accuracy), only the epochs where it
+    was logged (`history_frame`); counts never logged are left out. The per-number trajectories (Fig. 2e)."""
+    parts = []
+    for n in counts:
+        table = history_frame(runs, f"val/acc_number_{n}", scale)
+        if table.empty:
+            continue
+        long = table.rename_axis(index="epoch", columns="run").stack().rename("accuracy").reset_index()
+        parts.append(long.assign(count=int(n)))
+    columns = ["epoch", "count", "run", "accuracy"]
+    return pd.concat(parts, ignore_index=True)[columns] if parts else pd.DataFrame(columns=columns)
+
+
 # --- visual encoder (Fig. 2d) and Grad-CAM (Fig. 2c) ---
 GRADCAM_COUNTS = (1, 2, 4, 8)
 GRADCAM_LAYERS = ("conv1", "conv3", "conv5")

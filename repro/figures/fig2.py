@@ -19,7 +19,7 @@ from matplotlib.figure import Figure, SubFigure
 
 from repro.analysis import VisualFeaturePCA
 from repro.experiments import ACC, MSE  # noqa: F401 - Table 1's metric keys, one definition
-from repro.figures.compute import GradCAMData, history_frame
+from repro.figures.compute import GradCAMData, per_number_long
 from repro.figures.plots import accuracy_bars, coverage_status, learning_curves
 from repro.figures.style import (
     COUNT_CMAP,
@@ -122,24 +122,25 @@ def visual_pca_panel(
 def per_number_curves(
     ax: Axes, runs: Sequence[RunRecord], family: str, title: str, counts: Sequence[int] = range(1, 11)
 ) -> int:
-    """Per-number validation accuracy over epochs, mean over seeds, one line per numerosity in blue
-    (embodied) or red (vision-only) shades, light = 1 to dark = 10 (Fig. 2e). Returns the lines drawn."""
+    """Per-number validation accuracy over epochs, mean over seeds (`seaborn.lineplot`, no band), one line per
+    numerosity in blue (embodied) or red (vision-only) shades, light = 1 to dark = 10 (Fig. 2e). Returns the
+    lines drawn."""
+    import seaborn as sns
+
     colours = shades(family, 10)
-    drawn = 0
-    for n in counts:
-        table = history_frame(runs, f"val/acc_number_{n}", 100.0)
-        if table.empty:
-            continue
-        mean = table.mean(axis=1)
-        ax.plot(mean.index, mean.values, color=colours[n - 1], lw=1.3, label=str(n))
-        drawn += 1
+    long = per_number_long(runs, counts, 100.0)
+    drawn = int(long["count"].nunique()) if not long.empty else 0
+    if drawn:
+        sns.lineplot(
+            data=long, x="epoch", y="accuracy", hue="count", palette={n: colours[n - 1] for n in counts},
+            estimator="mean", errorbar=None, lw=1.3, ax=ax, legend="full",
+        )  # fmt: skip
+        sns.move_legend(ax, "center right", title="count", ncol=2, fontsize=6, title_fontsize=6.5)
     ax.set_xlabel("epoch")
     ax.set_ylabel("accuracy per numerosity (%)")
     ax.set_ylim(-2, 102)
     ax.set_title(title, fontsize=8.5)
     integer_ticks(ax)
-    if drawn:
-        ax.legend(title="count", ncol=2, fontsize=6, title_fontsize=6.5, loc="center right")
     return drawn
 
 

@@ -71,7 +71,7 @@ def figure4(
                 absent.append(f"{row}: {why}")
                 continue
             epochs, acc = per_number_matrix(runs)
-            image = per_number_heatmap(ax, epochs, acc, f"{row_label(row)}, n={len(runs)}")
+            image = per_number_heatmap(ax, epochs, acc, f"{row_label(row)}, n={len(runs)}") or image
     if image is not None:
         bottom.colorbar(image, ax=axes_c, label="accuracy", shrink=0.8)
     status["fig4c"] = PanelStatus(

@@ -12,6 +12,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+import pandas as pd
 from matplotlib.axes import Axes
 
 from repro.experiments import ACC
@@ -27,6 +28,8 @@ from repro.figures.style import (
 from repro.reference import FRACTIONS
 from repro.store import RunRecord
 from repro.training.convergence import cell_convergence
+
+ABSENT_GREY = "#d9d9d9"  # a count absent from the validation set
 
 
 def accuracy_bars(
@@ -165,23 +168,23 @@ def per_number_heatmap(
     counts: Sequence[int] = COUNTS,
     colorbar: bool = False,
 ) -> Any:
-    """Heatmap of per-number accuracy (rows = numerosity, 1 at the top; columns = epochs; 0..1), counts with no
-    validation sequence in grey. Returns the image (for a shared colour bar)."""
-    masked = np.ma.masked_invalid(accuracy)
-    cm = _cmap_with_grey(cmap)
-    extent = (epochs.min() - 0.5, epochs.max() + 0.5, len(counts) + 0.5, 0.5) if epochs.size else None
-    im = ax.imshow(masked, aspect="auto", cmap=cm, vmin=0, vmax=1, extent=extent, interpolation="nearest")
-    ax.set_yticks(range(1, len(counts) + 1), [str(c) for c in counts])
+    """Heatmap of per-number accuracy (rows = numerosity, 1 at the top; columns = the validated epochs; 0..1),
+    drawn with `seaborn.heatmap`; counts with no validation sequence (NaN) in grey. Returns the mesh (for a
+    shared colour bar), None when there is no validated epoch."""
+    import seaborn as sns
+
+    ax.set_title(title, fontsize=8)
     ax.set_ylabel("numerosity")
     ax.set_xlabel("epoch")
-    ax.set_title(title, fontsize=8)
-    integer_ticks(ax)
-    if colorbar:
-        ax.figure.colorbar(im, ax=ax, label="accuracy")
-    return im
-
-
-def _cmap_with_grey(name: str) -> Any:
-    import matplotlib.pyplot as plt
-
-    return plt.get_cmap(name).with_extremes(bad="#d9d9d9")
+    if not epochs.size:
+        ax.text(0.5, 0.5, "no validated epoch", ha="center", va="center", transform=ax.transAxes, fontsize=7)
+        return None
+    frame = pd.DataFrame(accuracy, index=[str(c) for c in counts], columns=[int(e) for e in epochs])
+    ax.set_facecolor(ABSENT_GREY)  # seaborn leaves NaN cells empty: the axes show through in grey
+    sns.heatmap(frame, ax=ax, cmap=cmap, vmin=0, vmax=1, cbar=colorbar, cbar_kws={"label": "accuracy"},
+                xticklabels="auto", yticklabels=True)  # fmt: skip
+    ax.set_ylabel("numerosity")
+    ax.set_xlabel("epoch")
+    ax.tick_params(axis="y", rotation=0)
+    ax.tick_params(axis="x", rotation=0)
+    return ax.collections[0]

@@ -201,10 +201,12 @@ def heatmaps_figure(runs: Sequence[RunRecord], footer_text: str) -> Figure:
     for ax, run in zip(axes, runs, strict=False):
         embodied = run.model_kind == "embodied"
         epochs, acc = per_number_matrix([run])
-        images["embodied" if embodied else "vision"] = per_number_heatmap(
+        image = per_number_heatmap(
             ax, epochs, acc, f"{run.label}\n{_row_about(run.row)}",
             cmap="viridis" if embodied else "magma",
         )  # fmt: skip
+        if image is not None:
+            images["embodied" if embodied else "vision"] = image
         for spine in ax.spines.values():
             spine.set_visible(True)
             spine.set_color(EMBODIED_FRAME if embodied else VISION_FRAME)
