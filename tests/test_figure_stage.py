@@ -127,3 +127,13 @@ def test_layers_import_one_way():
     for name in ("style", "plots", "fig2", "fig3", "fig4", "fig5", "supplementary"):
         text = (folder / f"{name}.py").read_text()
         assert not [r for r in readers if r in text], name
+
+
+def test_make_only_orchestrates():
+    """make.py loops over the builders: no drawing module, no analysis and no store reader of its own."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "repro" / "figures" / "make.py").read_text()
+    assert len(text.splitlines()) < 250
+    for name in ("fig2", "fig3", "fig4", "fig5", "supplementary", "table2", "compute", "analyses", "claims"):
+        assert f"repro.figures.{name}" not in text and f"import {name}" not in text, name
