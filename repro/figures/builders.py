@@ -153,7 +153,10 @@ def build_fig2(stage: Stage) -> Built:
 
 
 def build_gradcam(stage: Stage) -> Built:
-    data, used, note = sources.gradcam_data(stage.by_row, stage.missing, stage.frames_source, stage.options)
+    rows = SPECS["fig2c_gradcam"].rows
+    data, used, note = sources.gradcam_data(
+        rows, stage.by_row, stage.missing, stage.frames_source, stage.options
+    )
     fig, st = fig2.gradcam_figure(data, "", describe_runs(used, None, note))
     return fig, {"fig2c": st}
 

@@ -17,7 +17,6 @@ import numpy as np
 
 from repro.config import repo_root, runs_dir, sim_environment
 from repro.figures import compute
-from repro.figures.figure_map import SPECS
 from repro.figures.style import pct
 from repro.store import RunRecord
 
@@ -51,12 +50,13 @@ def store_provenance(uri: str) -> str:
 
 
 def gradcam_data(
+    rows: Sequence[str],
     by_row: Mapping[str, Sequence[RunRecord]],
     missing: Mapping[str, str],
     frames_source: FrameSource | None,
     options: Any,  # FigureOptions
 ) -> tuple[compute.GradCAMData, list[RunRecord], str]:
-    """Fig. 2c's maps: Grad-CAM of the first seed of E3, V1, E9 and V3 at `fraction`, from each run's exported
+    """Fig. 2c's maps: Grad-CAM of the first seed of each of ``rows`` at `fraction`, from each run's exported
     network (`checkpoints/last.pt`, or `best.pt` with capture=best) on validation frames of the run's dataset.
     Returns the maps, the runs used and the footer's note."""
 
@@ -68,7 +68,7 @@ def gradcam_data(
     used: list[RunRecord] = []
     frame_message = ""
     val_sets: dict[int, Any] = {}
-    for row in SPECS["fig2c_gradcam"].rows:
+    for row in rows:
         at = sorted([r for r in by_row.get(row, []) if math.isclose(r.fraction, f)], key=lambda r: r.seed)
         if not at:
             models.append(

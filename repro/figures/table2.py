@@ -31,7 +31,7 @@ import numpy as np
 import pandas as pd
 
 from repro.analysis import RepresentationalSimilarity
-from repro.figures.compute import JPCA_VARIANTS, STATE_STEPS, fit_jpca, sequence_states  # noqa: F401 - as before
+from repro.figures.compute import JPCA_VARIANTS, fit_jpca, sequence_states
 from repro.reference import FRACTIONS, by_fraction
 
 TABLE2_ROWS = ("E3", "E6", "E9", "E12")
