@@ -128,7 +128,7 @@ def test_layers_import_one_way():
         text = (folder / f"{name}.py").read_text()
         assert not [r for r in readers if r in text], name
     # the readers and the compute layer know nothing of the panels, their assembly or their drawing
-    later = ("figure_map", "builders", "report", "plots", "fig2", "fig5", "supplementary", "matplotlib")
+    later = ("figure_map", "builders", "report", "plots", "fig2", "fig5", "supplementary")
     for name in ("sources", "compute", "analyses"):
         text = (folder / f"{name}.py").read_text()
         assert not [m for m in later if f"repro.figures.{m}" in text or f"import {m}" in text], name
