@@ -19,7 +19,7 @@ import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
 from repro.analysis import JPCA, NumberSelectivity  # noqa: E402
-from repro.figures import compute, fig5, plots, table2  # noqa: E402
+from repro.figures import compute, fig2, fig5, plots, table2  # noqa: E402
 from repro.figures.style import PanelStatus, missing_panel, save_figure  # noqa: E402
 from repro.store import RunRecord  # noqa: E402
 
@@ -144,8 +144,23 @@ def test_per_number_matrix_averages_seeds_and_leaves_absent_counts_empty():
     np.testing.assert_allclose(acc[:3], np.array([[0.1], [0.2], [0.3]]).repeat(4, 1))
     assert np.isnan(acc[3:]).all()
     fig, ax = plt.subplots()
-    plots.per_number_heatmap(ax, epochs, acc, "E3")
+    mesh = plots.per_number_heatmap(ax, epochs, acc, "E3")
     assert [t.get_text() for t in ax.get_yticklabels()][:2] == ["1", "2"]  # numerosity 1 on top
+    drawn = mesh.get_array().reshape(acc.shape)  # the seaborn mesh holds the matrix, absent counts masked
+    np.testing.assert_allclose(drawn[:3], acc[:3])
+    assert np.ma.getmaskarray(drawn)[3:].all() and not np.ma.getmaskarray(drawn)[:3].any()
+    plt.close(fig)
+
+
+def test_per_number_curves_draw_the_seed_mean_of_each_count():
+    runs = [fake_run("E3", 0.1, s, 0.5, counts=(1, 2)) for s in (1, 2)]
+    runs[1].history["val/acc_number_2"] = 0.6  # seed means: count 1 -> 10 %, count 2 -> 40 %
+    fig, ax = plt.subplots()
+    assert fig2.per_number_curves(ax, runs, "embodied", "E3") == 2
+    lines = [ln for ln in ax.get_lines() if len(ln.get_xdata())]
+    assert [list(ln.get_xdata()) for ln in lines] == [[1, 2, 3, 4]] * 2
+    np.testing.assert_allclose([ln.get_ydata() for ln in lines], [[10.0] * 4, [40.0] * 4])
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["1", "2"]
     plt.close(fig)
 
 

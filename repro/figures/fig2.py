@@ -138,6 +138,7 @@ def per_number_curves(
         sns.move_legend(ax, "center right", title="count", ncol=2, fontsize=6, title_fontsize=6.5)
     ax.set_xlabel("epoch")
     ax.set_ylabel("accuracy per numerosity (%)")
+    ax.yaxis.label.set_visible(True)  # seaborn hides it where a shared axis hides the tick labels
     ax.set_ylim(-2, 102)
     ax.set_title(title, fontsize=8.5)
     integer_ticks(ax)
