@@ -10,7 +10,7 @@ import pandas as pd
 from repro.experiments import ACC, MSE
 from repro.experiments import row as catalogue_row
 from repro.figures import claims as C
-from repro.figures.baselines import QuantityBaselines
+from repro.figures.untrained import QuantityBaselines
 from repro.store import RunRecord
 from repro.training.convergence import RULE_VERSION
 

@@ -12,12 +12,12 @@ from collections.abc import Mapping, Sequence
 
 from matplotlib.figure import Figure
 
+from repro.experiments import ACC, MSE, rows_in
 from repro.experiments import row as catalogue_row
-from repro.experiments import rows_in
-from repro.figures.fig2 import ACC, MSE, accuracy_bars, coverage_status, learning_curves
-from repro.figures.runs import RunRecord
+from repro.figures.plots import accuracy_bars, coverage_status, learning_curves
 from repro.figures.style import PanelStatus, footer, missing_panel, new_figure, pct, suptitle
 from repro.reference import FRACTIONS
+from repro.store import RunRecord
 
 ROWS = rows_in("fig3")
 SHUFFLED = {r: "////" for r in ROWS if catalogue_row(r).joint_shuffle}

@@ -15,38 +15,66 @@ from typing import Any
 
 import numpy as np
 
-from repro.config import repo_relative, repo_root, sim_environment
-from repro.figures import fig2, supplementary
-from repro.figures.panels import SPECS, describe_runs
-from repro.figures.style import PanelStatus, pct
+from repro.config import repo_root, runs_dir, sim_environment
+from repro.figures import compute
+from repro.figures.style import pct
 from repro.store import RunRecord
 
 FrameSource = Callable[[int], Any]  # image size (px) -> validation `SequenceDataset` over the frame cache
 
 
-def gradcam_figure(
+def provenance_path(path: str | Path) -> str | None:
+    """A path as committed outputs write it, never absolute: relative to the clone (`runs/cache/...`), else
+    relative to `REPRO_RUNS_DIR` (`$REPRO_RUNS_DIR/cache/...`); None for a path outside both."""
+    resolved = Path(path).resolve()
+    for root, prefix in ((repo_root(), ""), (runs_dir(), "$REPRO_RUNS_DIR/")):
+        try:
+            return prefix + resolved.relative_to(root).as_posix()
+        except ValueError:
+            continue
+    return None
+
+
+def store_provenance(uri: str) -> str:
+    """The store as committed outputs name it, never by an absolute path: relative to the clone
+    (`sqlite:///runs/mlflow.db`), else relative to `REPRO_RUNS_DIR` (`sqlite:///$REPRO_RUNS_DIR/mlflow.db`),
+    else only as a local store elsewhere (the manifest's experiment and run ids name the runs). A server URI
+    (`http://...`) is not a path of this machine and is kept."""
+    scheme = next((s for s in ("sqlite:///", "file://") if uri.startswith(s)), None)
+    if scheme is None:
+        return uri
+    path = provenance_path(uri.removeprefix(scheme))
+    if path is None:
+        return "a local store outside the clone and REPRO_RUNS_DIR (named by the experiment and run ids)"
+    return scheme + path
+
+
+def gradcam_data(
+    rows: Sequence[str],
     by_row: Mapping[str, Sequence[RunRecord]],
     missing: Mapping[str, str],
     frames_source: FrameSource | None,
     options: Any,  # FigureOptions
-    captures: Any = None,
-) -> tuple[Any, dict[str, PanelStatus]]:
-    """Fig. 2c: Grad-CAM of the first seed of E3, V1, E9 and V3 at `fraction`, from each run's exported network
-    (`checkpoints/last.pt`, or `best.pt` with capture=best) on validation frames of the run's dataset."""
+) -> tuple[compute.GradCAMData, list[RunRecord], str]:
+    """Fig. 2c's maps: Grad-CAM of the first seed of each of ``rows`` at `fraction`, from each run's exported
+    network (`checkpoints/last.pt`, or `best.pt` with capture=best) on validation frames of the run's dataset.
+    Returns the maps, the runs used and the footer's note."""
 
     f = options.fraction
     weights = "best" if options.capture == "best" else "last"
-    models: list[fig2.GradCAMModel] = []
+    models: list[compute.GradCAMModel] = []
     frames: dict[int, np.ndarray] = {}
     ids: dict[int, str] = {}
     used: list[RunRecord] = []
     frame_message = ""
     val_sets: dict[int, Any] = {}
-    for row in SPECS["fig2c_gradcam"].rows:
+    for row in rows:
         at = sorted([r for r in by_row.get(row, []) if math.isclose(r.fraction, f)], key=lambda r: r.seed)
         if not at:
             models.append(
-                fig2.GradCAMModel(row, row, message=missing.get(row, f"no finished {row} runs at {pct(f)}"))
+                compute.GradCAMModel(
+                    row, row, message=missing.get(row, f"no finished {row} runs at {pct(f)}")
+                )
             )
             continue
         run = at[0]
@@ -54,7 +82,7 @@ def gradcam_figure(
             f"{run.row} s{run.seed}\n{'embodied' if run.model_kind == 'embodied' else 'single image'}, "
             + ("pretrained" if run.pretrained else "random init")
         )
-        model = fig2.GradCAMModel(label, row)
+        model = compute.GradCAMModel(label, row)
         models.append(model)
         if options.capture == "first":
             model.message = (
@@ -77,8 +105,8 @@ def gradcam_figure(
                 )
                 continue
             net, _ = run.network(weights)
-            picks = fig2.gradcam_sequences(val_set, fig2.GRADCAM_COUNTS)
-            overlays, preds, fr, sid = fig2.compute_gradcam(net, run.model_kind, val_set, picks)
+            picks = compute.gradcam_sequences(val_set, compute.GRADCAM_COUNTS)
+            overlays, preds, fr, sid = compute.compute_gradcam(net, run.model_kind, val_set, picks)
         except Exception as err:  # noqa: BLE001 - one model's failure is shown in its row
             model.message = f"{type(err).__name__}: {err}"
             continue
@@ -89,17 +117,17 @@ def gradcam_figure(
         used.append(run)
     if not frames:
         frame_message = "no frames (see the model rows)"
-    data = fig2.GradCAMData(fig2.GRADCAM_COUNTS, fig2.GRADCAM_LAYERS, frames, ids, models, frame_message)
-    absent = [n for n in fig2.GRADCAM_COUNTS if n not in frames and any(not m.message for m in models)]
-    note = f"counts without a validation sequence: {absent}" if absent else ""
-    fig, st = fig2.gradcam_figure(
-        data, "", describe_runs(used, None, f"weights: {weights}.pt; first seed per row at {pct(f)}. {note}")
+    data = compute.GradCAMData(
+        compute.GRADCAM_COUNTS, compute.GRADCAM_LAYERS, frames, ids, models, frame_message
     )
-    return fig, {"fig2c": st}
+    absent = [n for n in compute.GRADCAM_COUNTS if n not in frames and any(not m.message for m in models)]
+    note = f"counts without a validation sequence: {absent}" if absent else ""
+    return data, used, f"weights: {weights}.pt; first seed per row at {pct(f)}. {note}"
 
 
-def setup_figure(options: Any, profile: str) -> tuple[Any, dict[str, PanelStatus]]:
-    """Render the simulated set-up with `repro.sim.gallery` in a subprocess (keeps EGL out of this process)."""
+def setup_images(options: Any) -> tuple[dict[str, np.ndarray] | None, str]:
+    """Render the simulated set-up with `repro.sim.gallery` in a subprocess (keeps EGL out of this process):
+    view name -> image, or None and why."""
     import matplotlib.image as mpimg
 
     images, message = None, ""
@@ -122,19 +150,15 @@ def setup_figure(options: Any, profile: str) -> tuple[Any, dict[str, PanelStatus
             message = f"rendering failed: {err}"
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
-    fig = supplementary.setup_figure(
-        images, message, f"Rendered by repro.sim.gallery (seed 0, a 5-ball episode) for profile {profile}; the "
-        "blue rectangle marks the workspace (an annotation, not simulated)."
-    )  # fmt: skip
-    return fig, {"supp_setup": PanelStatus("ok") if images else PanelStatus("missing", message)}
+    return images, message
 
 
-def dataset_figure(
+def dataset_counts(
     runs: Sequence[RunRecord], frames_source: FrameSource | None
-) -> tuple[Any, dict[str, PanelStatus]]:
-    """Sequences per count in each split: from the frame cache's index (frames_source), else the manifest of
-    the runs' dataset (`<dataset.out_dir>/manifest.json`)."""
-    from repro.data.splits import PAPER_COUNTS
+) -> tuple[dict[str, dict[int, int]] | None, str]:
+    """Sequences per count in each split (and "total"): from the frame cache's index (frames_source), else the
+    manifest of the runs' dataset (`<dataset.out_dir>/manifest.json`); None when neither is found. Returns the
+    counts and where they were read, in words."""
 
     counts: dict[str, dict[int, int]] | None = None
     source = "no frame cache and no dataset manifest found"
@@ -152,8 +176,8 @@ def dataset_figure(
             counts["total"] = dict(
                 zip(*np.unique(cache.ball_count[everything], return_counts=True), strict=True)
             )
-            data_root = repo_relative(cache.meta["data_root"]) if "data_root" in cache.meta else "?"
-            source = f"frame cache index {repo_relative(cache.path)} (dataset {data_root})"
+            data_root = _shown(cache.meta["data_root"]) if "data_root" in cache.meta else "?"
+            source = f"frame cache index {_shown(cache.path)} (dataset {data_root})"
         except Exception as err:  # noqa: BLE001 - fall back to the manifest
             source = f"frame cache unavailable ({type(err).__name__}: {err})"
     if counts is None:
@@ -163,19 +187,36 @@ def dataset_figure(
                 data = json.loads(manifest.read_text())
                 counts = {s: {int(k): v for k, v in c.items()} for s, c in data["split_counts"].items()}
                 counts["total"] = {int(k): v for k, v in data["sequences_per_count"].items()}
-                source = f"dataset manifest {repo_relative(manifest)}"
+                source = f"dataset manifest {_shown(manifest)}"
                 break
     counts = {s: {int(k): int(v) for k, v in c.items()} for s, c in counts.items()} if counts else None
-    fig = supplementary.dataset_figure(
-        counts,
-        PAPER_COUNTS,
-        source,
-        _paper_counts_note(),
-    )
-    return fig, {"supp_dataset": PanelStatus("ok", source) if counts else PanelStatus("missing", source)}
+    return counts, source
 
 
-def _paper_counts_note() -> str:
+def _shown(path: str | Path) -> str:
+    """A path in a panel's message (committed in manifest.json): `provenance_path`, or its last two parts."""
+    return provenance_path(path) or f".../{'/'.join(Path(path).parts[-2:])}"
+
+
+def paper_table1() -> tuple[dict[tuple[str, float], float], dict[tuple[str, float], float]]:
+    """The paper's Table 1: (row, fraction) -> accuracy (%) and -> joint MSE (x10^2), for the ticks on the bars."""
+    from repro.grid.table import paper_table
+    from repro.reference import REFERENCE_DIR
+
+    paper = paper_table(REFERENCE_DIR / "paper_table1.csv")
+    acc = {(r.row, float(r.fraction)): float(r.paper_acc) for r in paper.itertuples()}
+    mse = {(r.row, float(r.fraction)): float(r.paper_mse) for r in paper.itertuples()}
+    return acc, mse
+
+
+def paper_headline() -> dict[str, Any]:
+    """The numbers the paper states in its text (`repro/reference/headline.json`)."""
+    from repro.reference import REFERENCE_DIR
+
+    return json.loads((REFERENCE_DIR / "headline.json").read_text())
+
+
+def paper_counts_note() -> str:
     """The paper's sequences per count and split sizes, in words, from `repro.data.splits` (not restated)."""
     from repro.data.splits import PAPER_COUNTS, split_sizes
 

@@ -20,10 +20,9 @@ from matplotlib.figure import Figure
 
 from repro.aggregate import seed_stats
 from repro.analysis import JPCA
-from repro.figures.fig2 import history_frame
-from repro.figures.fig4 import per_number_heatmap, per_number_matrix
+from repro.figures.compute import history_frame, per_number_matrix
 from repro.figures.fig5 import jpca_panel
-from repro.figures.runs import RunRecord
+from repro.figures.plots import per_number_heatmap
 from repro.figures.style import (
     footer,
     integer_ticks,
@@ -34,6 +33,7 @@ from repro.figures.style import (
     row_label,
     suptitle,
 )
+from repro.store import RunRecord
 from repro.training.convergence import cell_convergence
 
 NCOLS = 6
@@ -202,10 +202,12 @@ def heatmaps_figure(runs: Sequence[RunRecord], footer_text: str) -> Figure:
     for ax, run in zip(axes, runs, strict=False):
         embodied = run.model_kind == "embodied"
         epochs, acc = per_number_matrix([run])
-        images["embodied" if embodied else "vision"] = per_number_heatmap(
+        image = per_number_heatmap(
             ax, epochs, acc, f"{run.label}\n{_row_about(run.row)}",
             cmap="viridis" if embodied else "magma",
         )  # fmt: skip
+        if image is not None:
+            images["embodied" if embodied else "vision"] = image
         for spine in ax.spines.values():
             spine.set_visible(True)
             spine.set_color(EMBODIED_FRAME if embodied else VISION_FRAME)
