@@ -83,6 +83,8 @@ def visual_pca(
     sequence: the same images for every model kind) or "all" (every captured distinct frame; the single-image
     baseline captures only final frames). Returns the fitted analysis and each frame's numerosity."""
     feats = np.asarray(capture["visual_features"], dtype=float)
+    if not len(feats):
+        raise ValueError("the capture holds no visual features: its model has model.visual_stream=false")
     counts = np.asarray(capture["visual_ball_count"])
     if frames == "final":
         keep = final_frame_mask(capture)

@@ -2,7 +2,8 @@
 
 visual encoder (256) + motor MLP (256) -> [optional modality gate] -> concat (512) -> 2-layer LSTM (512)
 -> count head and next-step motor head at every step. Where the paper and the official code differ see
-docs/models.md.
+docs/models.md. With ``visual_stream=False`` (joints only, beyond the paper) there is no visual encoder: the
+LSTM reads the motor features alone (256) and the frames are never encoded.
 
 The visual encoder runs once per distinct frame of the batch (``frames [F, ...]``); the padded steps gather
 their feature by ``frame_index``. This equals running it on all B*L padded steps (``reference.py``).
@@ -25,7 +26,7 @@ class EmbodiedOutput:
     count_logits: Tensor  # [B, L, C]
     joint_pred: Tensor  # [B, L, J]; step t predicts joints[t + 1], the last step's output is unused
     hidden_states: tuple[Tensor, ...]  # one [B, L, H] per LSTM layer, bottom (input side) -> top
-    visual_features: Tensor  # [F, 256], one row per distinct frame
+    visual_features: Tensor  # [F, 256], one row per distinct frame; [0, 256] without the visual stream
     gate_weights: Tensor | None  # [B, L, 2] (w_visual, w_motor), or None without the gate
 
 
@@ -133,24 +134,52 @@ class EmbodiedCountingModel(nn.Module):
         lstm_dropout: float = 0.3,
         mlp_dropout: float = 0.1,
         modality_gate: bool = False,
+        visual_stream: bool = True,
     ) -> None:
         super().__init__()
         if feature_dim != VisualEncoder.out_dim:
             raise ValueError(
                 f"feature_dim is fixed by AlexNet conv5 at {VisualEncoder.out_dim}, got {feature_dim}"
             )
+        if modality_gate and not visual_stream:
+            raise ValueError(
+                "modality_gate=true weighs the visual against the motor stream; visual_stream=false has no visual one"
+            )
         self.num_classes = num_classes
         self.joint_dim = joint_dim
-        self.visual_encoder = VisualEncoder()
+        self.feature_dim = feature_dim
+        # Built first, as always: with the visual stream every layer draws the initial weights it drew before
+        # the option existed.
+        self.visual_encoder: VisualEncoder | None = VisualEncoder() if visual_stream else None
         self.motor_encoder = motor_encoder_mlp(joint_dim, motor_dim, mlp_dropout)
         self.gate = ModalityGate(feature_dim, motor_dim) if modality_gate else None
-        self.lstm = StackedLSTM(feature_dim + motor_dim, hidden_size, num_layers, lstm_dropout)
+        # Joints only: the LSTM reads the 256 motor features, not 512 with a zero visual half. Both compute the
+        # same functions from the same initial distribution (nn.LSTM draws every weight from U(+-1/sqrt(H)),
+        # whatever its input width; weights on an always-zero input get no gradient), so 256 only drops dead
+        # weights and their matmul.
+        lstm_input = feature_dim + motor_dim if visual_stream else motor_dim
+        self.lstm = StackedLSTM(lstm_input, hidden_size, num_layers, lstm_dropout)
         self.count_head = count_head_mlp(hidden_size, num_classes, mlp_dropout)
         self.motor_head = motor_head_mlp(hidden_size, joint_dim, mlp_dropout)
 
-    def fuse(self, visual: Tensor, joints: Tensor) -> tuple[Tensor, Tensor | None]:
-        """Per-step LSTM input ``[..., 512]`` from visual features and (teacher-forced) joints ``[..., J]``."""
+    @property
+    def visual_stream(self) -> bool:
+        """Whether the model has its visual encoder (the ``visual_stream`` option)."""
+        return self.visual_encoder is not None
+
+    def require_visual_stream(self, purpose: str) -> None:
+        """Refuse ``purpose`` (e.g. "Grad-CAM") on a model built without the visual stream, naming the option."""
+        if not self.visual_stream:
+            raise ValueError(
+                f"{purpose} needs the visual stream; this model has visual_stream=false (joints only)"
+            )
+
+    def fuse(self, visual: Tensor | None, joints: Tensor) -> tuple[Tensor, Tensor | None]:
+        """Per-step LSTM input ``[..., 512]`` from visual features and (teacher-forced) joints ``[..., J]``;
+        ``[..., 256]``, the motor features alone, without the visual stream (``visual`` is then not read)."""
         motor = self.motor_encoder(joints)
+        if not self.visual_stream:
+            return motor, None
         gate_weights = None
         if self.gate is not None:
             gate_weights = self.gate(visual, motor)
@@ -162,8 +191,16 @@ class EmbodiedCountingModel(nn.Module):
         self, visual_features: Tensor, frame_index: Tensor, joints: Tensor
     ) -> EmbodiedOutput:
         """Everything after the visual encoder. ``visual_features [F, 256]``, ``frame_index [B, L]``,
-        ``joints [B, L, J]`` (step t receives the true joints[t]: teacher forcing, docs/official_code.md §7.4)."""
-        visual = visual_features[frame_index]  # [B, L, 256]; padded steps share their frame's feature
+        ``joints [B, L, J]`` (step t receives the true joints[t]: teacher forcing, docs/official_code.md §7.4).
+        Without the visual stream ``visual_features`` is the empty ``[0, 256]`` that ``forward`` passes."""
+        if self.visual_stream:
+            visual = visual_features[frame_index]  # [B, L, 256]; padded steps share their frame's feature
+        elif visual_features.shape[0]:
+            raise ValueError(
+                "visual_features given to a model with visual_stream=false; pass an empty [0, 256]"
+            )
+        else:
+            visual = None
         x, gate_weights = self.fuse(visual, joints)
         hidden_states = self.lstm(x)
         top = hidden_states[-1]
@@ -176,4 +213,6 @@ class EmbodiedCountingModel(nn.Module):
         )
 
     def forward(self, frames: Tensor, frame_index: Tensor, joints: Tensor) -> EmbodiedOutput:
+        if self.visual_encoder is None:  # joints only: the frames are not read
+            return self.forward_features(joints.new_zeros((0, self.feature_dim)), frame_index, joints)
         return self.forward_features(self.visual_encoder(frames), frame_index, joints)

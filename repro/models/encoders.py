@@ -152,5 +152,9 @@ def load_imagenet_weights(model: nn.Module, weights_path: str | os.PathLike[str]
     """The ImageNet AlexNet conv weights loaded into ``model.visual_encoder`` (E7-E12, V3, V4); returns
     ``model``. Called by whoever builds a network to train (`repro.training.modules`), never by a constructor."""
     encoder = model if isinstance(model, VisualEncoder) else model.visual_encoder
+    if encoder is None:  # the embodied model with visual_stream=false
+        raise ValueError(
+            "pretrained=true loads ImageNet weights into the visual encoder; visual_stream=false has none"
+        )
     encoder.load_imagenet_weights(weights_path)
     return model

@@ -109,6 +109,7 @@ def _embodied_logits(
     model: EmbodiedCountingModel, images: Tensor, joints: Tensor, layers: Sequence[str]
 ) -> tuple[Tensor, dict[str, Tensor]]:
     """Count logits ``[L, C]`` of one sequence whose L padded steps each have their own encoder activation."""
+    model.require_visual_stream("Grad-CAM")
     steps = images.shape[0]
     features, activations = _encode_with_taps(model.visual_encoder, images, layers)
     frame_index = torch.arange(steps, device=images.device)[None]

@@ -38,16 +38,19 @@ def reference_embodied_forward(
 ) -> EmbodiedOutput:
     """Official-style forward: encoder on all B*L padded images, then a Python loop over steps calling each
     LSTM layer with a length-1 input and its carried (h, c); heads per step. ``visual_features`` is
-    ``[B*L, 256]`` (one row per padded step)."""
+    ``[B*L, 256]`` (one row per padded step); ``[0, 256]`` without the visual stream (images not read)."""
     batch, steps = images.shape[:2]
-    visual = model.visual_encoder(images.flatten(0, 1))
-    visual_steps = visual.view(batch, steps, -1)
+    if model.visual_encoder is None:
+        visual, visual_steps = joints.new_zeros((0, model.feature_dim)), None
+    else:
+        visual = model.visual_encoder(images.flatten(0, 1))
+        visual_steps = visual.view(batch, steps, -1)
     layers = model.lstm.layers
     state: list[tuple[Tensor, Tensor] | None] = [None] * len(layers)  # None = zero (h, c)
     hidden: list[list[Tensor]] = [[] for _ in layers]
     logits, joint_pred, gates = [], [], []
     for t in range(steps):
-        x, gate_weights = model.fuse(visual_steps[:, t], joints[:, t])
+        x, gate_weights = model.fuse(None if visual_steps is None else visual_steps[:, t], joints[:, t])
         x = x[None]  # [1, B, D]: a length-1, time-major sequence
         for index, layer in enumerate(layers):
             if index > 0:

@@ -192,6 +192,10 @@ def run_benchmark(
         raise ValueError(
             "the benchmark compares embodied training steps; use an embodied experiment (e.g. E3)"
         )
+    if not cfg.model.get("visual_stream", True):  # its options (channels_last, compile) act on the encoder
+        raise ValueError(
+            "the benchmark times the visual encoder's options; model.visual_stream=false has none"
+        )
     L.seed_everything(int(cfg.seed), verbose=False)
     dm = build_datamodule(cfg)
     dm.setup("fit")

@@ -152,10 +152,13 @@ class EmbodiedModule(CountingModule):
             labels=batch["labels"],
         )
         if stage == "val":
+            # Without the visual stream no frame was encoded: no frame's features (empty visual_* arrays).
+            used = None if self.net.visual_stream else batch["frame_index"].new_zeros(0)
             self._keep_batch(
                 batch,
                 final_pred,
                 out.visual_features,
+                used,
                 step_pred=step_pred,
                 **{f"hidden_layer{i + 1}": h.half() for i, h in enumerate(out.hidden_states)},
             )

@@ -73,9 +73,9 @@ def compile_encoder(module: torch.nn.Module, **kwargs: Any) -> torch.nn.Module:
 
 def apply_options(module: torch.nn.Module, trainer_cfg: Any) -> torch.nn.Module:
     """The config's speed options (`trainer.channels_last`, `trainer.compile`) applied to a module with a
-    visual encoder; modules without one (none today) are returned as they are."""
+    visual encoder; modules without one (the embodied model with `visual_stream=false`) are returned as they are."""
     net = module.net if hasattr(module, "net") else module
-    if not hasattr(net, "visual_encoder"):
+    if getattr(net, "visual_encoder", None) is None:
         return module
     if bool(trainer_cfg.get("channels_last", False)):
         to_channels_last(module)

@@ -49,6 +49,9 @@ NOT_IDENTITY = {
     "model": ("weights_path",),  # where the ImageNet weights are read from; `pretrained` says whether
     "trainer": ("enable_progress_bar", "accelerator", "channels_last", "compile"),  # speed options too
 }
+# Model options added after runs were recorded, at the value that computes what those runs computed: left out of
+# the identity at that value, so those runs keep their keys; any other value enters it (a new run).
+IDENTITY_DEFAULTS = {"model": {"visual_stream": True}}
 TRACKED_PACKAGES = ("repro", "torch", "torchvision", "lightning", "mlflow", "numpy", "mujoco", "dm-control")
 
 
@@ -85,6 +88,11 @@ def _settings(section: Mapping[str, Any] | None, leave_out: tuple[str, ...] = ()
     return {k: v for k, v in (section or {}).items() if k not in leave_out and not str(k).startswith("_")}
 
 
+def _without_defaults(settings: dict[str, Any], section: str) -> dict[str, Any]:
+    defaults = IDENTITY_DEFAULTS.get(section, {})
+    return {k: v for k, v in settings.items() if not (k in defaults and defaults[k] == v)}
+
+
 def run_identity(cfg: Mapping[str, Any], dataset_fingerprint: str) -> dict[str, Any]:
     """What defines a run, from its resolved config (a plain dict) and its dataset's content hash.
 
@@ -104,7 +112,7 @@ def run_identity(cfg: Mapping[str, Any], dataset_fingerprint: str) -> dict[str, 
             "max_count": int((cfg.get("dataset") or {}).get("max_count", 10)),
         },
         "data": data,
-        "model": _settings(cfg.get("model"), NOT_IDENTITY["model"]),
+        "model": _without_defaults(_settings(cfg.get("model"), NOT_IDENTITY["model"]), "model"),
         "optim": _settings(cfg.get("optim")),
         "trainer": _trainer_identity(cfg.get("trainer")),
         "code": {"training": TRAINING_CODE_VERSION, "cache": CACHE_VERSION},
