@@ -209,3 +209,30 @@ def test_the_encoder_speed_options_leave_a_joints_only_model_as_it_is(batch) -> 
     assert apply_options(model, {"channels_last": True, "compile": True}) is model
     after = model(batch["frames"], batch["frame_index"], batch["joints"]).count_logits
     torch.testing.assert_close(after, before, rtol=0, atol=0)
+
+
+@pytest.mark.slow
+def test_a_joints_only_run_trains_end_to_end_with_its_own_key(tmp_path, monkeypatch) -> None:
+    """`repro train experiment=E3 model.visual_stream=false` on a small fake dataset: finished, the option logged,
+    a capture without visual features, and best weights that rebuild the joints-only network."""
+    import numpy as np
+    from mlflow.tracking import MlflowClient
+
+    from repro.config import compose
+    from repro.training.tracking import RUN_KEY_TAG
+    from repro.training.train import train
+    from tests.conftest import write_fake_dataset
+
+    dataset = write_fake_dataset(tmp_path / "fake", total=40)
+    monkeypatch.setenv("REPRO_RUNS_DIR", str(tmp_path / "runs"))
+    base = ["profile=smoke", f"dataset.out_dir={dataset}", "tracking.system_metrics=false", "experiment=E3"]
+    result = train(compose("train", [*base, "model.visual_stream=false", "trainer.max_epochs=2"]))
+    client = MlflowClient(f"sqlite:///{tmp_path / 'runs' / 'mlflow.db'}")
+    run = client.get_run(result.run_id)
+    assert run.info.status == "FINISHED" and run.data.params["model.visual_stream"] == "False"
+    assert run.data.tags[RUN_KEY_TAG] == result.run_key
+    h = np.load(client.download_artifacts(result.run_id, "hidden_states/best.npz", str(tmp_path)))
+    assert h["visual_features"].shape == (0, 256) and len(h["visual_step"]) == 0
+    assert h["hidden_layer1"].shape == (len(h["sample_id"]), 11, 512)
+    net, _ = load_network(client.download_artifacts(result.run_id, "checkpoints/best.pt", str(tmp_path)))
+    assert not net.visual_stream
