@@ -236,3 +236,19 @@ def test_a_joints_only_run_trains_end_to_end_with_its_own_key(tmp_path, monkeypa
     assert h["hidden_layer1"].shape == (len(h["sample_id"]), 11, 512)
     net, _ = load_network(client.download_artifacts(result.run_id, "checkpoints/best.pt", str(tmp_path)))
     assert not net.visual_stream
+
+
+def test_the_encoder_pca_of_a_joints_only_capture_is_refused_in_one_line() -> None:
+    import numpy as np
+
+    from repro.figures.fig2 import visual_pca
+
+    capture = {
+        "visual_features": np.zeros((0, 256), np.float16),
+        "visual_ball_count": np.zeros(0, np.int64),
+        "visual_step": np.zeros(0, np.int64),
+        "visual_sequence": np.zeros(0, np.int64),
+        "sequence_length": np.array([2, 5]),
+    }
+    with pytest.raises(ValueError, match="model.visual_stream=false"):
+        visual_pca(capture)
