@@ -135,6 +135,9 @@ ROWS: tuple[Row, ...] = (
         overrides={"model.frames_mode": "all_padded"}),
     Row("E6-within", _EMB, False, True, _RND, "#a9c9ea", variant_of="E6", note="joints shuffled within the sequence",
         overrides={"data.joint_shuffle_mode": "within_sequence"}),
+    # Beyond the paper: how much of the embodied model's counting its joints carry alone (docs/models.md).
+    Row("E3-joints", _EMB, False, False, _RND, "#1f3f66", variant_of="E3", note="joints only, no visual stream",
+        overrides={"model.visual_stream": False}),
 )  # fmt: skip
 
 

@@ -56,6 +56,14 @@ def test_the_variants_are_declared_as_variants_of_paper_rows():
         assert (r.model_kind, r.pretrained, r.joint_shuffle, r.curriculum) == (
             base.model_kind, base.pretrained, base.joint_shuffle, base.curriculum)  # fmt: skip
     assert row_label("V1-allframes") == "V1-allframes (single image, random init, loss on every padded frame)"
+    joints = row("E3-joints")  # beyond the paper: the embodied model on its joints alone
+    assert (joints.variant_of, joints.in_paper, dict(joints.overrides)) == (
+        "E3",
+        False,
+        {"model.visual_stream": False},
+    )
+    assert compose("train", ["experiment=E3-joints"]).model.visual_stream is False
+    assert compose("train", ["experiment=E3"]).model.visual_stream is True
 
 
 def test_every_row_composes_its_declaration():
