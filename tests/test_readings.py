@@ -107,3 +107,46 @@ def test_single_image_frames_score_every_frame_against_the_count():
     }
     np.testing.assert_allclose(readings.sequence_scores(cap, "all_steps"), [0.75, 0.75])
     np.testing.assert_array_equal(readings.sequence_scores(cap, "last_real"), [1.0, 0.0])
+
+
+def _validate(kind: str, **model: object) -> tuple[dict[str, float], dict[str, np.ndarray]]:
+    """One validation pass of a freshly built module on a synthetic batch: its logged metrics and its capture."""
+    from pathlib import Path
+
+    import torch
+    from omegaconf import OmegaConf
+
+    from repro.models.reference import synthetic_batch
+    from repro.training.callbacks import capture_arrays
+    from repro.training.modules import build_module
+
+    cfg = OmegaConf.to_container(
+        OmegaConf.load(Path(__file__).parents[1] / "conf" / "model" / f"{kind}.yaml")
+    )
+    torch.manual_seed(0)
+    module = build_module(
+        kind,
+        model={**cfg, **model},
+        optim={"_target_": "torch.optim.Adam", "lr": 1e-3},
+        max_epochs=1,
+    ).eval()
+    batch = synthetic_batch([1, 4, 10, 2, 7], image_size=64, seed=3)
+    batch["sample_id"] = [f"s{i}" for i in range(5)]
+    module.on_validation_epoch_start()
+    with torch.no_grad():
+        module.forward_batch(batch, "val")
+    return module.metrics["val"].compute(), capture_arrays(module.capture)
+
+
+def test_sequence_scores_of_a_capture_average_to_the_logged_metrics():
+    metrics, cap = _validate("embodied")
+    assert readings.sequence_scores(cap, "padded_final").mean() == pytest.approx(metrics["final_accuracy"])
+    assert readings.sequence_scores(cap, "last_real").mean() == pytest.approx(metrics["true_final_accuracy"])
+    assert readings.sequence_scores(cap, "all_steps").mean() == pytest.approx(metrics["count_accuracy"])
+
+
+def test_the_single_image_baseline_on_every_frame_keeps_its_frame_predictions():
+    metrics, cap = _validate("single_image", frames_mode="all_padded")
+    assert cap["frame_pred"].shape == (5, 11)
+    assert readings.sequence_scores(cap, "all_steps").mean() == pytest.approx(metrics["frame_accuracy"])
+    assert readings.sequence_scores(cap, "last_real").mean() == pytest.approx(metrics["final_accuracy"])

@@ -190,7 +190,10 @@ class SingleImageModule(CountingModule):
             frame_pred=frame_pred,
         )
         if stage == "val":
-            self._keep_batch(batch, pred, feats, used)
+            # every padded frame's prediction too, when there is one: the per-sequence score of the official
+            # per-frame accuracy (repro.readings.sequence_scores)
+            extra = {} if frame_pred is None else {"frame_pred": frame_pred}
+            self._keep_batch(batch, pred, feats, used, **extra)
         return loss.mean()
 
 
