@@ -14,7 +14,8 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from repro.config import compose
+from repro.overrides import OverrideError, compose_checked
+from repro.process import SignalInterrupt
 
 
 def _simulate(cfg: DictConfig) -> int:
@@ -122,13 +123,9 @@ def _mlflow_ui(cfg: DictConfig) -> int:
     # The server (mlflow's CLI and its web workers) in a process group of its own, stopped as a whole when this
     # process gets Ctrl-C or SIGTERM (kill <pid>, a service manager): no orphaned UI keeps the port.
     server = subprocess.Popen(cmd, env=os.environ.copy(), start_new_session=True)
-
-    def stop(signum: int, _frame: object) -> None:
-        raise KeyboardInterrupt(signal.Signals(signum).name)
-
-    signal.signal(signal.SIGTERM, stop)
     try:
-        return server.wait()
+        with SignalInterrupt((signal.SIGTERM,)):  # SIGTERM stops the server as Ctrl-C does
+            return server.wait()
     except KeyboardInterrupt:
         for sig, wait_s in ((signal.SIGTERM, 15), (signal.SIGKILL, 5)):
             try:
@@ -141,19 +138,50 @@ def _mlflow_ui(cfg: DictConfig) -> int:
         return 130
 
 
+# The MLflow UI's runs table as `make mlflow-ui` opens it: Table 1's metric columns and the cell's tags shown,
+# sorted by accuracy. MLflow keeps the table's columns in the browser, not in the URL; a "shared view" is the
+# one state a URL can name: an experiment tag `mlflow.sharedViewState.<key>` holding the state as JSON, opened by
+# `?viewStateShareKey=<key>` (MLflow 3.18's UI, its "Share" button). `workflowType=machine_learning` switches
+# the sidebar to its "Model training" side (the UI's default is GenAI), and the experiment kind tag says the
+# experiment is model training, so that the UI neither asks nor guesses.
+TABLE1_METRICS = ("best/val/final_accuracy", "best/val/joint_mse_x100")
+RUNS_TABLE_TAGS = ("row", "fraction", "seed", "condition")
+EXPERIMENT_KIND_TAG, MODEL_TRAINING_KIND = "mlflow.experimentKind", "custom_model_development"
+SHARED_VIEW_TAG = "mlflow.sharedViewState."
+MODEL_TRAINING_WORKFLOW = "machine_learning"
+
+
+def runs_view_state() -> dict[str, Any]:
+    """The runs table's state that the printed URL opens (MLflow's search facets and UI state keys)."""
+    return {
+        "orderByKey": f"metrics.`{TABLE1_METRICS[0]}`",
+        "orderByAsc": False,
+        "selectedColumns": [
+            *(f"metrics.`{m}`" for m in TABLE1_METRICS),
+            *(f"tags.`{t}`" for t in RUNS_TABLE_TAGS),
+        ],
+    }
+
+
 def runs_page_url(cfg: DictConfig) -> str:
     """The MLflow UI's page listing the runs of the profile's experiment (MLflow 3 opens on its GenAI overview
-    otherwise), sorted by Table 1's metric, which the sort also shows as a column (README, "Browsing runs")."""
+    otherwise) in the model-training view, with Table 1's metric columns shown and sorted by accuracy: writes
+    the view state as an experiment tag (README, "Browsing runs")."""
+    import hashlib
+    import json
     import logging
-    from urllib.parse import quote
 
-    from repro.training.tracking import Tracker
+    from repro.training.tracking import Tracker, retry
 
     t = cfg.tracking
     logging.getLogger("mlflow").setLevel(logging.WARNING)  # no store INFO lines before the URL
-    experiment_id = Tracker(str(t.uri), t.artifact_root, str(cfg.experiment_name)).experiment_id
-    order = quote("metrics.`best/val/final_accuracy`", safe="")
-    return f"http://{t.ui_host}:{t.ui_port}/#/experiments/{experiment_id}/runs?orderByKey={order}&orderByAsc=false"
+    tracker = Tracker(str(t.uri), t.artifact_root, str(cfg.experiment_name))
+    state = json.dumps(runs_view_state(), sort_keys=True)
+    key = "repro-" + hashlib.sha256(state.encode()).hexdigest()[:16]
+    for tag, value in ((EXPERIMENT_KIND_TAG, MODEL_TRAINING_KIND), (SHARED_VIEW_TAG + key, state)):
+        retry(tracker.client.set_experiment_tag, tracker.experiment_id, tag, value)
+    query = f"viewStateShareKey={key}&workflowType={MODEL_TRAINING_WORKFLOW}"
+    return f"http://{t.ui_host}:{t.ui_port}/#/experiments/{tracker.experiment_id}/runs?{query}"
 
 
 def _table(cfg: DictConfig, overrides: Sequence[str] = ()) -> int:
@@ -279,7 +307,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _guard(lambda: handler(overrides))
     show = "--cfg" in overrides
     overrides = [o for o in overrides if o != "--cfg"]
-    cfg = compose(config_name, overrides)
+    try:
+        cfg = compose_checked(config_name, overrides)
+    except OverrideError as err:
+        return _override_error(err)
     if show:
         print(OmegaConf.to_yaml(cfg, resolve=True))
         return 0
@@ -288,9 +319,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     return _guard(lambda: handler(cfg))
 
 
+def _override_error(err: OverrideError) -> int:
+    """A setting that cannot be used: one line naming the key and the reason, the usage error's status."""
+    print(f"repro: error: {err}", file=sys.stderr)
+    return 2
+
+
 def _guard(fn: Callable[[], int]) -> int:
     try:
         return fn()
+    except OverrideError as err:  # found while composing a grid's cells
+        return _override_error(err)
     except _user_errors() as err:
         print(f"error: {err}", file=sys.stderr)
         return 1

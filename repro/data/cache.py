@@ -21,10 +21,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from tqdm.auto import tqdm
 
 from repro.data.errors import DatasetError
 from repro.data.reader import BallCountingDataset
+from repro.progress import progress_bar
 
 CACHE_VERSION = 1
 RESIZE = "cv2.INTER_AREA"
@@ -132,7 +132,7 @@ def build_cache(
         with ThreadPoolExecutor(workers) as pool:
             decoded = pool.map(lambda p: _decode(p, image_size), paths)
             for i, image in enumerate(
-                tqdm(
+                progress_bar(
                     decoded, total=n_frames, desc=f"cache {image_size}px", unit="frame", disable=not progress
                 )
             ):

@@ -27,7 +27,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from repro.data.collection_log import (
     CollectionLog,
@@ -47,6 +46,8 @@ from repro.data.format import (
     sequence_document,
 )
 from repro.data.splits import WRITTEN_SPLITS, sequence_counts, split_csv_name
+from repro.process import watch_parent
+from repro.progress import progress_bar
 
 GENERATION_FILE = "generation.json"
 MANIFEST_FILE = "manifest.json"
@@ -290,22 +291,8 @@ def _init_worker(cfg: SimulateConfig) -> None:
     _LAB = LabWeek(seed=cfg.seed, max_balls=cfg.max_count)
     Finalize(_RECORDER, _RECORDER.close, exitpriority=10)
     if multiprocessing.parent_process() is not None:
-        _exit_with_parent()
-
-
-def _exit_with_parent(poll_s: float = 1.0) -> None:
-    """A worker whose driver is gone (killed, not interrupted) stops instead of rendering on as an orphan."""
-    import threading
-
-    parent = os.getppid()
-
-    def watch() -> None:
-        while True:
-            time.sleep(poll_s)
-            if os.getppid() != parent:
-                os._exit(1)
-
-    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+        # a worker whose driver is gone (killed, not interrupted) stops instead of rendering on as an orphan
+        watch_parent(lambda: os._exit(1))
 
 
 def lab_conditions(job: Job, lab: Any) -> Any:
@@ -450,7 +437,7 @@ def simulate(cfg: SimulateConfig) -> dict[str, Any]:
 
         panda_model_path()
         args = [(j, data_root, cfg.jpeg_quality) for j in pending]
-        bar = tqdm(total=len(pending), desc="simulate", unit="seq", disable=not cfg.progress)
+        bar = progress_bar(total=len(pending), desc="simulate", unit="seq", disable=not cfg.progress)
         if cfg.workers <= 1:
             _init_worker(cfg)
             try:

@@ -126,7 +126,8 @@ def decode_images(dataset: BallCountingDataset, workers: int | None = None, prog
     from concurrent.futures import ThreadPoolExecutor
 
     import cv2
-    from tqdm.auto import tqdm
+
+    from repro.progress import progress_bar
 
     def check(path: Path) -> Path | None:
         if path.stat().st_size == 0 or cv2.imread(str(path), cv2.IMREAD_COLOR) is None:
@@ -136,7 +137,7 @@ def decode_images(dataset: BallCountingDataset, workers: int | None = None, prog
     paths = dataset.image_paths()
     workers = workers or min(4, os.cpu_count() or 1)
     with ThreadPoolExecutor(workers) as pool:
-        for bad in tqdm(
+        for bad in progress_bar(
             pool.map(check, paths), total=len(paths), desc="decode", unit="image", disable=not progress
         ):
             if bad is not None:

@@ -19,7 +19,6 @@ Running the same command again resumes.
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import dataclasses
 import math
 import os
@@ -36,7 +35,9 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from repro.config import compose, conf_dir
+from repro.config import conf_dir
+from repro.overrides import OverrideError, compose_checked
+from repro.process import EXIT_CODES, SignalInterrupt, parent_gone, signal_self, watch_parent
 from repro.training.tracking import Tracker, run_key
 
 LAUNCHERS = ("local", "slurm", "submitit_local")
@@ -58,43 +59,61 @@ class Cell:
 
 
 def grid_cells(cfg: DictConfig, overrides: Sequence[str] = ()) -> list[Cell]:
-    """The grid of a composed config (`cfg.grid`), with each cell's run key."""
+    """The grid of a composed config (`cfg.grid`), with each cell's run key. Every cell is composed (and its
+    values checked) before the dataset's cache is read: an override that does not apply to a row is an
+    `OverrideError` naming the key and the row, raised before anything is built."""
     from repro.training.train import build_datamodule
 
-    fingerprint = build_datamodule(cfg).load_cache().meta["fingerprint"]
     profile = str(cfg.profile_name)
-    cells = []
+    composed = []
     for row in cfg.grid.rows:
         for fraction in cfg.grid.fractions:
             for seed in cfg.grid.seeds:
-                cell_cfg = compose(
-                    "train",
-                    [
-                        f"profile={profile}",
-                        f"experiment={row}",
-                        f"data.fraction={fraction}",
-                        f"seed={seed}",
-                        *overrides,
-                    ],
-                )
-                container = OmegaConf.to_container(cell_cfg, resolve=True)
-                cells.append(
-                    Cell(str(row), float(fraction), int(seed), run_key(container, fingerprint), cell_cfg)
-                )
-    return cells
+                base = [
+                    f"profile={profile}",
+                    f"experiment={row}",
+                    f"data.fraction={fraction}",
+                    f"seed={seed}",
+                ]
+                try:
+                    cell_cfg = compose_checked("train", [*base, *overrides])
+                except OverrideError as err:
+                    raise _row_error(err, str(row), base) from err
+                composed.append((str(row), float(fraction), int(seed), cell_cfg))
+    fingerprint = build_datamodule(cfg).load_cache().meta["fingerprint"]
+    return [
+        Cell(row, fraction, seed, run_key(OmegaConf.to_container(c, resolve=True), fingerprint), c)
+        for row, fraction, seed, c in composed
+    ]
+
+
+def _row_error(err: OverrideError, row: str, base: list[str]) -> OverrideError:
+    """An override that fails for one row of the grid: the grid applies every override to every row (an
+    override is not dropped for the rows it does not fit), so say which row and how to run without it."""
+    where = f"row {row} (experiment={row})"
+    if err.reason.startswith("no such setting"):
+        kind = OmegaConf.select(compose_checked("train", base), "model.kind", default="?")
+        where = f"not a setting of {where}, whose model is {kind}"
+    else:
+        where = f"{err.reason}, in {where}"
+    return OverrideError(
+        err.key,
+        f"{where}; the grid applies each override to every row: leave the row out (grid.rows=[...]) "
+        f"or train it alone (repro train experiment={row} ...)",
+    )
 
 
 def grid_status(tracker: Tracker, cells: list[Cell]) -> dict[str, Any]:
-    """Counts of done / running / failed / left cells, and the wall times of finished runs, as the store
-    reader counts them (`repro.store.load_runs`, the same reader as the tables' and the figures')."""
+    """Counts of done / running / failed / killed / left cells, and the wall times of finished runs, as the
+    store reader counts them (`repro.store.load_runs`, the same reader as the tables' and the figures')."""
     from repro.store import load_runs
 
     found = load_runs(tracker, cells)
-    status: dict[str, Any] = {"done": len(found.runs), "running": 0, "failed": 0, "left": 0}
+    status: dict[str, Any] = {"done": len(found.runs), "running": 0, "failed": 0, "killed": 0, "left": 0}
     status["wall_s"] = [float(r.tags["train_wall_s"]) for r in found.runs if "train_wall_s" in r.tags]
     for missing in found.missing:
         status[
-            {"RUNNING": "running", "FAILED": "failed", "KILLED": "failed"}.get(missing.status, "left")
+            {"RUNNING": "running", "FAILED": "failed", "KILLED": "killed"}.get(missing.status, "left")
         ] += 1
     return status
 
@@ -102,7 +121,7 @@ def grid_status(tracker: Tracker, cells: list[Cell]) -> dict[str, Any]:
 def progress_line(status: dict[str, Any], total: int, parallel: int, elapsed_s: float) -> str:
     line = (
         f"[grid] {status['done']}/{total} done, {status['running']} running, {status['failed']} failed, "
-        f"{status['left']} left"
+        f"{status['killed']} killed, {status['left']} left"
     )
     todo = status["running"] + status["left"]
     if status["wall_s"] and todo:
@@ -142,57 +161,34 @@ class ProgressReporter(threading.Thread):
 # The driver puts its pid here before the sweep; a job process whose parent has this pid is a local (joblib/loky)
 # worker and installs the handlers below. Submitit and SLURM jobs keep submitit's own signal handling.
 WORKER_PARENT_ENV = "REPRO_GRID_DRIVER_PID"
-EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
 _STOP = threading.Event()  # in a job process: a stop was asked; no new cell starts
 _IN_JOB = threading.Event()  # in a job process: a cell is training now
-_WATCHING = threading.Event()
 
 
-def _parent_gone(parent: int) -> bool:
-    return os.getppid() != parent
+def _driver_pid() -> int:
+    return int(os.environ.get(WORKER_PARENT_ENV, "0") or 0)
 
 
-def _job_signal(signum: int, _frame: Any) -> None:
+def _job_signal(signum: int, _first: bool) -> None:
     """SIGINT / SIGTERM in a local job: the first one interrupts the cell being trained (`train` marks its run
-    KILLED and keeps its checkpoints); later ones are ignored so that the clean-up is not interrupted."""
-    first = not _STOP.is_set()
+    KILLED and keeps its checkpoints; `SignalInterrupt` raises only while `_IN_JOB` is set); later ones are
+    ignored so that the clean-up is not interrupted. An idle worker whose driver is gone has nothing to clean up."""
     _STOP.set()
-    if first and _IN_JOB.is_set():
-        raise KeyboardInterrupt(signal.Signals(signum).name)
-    if not _IN_JOB.is_set() and _parent_gone(int(os.environ.get(WORKER_PARENT_ENV, "0") or 0)):
-        os._exit(EXIT_CODES.get(signum, 1))  # an idle worker whose driver is gone: nothing to clean up
+    if not _IN_JOB.is_set() and parent_gone(_driver_pid()):
+        os._exit(EXIT_CODES.get(signum, 1))
 
 
-def _watch_parent(parent: int, every_s: float = 1.0) -> None:
-    """Stop this job when its driver is gone: a parent-death signal (Linux), and a watchdog thread for the case
-    where the signal is not delivered (the parent thread that spawned this process is not the one that died)."""
-    if _WATCHING.is_set():
-        return
-    _WATCHING.set()
-    if sys.platform.startswith("linux"):
-        try:
-            pr_set_pdeathsig = 1
-            ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGTERM), 0, 0, 0)
-        except (OSError, AttributeError):
-            pass
-    if _parent_gone(parent):  # the driver died before the signal was armed
-        os.kill(os.getpid(), signal.SIGTERM)
-
-    def watch() -> None:
-        while not _parent_gone(parent):
-            time.sleep(every_s)
-        os.kill(os.getpid(), signal.SIGTERM)
-
-    threading.Thread(target=watch, name="repro-parent-watch", daemon=True).start()
+_JOB_SIGNALS = SignalInterrupt(on_signal=_job_signal, interrupt=_IN_JOB.is_set)
 
 
 def _install_job_handlers() -> None:
+    """In a local worker (main thread): the signal handlers above for the worker's life, and a watchdog that
+    stops the job the same way (SIGTERM) when the driver is gone."""
     parent = os.environ.get(WORKER_PARENT_ENV)
     if not parent or int(parent) != os.getppid() or threading.current_thread() is not threading.main_thread():
         return
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, _job_signal)
-    _watch_parent(int(parent))
+    _JOB_SIGNALS.install()
+    watch_parent(signal_self(signal.SIGTERM), int(parent), death_signal=signal.SIGTERM)
 
 
 def _children(pid: int) -> list[int]:
@@ -214,29 +210,18 @@ class GridInterrupted(KeyboardInterrupt):  # not an Exception: Hydra would print
         self.signum = signum
 
 
-class DriverStop:
+class DriverStop(SignalInterrupt):
     """The driver's SIGINT / SIGTERM handler while the sweep runs: pass SIGTERM on to the job processes, wait
-    until their cells have released their locks (runs marked KILLED, checkpoints kept), then stop the sweep."""
+    until their cells have released their locks (runs marked KILLED, checkpoints kept), then stop the sweep
+    (`GridInterrupted`)."""
 
     def __init__(self, lock_paths: list[Path], grace_s: float = 120.0) -> None:
+        super().__init__(on_signal=self._stop_jobs, error=GridInterrupted)
         self.lock_paths, self.grace_s = lock_paths, grace_s
-        self.signum: int | None = None
-        self._saved: dict[int, Any] = {}
 
-    def __enter__(self) -> DriverStop:
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._saved[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for sig, handler in self._saved.items():
-            signal.signal(sig, handler)
-
-    def _handle(self, signum: int, _frame: Any) -> None:
-        if self.signum is not None:
+    def _stop_jobs(self, signum: int, first: bool) -> None:
+        if not first:
             return  # already stopping
-        self.signum = signum
         _STOP.set()  # jobs run in this process (one at a time) start no new cell
         print(
             f"[grid] {signal.Signals(signum).name}: stopping the running jobs (their runs are marked KILLED and keep "
@@ -252,7 +237,6 @@ class DriverStop:
         deadline = time.time() + self.grace_s
         while children and time.time() < deadline and any(p.exists() for p in self.lock_paths):
             time.sleep(0.2)
-        raise GridInterrupted(signum)
 
 
 # --- the Hydra job ---------------------------------------------------------------------------------
@@ -291,8 +275,8 @@ def run_cell(cfg: DictConfig) -> str:
         return "failed"
     finally:
         _IN_JOB.clear()
-        parent = os.environ.get(WORKER_PARENT_ENV)
-        if _STOP.is_set() and parent and int(parent) != os.getpid() and _parent_gone(int(parent)):
+        parent = _driver_pid()
+        if _STOP.is_set() and parent and parent != os.getpid() and parent_gone(parent):
             os._exit(EXIT_CODES[signal.SIGTERM])  # the driver is gone: nobody to return the result to
 
 
@@ -485,8 +469,12 @@ def run_grid(overrides: Sequence[str]) -> int:
         else:
             rest.append(o)
     if own["launcher"] not in LAUNCHERS:
-        raise ValueError(f"launcher={own['launcher']!r}: choose one of {LAUNCHERS}")
-    cfg = compose("train", rest)
+        raise OverrideError(
+            "launcher", f"{own['launcher']!r} is not a launcher; choose one of {', '.join(LAUNCHERS)}"
+        )
+    if own["parallel"] is not None and not (own["parallel"].isdigit() and int(own["parallel"]) > 0):
+        raise OverrideError("parallel", f"must be a positive integer, not {own['parallel']!r}")
+    cfg = compose_checked("train", rest)
     if show:
         print(OmegaConf.to_yaml(cfg, resolve=True))
         return 0
@@ -523,7 +511,7 @@ def _run_grid(cfg: DictConfig, own: dict[str, Any], rest: list[str], log_path: P
     )
     reporter = ProgressReporter(tracker, cells, parallel, float(g.get("progress_every_s", 30)))
     status = grid_status(tracker, cells)
-    todo = status["running"] + status["failed"] + status["left"]
+    todo = len(cells) - status["done"]
     steps = int(g.get("estimate_steps", 5) or 0)
     if todo and steps and own["launcher"] != "slurm":
         estimate = estimate_wall_time(slowest_cell(_cells_left(tracker, cells)), steps)
@@ -569,14 +557,29 @@ def _run_grid(cfg: DictConfig, own: dict[str, Any], rest: list[str], log_path: P
         status = grid_status(tracker, cells)
         print(
             f"[grid] stopped by {signal.Signals(stopper.signum).name}: {status['done']}/{len(cells)} done, "
-            f"{status['failed']} killed or failed (checkpoints kept), {status['running'] + status['left']} left; "
-            "run the same command again to resume",
+            f"{status['killed']} killed (checkpoints kept), {status['failed']} failed, "
+            f"{status['running'] + status['left']} left; run the same command again to resume",
             flush=True,
         )
         return EXIT_CODES.get(stopper.signum, 1)
     status = grid_status(tracker, cells)
     print(progress_line(status, len(cells), parallel, time.time() - reporter.t0), flush=True)
-    return 0 if status["done"] + status["failed"] == len(cells) else 1
+    return grid_exit_status(status, len(cells))
+
+
+def grid_exit_status(status: dict[str, Any], total: int) -> int:
+    """0 when every cell has a FINISHED run; otherwise 1, with a line saying which outcomes stand in the way
+    (a grid where cells failed or were killed is not a reproduced table, and `make` and CI must see it)."""
+    if status["done"] == total:
+        return 0
+    print(
+        f"[grid] incomplete: {total - status['done']} of {total} cells have no finished run ({status['failed']} "
+        f"failed, {status['killed']} killed, {status['running']} running, {status['left']} not run); "
+        "the reasons are in the [grid] lines above and in MLflow; run the same command again to resume or retry "
+        "them",
+        flush=True,
+    )
+    return 1
 
 
 def _cells_left(tracker: Tracker, cells: list[Cell]) -> list[Cell]:

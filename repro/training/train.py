@@ -29,6 +29,7 @@ from repro.data.datamodule import CountingDataModule, datamodule_from_config
 from repro.data.format import DATA_DIR_NAME
 from repro.data.reader import dataset_label
 from repro.data.splits import split_for_fraction
+from repro.progress import lightning_progress_bar
 from repro.training.callbacks import (
     AtomicModelCheckpoint,
     EpochMetricsLogger,
@@ -241,7 +242,7 @@ def _train_locked(
             callbacks=callbacks,
             num_sanity_val_steps=0,
             check_val_every_n_epoch=int(tc.get("check_val_every_n_epoch", 1)),
-            enable_progress_bar=bool(tc.enable_progress_bar),
+            enable_progress_bar=lightning_progress_bar(bool(tc.enable_progress_bar)),  # off in a log file
             enable_model_summary=False,
             default_root_dir=str(ckpt_dir),
             deterministic=bool(tc.get("deterministic", False)),
@@ -286,28 +287,20 @@ def _train_locked(
 
 def main(cfg: DictConfig) -> int:
     """`repro train`: SIGTERM stops the run like Ctrl-C (KILLED, checkpoints kept); one line says so."""
-    stopped: list[int] = []
+    from repro.process import SignalInterrupt
 
-    def stop(signum: int, _frame: Any) -> None:
-        if not stopped:
-            stopped.append(signum)
-            raise KeyboardInterrupt(signal.Signals(signum).name)
-
-    saved = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        result = train(cfg)
-    except (KeyboardInterrupt, SystemExit):
-        if not stopped:
-            raise
-        print(
-            f"[train] stopped by {signal.Signals(stopped[0]).name}: the run is marked KILLED and keeps its "
-            "checkpoints; run the same command again to resume",
-            flush=True,
-        )
-        return 128 + stopped[0]
-    finally:
-        for sig, handler in saved.items():
-            signal.signal(sig, handler)
+    with SignalInterrupt() as stop:
+        try:
+            result = train(cfg)
+        except (KeyboardInterrupt, SystemExit):
+            if stop.signum is None:
+                raise
+            print(
+                f"[train] stopped by {signal.Signals(stop.signum).name}: the run is marked KILLED and keeps its "
+                "checkpoints; run the same command again to resume",
+                flush=True,
+            )
+            return stop.exit_code
     print(
         json.dumps({"status": result.status, "run_id": result.run_id, "run_key": result.run_key}), flush=True
     )

@@ -1,0 +1,164 @@
+"""Command-line overrides that cannot work, said in one line that names the key and the reason.
+
+Hydra reports a bad override with a multi-line message (and the CLI would show a traceback); a value that
+composes but cannot train (`optim.lr=-1`) would fail much later, inside a run or the grid's estimate. The CLI
+(`repro.cli`) turns both into `repro: error: <key>: <reason>` and exit status 2, before anything runs:
+
+- `explain(err, overrides)`: a Hydra or OmegaConf composition error as an `OverrideError`.
+- `check_values(cfg)`: the settings whose value must be in a range, checked on the composed config.
+- `compose_checked(name, overrides)`: compose, then check; every failure an `OverrideError`.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+
+class OverrideError(ValueError):
+    """A setting given on the command line (or composed from it) that cannot be used."""
+
+    def __init__(self, key: str, reason: str) -> None:
+        self.key, self.reason = key, reason
+        super().__init__(f"{key}: {reason}")
+
+
+def _first_line(text: str) -> str:
+    return next((line.strip() for line in str(text).splitlines() if line.strip()), "")
+
+
+def _parse_error(overrides: Sequence[str]) -> OverrideError | None:
+    """The first override that Hydra's grammar rejects, with the parser's reason."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+
+    parser = OverridesParser.create()
+    for o in overrides:
+        try:
+            parser.parse_override(o)
+        except HydraException as err:  # the grammar's errors (OverrideParseException and its parent)
+            return OverrideError(o, f"not a valid override ({_first_line(str(err))})")
+    return None
+
+
+def explain(err: BaseException, overrides: Sequence[str] = ()) -> OverrideError:
+    """`err`, raised while composing a config with `overrides`, as one `OverrideError`."""
+    from hydra.errors import MissingConfigException, OverrideParseException
+
+    if isinstance(err, OverrideError):
+        return err
+    if isinstance(err, OverrideParseException):
+        return _parse_error(overrides) or OverrideError(" ".join(overrides), _first_line(str(err)))
+    if isinstance(err, MissingConfigException):
+        # "Could not find 'experiment/E99'" and the options of its group
+        text = str(err)
+        found = re.search(r"Could not find '([^']+)'", text)
+        group, _, option = (found.group(1) if found else "").rpartition("/")
+        options = re.findall(r"^\t(\S+)$", text.split("Config search path")[0], flags=re.MULTILINE)
+        if group:
+            return OverrideError(
+                f"{group}={option}", f"no such option; choose one of {', '.join(sorted(options))}"
+            )
+        return OverrideError("config", _first_line(text))
+    cause = err.__cause__ or err.__context__
+    full_key = getattr(cause, "full_key", None) or getattr(err, "full_key", None)
+    text = str(err)
+    wanted = re.search(r"Could not override '([^']+)'", text)
+    if wanted and "not in struct" in str(cause):
+        return OverrideError(wanted.group(1), "no such setting (prefix it with + to add a new key)")
+    if wanted:
+        return OverrideError(wanted.group(1), _first_line(str(cause) if cause is not None else text))
+    if full_key:
+        return OverrideError(str(full_key), _first_line(str(cause) if cause is not None else text))
+    return OverrideError("config", _first_line(text))
+
+
+def composition_errors() -> tuple[type[BaseException], ...]:
+    """The errors that composing or resolving a config raises for a bad override."""
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    return (OverrideError, HydraException, OmegaConfBaseException)
+
+
+def _number(value: Any) -> float | None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    return float(value)
+
+
+def _positive(v: float) -> bool:
+    return v > 0
+
+
+def _fraction(v: float) -> bool:
+    return 0 < v <= 1
+
+
+def _probability(v: float) -> bool:
+    return 0 <= v < 1
+
+
+def _non_negative(v: float) -> bool:
+    return v >= 0
+
+
+# key -> (test, what it must be, integer only). Keys a config lacks (another command's, another model's) are skipped.
+VALUE_RULES: dict[str, tuple[Callable[[float], bool], str, bool]] = {
+    "optim.lr": (_positive, "a positive number", False),
+    "optim.weight_decay": (_non_negative, "a number >= 0", False),
+    "data.fraction": (_fraction, "a number in (0, 1]", False),
+    "data.batch_size": (_positive, "a positive integer", True),
+    "data.image_size": (_positive, "a positive integer", True),
+    "trainer.max_epochs": (_positive, "a positive integer", True),
+    "trainer.check_val_every_n_epoch": (_positive, "a positive integer", True),
+    "trainer.gradient_clip_val": (_non_negative, "a number >= 0", False),
+    "model.hidden_size": (_positive, "a positive integer", True),
+    "model.num_layers": (_positive, "a positive integer", True),
+    "model.lstm_dropout": (_probability, "a number in [0, 1)", False),
+    "model.mlp_dropout": (_probability, "a number in [0, 1)", False),
+    "model.joint_loss_weight": (_non_negative, "a number >= 0", False),
+    "seed": (_non_negative, "an integer >= 0", True),
+}
+
+
+def check_values(cfg: DictConfig) -> None:
+    """Raise an `OverrideError` for the first setting of `VALUE_RULES` whose value cannot train."""
+    for key, (ok, what, integer) in VALUE_RULES.items():
+        value = OmegaConf.select(cfg, key, default=None)
+        if value is None:
+            continue
+        number = _number(value)
+        if (
+            number is None
+            or not math.isfinite(number)
+            or (integer and not isinstance(value, int))
+            or not ok(number)
+        ):
+            raise OverrideError(key, f"must be {what}, not {value!r}")
+    fraction = OmegaConf.select(cfg, "data.fraction", default=None)
+    if fraction is not None:
+        from repro.data.splits import FRACTION_TO_SPLIT, split_for_fraction
+
+        try:
+            split_for_fraction(float(fraction))
+        except ValueError:
+            raise OverrideError(
+                "data.fraction", f"{fraction!r} has no split; choose one of {sorted(FRACTION_TO_SPLIT)}"
+            ) from None
+
+
+def compose_checked(config_name: str, overrides: Sequence[str] = ()) -> DictConfig:
+    """`repro.config.compose`, with its errors and the values of `check_values` as one `OverrideError`."""
+    from repro.config import compose
+
+    try:
+        cfg = compose(config_name, overrides)
+        check_values(cfg)
+    except composition_errors() as err:
+        raise explain(err, overrides) from err
+    return cfg
