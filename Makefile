@@ -89,7 +89,7 @@ bench: setup  ## training throughput: package step vs reference-style step, one 
 figures: setup  ## every figure and Table 2 of the paper, claims.md, from the tracked runs (PROFILE=auto|cpu|paper, CONDITIONS=...) -> paper_figures/
 	$(REPRO) figures profile=$(PROFILE) dataset.conditions=$(CONDITIONS)
 
-mlflow-ui: setup  ## browse the runs: MLflow UI on 127.0.0.1:5000, prints the URL of the profile's runs page (PROFILE=...)
+mlflow-ui: setup  ## browse the runs: MLflow UI on 127.0.0.1:5000, prints the URL of the profile's runs table with Table 1's columns (PROFILE=...)
 	$(REPRO) mlflow-ui profile=$(PROFILE)
 
 # The simulated lab's conditions (docs/simulation.md): as_recorded (the default), shuffled (the de-confounded

@@ -2,7 +2,9 @@
 
 Every command composes a config from `conf/` and takes Hydra-style overrides, e.g.
 `repro simulate dataset=tiny workers=1` or `repro train experiment=E9 data.fraction=0.1 seed=2048`.
-`repro <command> --cfg` prints the composed config and exits.
+`repro <command> --cfg` prints the composed config and exits. An override that cannot be used is one line,
+`repro: error: <key>: <reason>`, and exit status 2 (`repro.overrides`); a bad input file or a missing
+resource is one line `error: ...` and exit status 1.
 """
 
 from __future__ import annotations

@@ -206,3 +206,117 @@ def test_paper_table_has_every_row_and_fraction():
     assert len(paper) == 16 * 3
     e9 = paper[(paper["row"] == "E9") & (paper["fraction"] == 0.1)].iloc[0]
     assert e9["paper_acc"] == 96.8 and e9["paper_mse"] == 1.46 and e9["pretrain"] == 1
+
+
+def _cell_run(tracker: Tracker, cell, status: str) -> None:
+    """A run of `cell` in `status`, as a job leaves it, without training."""
+    tags = {"row": cell.row, "fraction": str(cell.fraction), "seed": str(cell.seed), "train_wall_s": "1.0"}
+    run_id = tracker.create_run(cell.key, cell.name, tags, {})
+    if status == "FINISHED":
+        tracker.log_metrics(run_id, {"best/val/final_accuracy": 0.5}, step=1)
+    if status == "FAILED":
+        tracker.set_tags(run_id, {"error": "ValueError: constructed"})
+    if status != "RUNNING":
+        tracker.terminate(run_id, status)
+
+
+@pytest.mark.parametrize(
+    ("before", "by_jobs", "code"),
+    [
+        # two cells failed or were killed before the sweep, the jobs fail one more and finish one
+        (["KILLED", "FAILED", None, None], [None, None, "FAILED", "FINISHED"], 1),
+        # every cell failed (the issue's `optim.lr=-1` grid, which now stops before the sweep)
+        ([None] * 4, ["FAILED"] * 4, 1),
+        ([None] * 4, ["KILLED", "FINISHED", "FINISHED", "FINISHED"], 1),
+        (["FINISHED", None, None, None], [None, "FINISHED", "FINISHED", "FINISHED"], 0),
+    ],
+)
+def test_grid_exit_status_and_status_lines_count_failed_and_killed_apart(
+    tmp_path: Path, tiny: Path, monkeypatch, capsys, before, by_jobs, code
+):
+    """The driver end to end (`repro grid` through the CLI's main) with the jobs replaced by store writes."""
+    from repro import cli
+    from repro.config import compose
+    from repro.grid import sweep
+
+    monkeypatch.setenv("REPRO_RUNS_DIR", str(tmp_path / "runs"))
+    over = [f"dataset.out_dir={tiny}", "tracking.system_metrics=false", "grid.estimate_steps=0"]
+    cfg = compose("train", ["profile=smoke", *over])
+    cells = sweep.grid_cells(cfg, over)
+    tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
+    for cell, status in zip(cells, before, strict=True):
+        if status:
+            _cell_run(tracker, cell, status)
+
+    def jobs() -> None:
+        for cell, status in zip(cells, by_jobs, strict=True):
+            if status:
+                _cell_run(tracker, cell, status)
+
+    monkeypatch.setattr(sweep, "grid_job", jobs)
+    assert cli.main(["grid", "profile=smoke", *over]) == code
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("[grid] ")]
+    counts = [line for line in lines if " done, " in line]
+
+    def line(statuses: list) -> str:
+        n = {s: statuses.count(s) for s in ("FINISHED", "FAILED", "KILLED", None)}
+        return f"[grid] {n['FINISHED']}/4 done, 0 running, {n['FAILED']} failed, {n['KILLED']} killed, {n[None]} left"
+
+    assert counts[0].startswith(line(before)), lines  # the first status line, before the sweep
+    after = [b or j for b, j in zip(before, by_jobs, strict=True)]
+    assert counts[-1].startswith(line(after)), lines  # the summary
+    incomplete = [x for x in lines if x.startswith("[grid] incomplete: ")]
+    if code:
+        n_failed, n_killed = after.count("FAILED"), after.count("KILLED")
+        assert incomplete == [
+            f"[grid] incomplete: {n_failed + n_killed} of 4 cells have no finished run ({n_failed} failed, "
+            f"{n_killed} killed, 0 running, 0 not run); the reasons are in the [grid] lines above and in MLflow; "
+            "run the same command again to resume or retry them"
+        ]
+    else:
+        assert not incomplete
+
+
+def test_grid_stopped_by_a_signal_counts_killed_apart(tmp_path: Path, tiny: Path):
+    """SIGTERM to the driver while its (stand-in) jobs have left one cell KILLED and one FAILED: the one line
+    counts them apart, and the status is 143. In a subprocess, as the driver forwards the signal to its children."""
+    driver = tmp_path / "driver.py"
+    driver.write_text(
+        "import os, signal, sys, time\n"
+        "from repro import cli\n"
+        "from repro.config import compose\n"
+        "from repro.grid import sweep\n"
+        "from repro.training.tracking import Tracker\n"
+        "from tests.test_grid import _cell_run\n"
+        "over = sys.argv[2:]\n"
+        "cfg = compose('train', ['profile=smoke', *over])\n"
+        "cells = sweep.grid_cells(cfg, over)\n"
+        "tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))\n"
+        "def jobs():\n"
+        "    _cell_run(tracker, cells[0], 'KILLED')\n"
+        "    _cell_run(tracker, cells[1], 'FAILED')\n"
+        "    _cell_run(tracker, cells[2], 'FINISHED')\n"
+        "    os.kill(os.getpid(), signal.SIGTERM)\n"
+        "    time.sleep(60)\n"
+        "sweep.grid_job = jobs\n"
+        "sys.exit(cli.main(sys.argv[1:]))\n"
+    )
+    over = [f"dataset.out_dir={tiny}", "tracking.system_metrics=false", "grid.estimate_steps=0"]
+    env = {
+        **os.environ,
+        "REPRO_RUNS_DIR": str(tmp_path / "runs"),
+        "PYTHONPATH": str(Path(__file__).parents[1]),
+    }
+    out = subprocess.run(
+        [sys.executable, str(driver), "grid", "profile=smoke", *over],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 143, out.stdout[-2000:] + out.stderr[-2000:]
+    assert (
+        "[grid] stopped by SIGTERM: 1/4 done, 1 killed (checkpoints kept), 1 failed, 1 left; "
+        "run the same command again to resume"
+    ) in out.stdout
+    assert "Traceback" not in out.stderr

@@ -102,6 +102,7 @@ def test_stopped_grid_marks_runs_killed_leaves_no_workers_and_resumes(
     if sig != "SIGKILL":  # the driver itself handled the signal: one line, no traceback, the shell's status
         assert proc.returncode == 128 + signum, out
         assert f"[grid] stopped by {sig}" in out and "Traceback" not in out, out
+        assert "2 killed (checkpoints kept), 0 failed" in out, out
     runs = _runs(runs_dir)
     assert len(runs) == 2 and {r.info.status for r in runs} == {"KILLED"}, out
     assert not list((runs_dir / "checkpoints").glob("*.lock"))  # lock files removed
@@ -309,7 +310,12 @@ def test_mlflow_ui_runs_page_lists_the_runs_in_a_real_browser(tmp_path, tiny_dat
             [*headless, "--dump-dom", url], capture_output=True, text=True, timeout=180
         ).stdout
         assert run_name in dom, dom[-2000:]
-        assert "best/val/final_accuracy" in dom  # the page is sorted by Table 1's metric
+        # the shared view of `repro.cli.runs_view_state`: the model-training side of the UI, its runs table with
+        # Table 1's metric columns shown and sorted by accuracy; a metric it does not select is not a column
+        assert "viewing a shared view" in dom and "share key" not in dom, dom[-2000:]
+        assert "Model registry" in dom and "Judges" not in dom  # the model-training sidebar, not GenAI's
+        assert "best/val/final_accuracy" in dom and "best/val/joint_mse_x100" in dom
+        assert "train/loss" not in dom
         artifacts = Path(os.environ.get("REPRO_TEST_ARTIFACTS", REPO / "runs" / "test-artifacts"))
         artifacts.mkdir(parents=True, exist_ok=True)
         shot = artifacts / "mlflow_ui_runs_page.png"
@@ -318,3 +324,119 @@ def test_mlflow_ui_runs_page_lists_the_runs_in_a_real_browser(tmp_path, tiny_dat
     finally:
         os.killpg(server.pid, signal.SIGTERM)
         server.wait(timeout=60)
+
+
+# --- the process utilities (repro.process) ---------------------------------------------------------
+def test_signal_interrupt_raises_once_records_the_signal_and_restores_the_handlers():
+    from repro.process import SignalInterrupt
+
+    before = signal.getsignal(signal.SIGTERM)
+    seen = []
+    with pytest.raises(KeyboardInterrupt, match="SIGTERM"):
+        with SignalInterrupt(on_signal=lambda s, first: seen.append((s, first))) as stop:
+            try:
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(5)
+            finally:  # the clean-up after the first signal is not interrupted by a second one
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.1)
+    assert stop.signum == signal.SIGTERM and stop.exit_code == 143
+    assert seen == [(signal.SIGTERM, True), (signal.SIGINT, False)]
+    assert signal.getsignal(signal.SIGTERM) is before
+    with SignalInterrupt(interrupt=lambda: False) as idle:  # recorded, not raised (an idle grid job)
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.1)
+    assert idle.signum == signal.SIGINT
+
+
+def test_watch_parent_stops_a_worker_whose_parent_was_killed(tmp_path):
+    """A parent starts a worker that watches it, and is killed with SIGKILL: the worker's `on_gone` runs."""
+    marker = tmp_path / "gone"
+    worker = (
+        "import os, sys, time\n"
+        "from pathlib import Path\n"
+        "from repro.process import watch_parent\n"
+        f"watch_parent(lambda: (Path({str(marker)!r}).write_text('x'), os._exit(3)), every_s=0.1)\n"
+        "print(os.getpid(), flush=True)\n"
+        "time.sleep(60)\n"
+    )
+    parent = (
+        "import subprocess, sys, time\n"
+        f"subprocess.Popen([sys.executable, '-c', {worker!r}])\n"
+        "time.sleep(60)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", parent], stdout=subprocess.PIPE, text=True, cwd=REPO)
+    pid = int(proc.stdout.readline())
+    proc.kill()
+    proc.wait()
+    deadline = time.time() + 20
+    while time.time() < deadline and _alive(pid):
+        time.sleep(0.1)
+    assert marker.read_text() == "x" and not _alive(pid)
+
+
+# --- bad overrides: one line naming the key -----------------------------------------------------------
+@pytest.mark.parametrize(
+    ("command", "line"),
+    [
+        (["train", "optim.lr=-1"], "repro: error: optim.lr: must be a positive number, not -1"),
+        (["grid", "optim.lr=-1", "grid.estimate_steps=0"], "repro: error: optim.lr: must be a positive number, not -1"),
+        (["train", "data.fraction=0.3"], "repro: error: data.fraction: 0.3 has no split; choose one of [0.1, 0.5, 1.0]"),
+        (["train", "nokey=1"], "repro: error: nokey: no such setting (prefix it with + to add a new key)"),
+        (["train", "seed=[1"], "repro: error: seed=[1: not a valid override (no viable alternative at input '[1')"),
+        (["train", "experiment=E99"], "repro: error: experiment=E99: no such option; choose one of E1, E10, E11, "
+         "E12, E2, E3, E4, E5, E6, E7, E8, E9, V1, V2, V3, V4"),
+        (["grid", "launcher=x"], "repro: error: launcher: 'x' is not a launcher; choose one of local, slurm, "
+         "submitit_local"),
+        # the default model (embodied) has the key, V1's single-image model has not: the grid says so
+        (["grid", "model.hidden_size=64"], "repro: error: model.hidden_size: not a setting of row V1 "
+         "(experiment=V1), whose model is single_image; the grid applies each override to every row: leave the "
+         "row out (grid.rows=[...]) or train it alone (repro train experiment=V1 ...)"),
+    ],
+)  # fmt: skip
+def test_bad_override_is_one_line_naming_the_key_and_exit_status_2(
+    tmp_path, monkeypatch, capsys, command, line
+):
+    from repro.cli import main
+
+    monkeypatch.setenv("REPRO_RUNS_DIR", str(tmp_path / "runs"))
+    assert main([command[0], "profile=smoke", *command[1:]]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.splitlines() == [line]
+    assert "Traceback" not in captured.out + captured.err
+    assert not list((tmp_path / "runs").glob("checkpoints/*"))  # nothing was trained
+
+
+def test_bad_override_in_a_subprocess_prints_no_traceback(tmp_path):
+    env = {**os.environ, "REPRO_RUNS_DIR": str(tmp_path / "runs")}
+    out = subprocess.run(
+        [sys.executable, "-m", "repro.cli", "train", "profile=smoke", "model.hidden_size=-1"],
+        env=env, capture_output=True, text=True, timeout=300, cwd=REPO,
+    )  # fmt: skip
+    assert out.returncode == 2 and out.stderr.strip().splitlines() == [
+        "repro: error: model.hidden_size: must be a positive integer, not -1"
+    ], out.stderr
+
+
+# --- progress bars ------------------------------------------------------------------------------------
+def test_progress_bars_write_a_few_lines_when_not_on_a_terminal(capsys):
+    from repro.progress import lightning_progress_bar, progress_bar
+
+    assert not lightning_progress_bar(True)  # pytest's captured stderr is not a terminal
+    items = list(progress_bar(range(1000), desc="cache 64px", unit="frame"))
+    bar = progress_bar(total=7, desc="simulate", unit="seq")
+    for _ in range(7):
+        bar.update()
+    bar.close()
+    assert items == list(range(1000))
+    err = capsys.readouterr().err
+    assert "\r" not in err
+    lines = err.splitlines()
+    cache = [x for x in lines if x.startswith("cache 64px: ")]
+    assert len(cache) == 10  # every 10 %, then the last line
+    assert cache[0].startswith("cache 64px: 100/1000 frame (10 %)")
+    assert cache[-1].startswith("cache 64px: done, 1000/1000 frame (100 %)")
+    simulate = [x for x in lines if x.startswith("simulate: ")]
+    assert len(simulate) == 7 and simulate[-1].startswith("simulate: done, 7/7 seq")
+    assert list(progress_bar(range(3), desc="quiet", disable=True)) == [0, 1, 2]
+    assert "quiet" not in capsys.readouterr().err

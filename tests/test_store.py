@@ -95,10 +95,11 @@ def test_the_grid_the_table_and_the_figures_agree(store, tmp_path):
 
     tracker, cells, _ = store
     status = grid_status(tracker, list(cells.values()))
-    assert {k: status[k] for k in ("done", "running", "failed", "left")} == {
+    assert {k: status[k] for k in ("done", "running", "failed", "killed", "left")} == {
         "done": 2,
         "running": 1,
-        "failed": 2,
+        "failed": 1,  # E9
+        "killed": 1,  # E6, counted apart from the failed
         "left": 2,
     }
     assert status["wall_s"] == [12.5, 12.5]
