@@ -21,10 +21,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from tqdm.auto import tqdm
 
 from repro.data.errors import DatasetError
 from repro.data.reader import BallCountingDataset, FrameFormat, check_recording_formats, frame_format
+from repro.progress import progress_bar
 
 CACHE_VERSION = 1
 RESIZE = "cv2.INTER_AREA"
@@ -136,7 +136,7 @@ def build_cache(
             formats: list[FrameFormat] = []
             k = 0  # the sequence being read
             for i, (image, fmt) in enumerate(
-                tqdm(
+                progress_bar(
                     decoded, total=n_frames, desc=f"cache {image_size}px", unit="frame", disable=not progress
                 )
             ):

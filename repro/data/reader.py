@@ -174,7 +174,8 @@ def decode_images(dataset: BallCountingDataset, workers: int | None = None, prog
     from concurrent.futures import ThreadPoolExecutor
 
     import cv2
-    from tqdm.auto import tqdm
+
+    from repro.progress import progress_bar
 
     def check(path: Path) -> FrameFormat:
         if path.stat().st_size == 0:
@@ -187,7 +188,9 @@ def decode_images(dataset: BallCountingDataset, workers: int | None = None, prog
     workers = workers or min(4, os.cpu_count() or 1)
     with ThreadPoolExecutor(workers) as pool:
         formats = iter(
-            tqdm(pool.map(check, paths), total=len(paths), desc="decode", unit="image", disable=not progress)
+            progress_bar(
+                pool.map(check, paths), total=len(paths), desc="decode", unit="image", disable=not progress
+            )
         )
         for sid in sorted(dataset.sequences):  # the order of `image_paths()`
             sequence = dataset.sequences[sid]
