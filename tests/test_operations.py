@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from repro.experiments import row_order
 from repro.training.tracking import open_store
 from tests.conftest import write_fake_dataset
 
@@ -393,8 +394,8 @@ def test_watch_parent_stops_a_worker_whose_parent_was_killed(tmp_path):
         (["train", "data.fraction=0.3"], "repro: error: data.fraction: 0.3 has no split; choose one of [0.1, 0.5, 1.0]"),
         (["train", "nokey=1"], "repro: error: nokey: no such setting (prefix it with + to add a new key)"),
         (["train", "seed=[1"], "repro: error: seed=[1: not a valid override (no viable alternative at input '[1')"),
-        (["train", "experiment=E99"], "repro: error: experiment=E99: no such option; choose one of E1, E10, E11, "
-         "E12, E2, E3, E4, E5, E6, E7, E8, E9, V1, V2, V3, V4"),
+        (["train", "experiment=E99"], "repro: error: experiment=E99: no such option; choose one of "
+         + ", ".join(sorted(row_order()))),  # every row of the catalogue, as Hydra sorts them
         (["grid", "launcher=x"], "repro: error: launcher: 'x' is not a launcher; choose one of local, slurm, "
          "submitit_local"),
         # the default model (embodied) has the key, V1's single-image model has not: the grid says so
