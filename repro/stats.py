@@ -62,8 +62,10 @@ def _replicates(scores: np.ndarray, rows: np.ndarray, rng: np.random.Generator) 
     return per_seed.mean(axis=1)
 
 
-def _interval(point: float, boot: np.ndarray, seeds: tuple[int, ...], sequences: int) -> Interval:
-    tail = 100 * (1 - LEVEL) / 2
+def _interval(
+    point: float, boot: np.ndarray, seeds: tuple[int, ...], sequences: int, level: float = LEVEL
+) -> Interval:
+    tail = 100 * (1 - level) / 2
     low, high = np.percentile(boot, [tail, 100 - tail])
     return Interval(
         100 * float(point),
@@ -76,9 +78,14 @@ def _interval(point: float, boot: np.ndarray, seeds: tuple[int, ...], sequences:
 
 
 def paired_difference(
-    a: Sequence[np.ndarray], b: Sequence[np.ndarray], n_boot: int = N_BOOT, seed: int = SEED
+    a: Sequence[np.ndarray],
+    b: Sequence[np.ndarray],
+    n_boot: int = N_BOOT,
+    seed: int = SEED,
+    level: float = LEVEL,
 ) -> Interval:
-    """mean(a) - mean(b) over seeds and sequences, with a paired bootstrap interval (points)."""
+    """mean(a) - mean(b) over seeds and sequences, with a paired bootstrap interval (points) at ``level`` (0.90
+    for the two one-sided tests of an equivalence at 0.05)."""
     sa, sb = _stack(a, "a"), _stack(b, "b")
     if sa.shape[1] != sb.shape[1]:
         raise ValueError(
@@ -87,7 +94,7 @@ def paired_difference(
     rng = np.random.default_rng(seed)
     rows = rng.integers(0, sa.shape[1], size=(n_boot, sa.shape[1]))
     boot = _replicates(sa, rows, rng) - _replicates(sb, rows, rng)
-    return _interval(sa.mean() - sb.mean(), boot, (sa.shape[0], sb.shape[0]), sa.shape[1])
+    return _interval(sa.mean() - sb.mean(), boot, (sa.shape[0], sb.shape[0]), sa.shape[1], level)
 
 
 def mean_interval(a: Sequence[np.ndarray], n_boot: int = N_BOOT, seed: int = SEED) -> Interval:

@@ -324,9 +324,10 @@ def test_every_figure_and_table_is_written_from_smoke_runs(smoke_figures):
     assert "Headline numbers" in readme and "phase vs count r" in readme
     # the claims as verdicts: 3-epoch runs have not converged, so no claim is testable, and each says why
     claims = pd.read_csv(out / "claims.csv")
-    assert list(claims["claim"]) == list(range(1, 12))
-    assert set(claims["verdict_as_recorded"]) == {"not testable here"}
-    assert "E3 10% not converged" in claims.iloc[2]["reason_as_recorded"]  # claim 3: E3 vs E6
+    assert sorted(set(claims["claim"])) == list(range(1, 12)) and set(claims["condition"]) == {"as_recorded"}
+    assert set(claims["verdict"]) == {"not testable here"}
+    shuffled = claims[(claims["claim"] == 3) & claims["variant"].isna()].iloc[0]  # claim 3: E3 vs E6
+    assert "E3 10% not converged" in shuffled["reason_last_real"]
     assert "`claims.md`" in readme and (out / "claims.md").is_file()
 
 

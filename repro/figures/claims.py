@@ -1,22 +1,22 @@
 """The paper's claims as verdicts: `paper_figures/claims.md` and `claims.csv`, from the runs and the headline.
 
-One line per claim of the paper (issue list; docs/figures.md "Claims"), with the paper's statement and number,
-ours under each dataset condition (mean (std over seeds), n), the near-untrained baseline where it applies, and a
-verdict from a stated rule, never written by hand:
+Every claim quotes the paper's own sentence (with its section), states its rule up front (a margin, a
+non-inferiority or equivalence bound, a band around the paper's number) and is judged by that rule, never by
+hand (docs/figures.md "Claims"):
 
-- A claim is tested as one or more **parts**. A comparison part ("E3 > V1") takes the seed values of both arms,
-  the difference of their means and a bootstrap 95 % interval of it (seeds resampled within each arm,
-  `repro.grid.table.bootstrap_ci`): it *holds* when the difference has the expected sign and the interval
-  excludes 0, is *contradicted* when it has the other sign and the interval excludes 0, and is *unresolved*
-  otherwise. A threshold part ("RSA ρ ≥ 0.56") holds when the seed mean meets it.
-- Verdict: `reproduced` when every part holds; `mixed` when some hold; `not reproduced` when none does (each
-  part's outcome is the reason); `not testable here` when a part cannot be computed (a row not in the grid, fewer
-  than 2 seeds, no capture) or a run it needs has not converged (`repro.training.convergence`: such a run is not
-  a result).
-- **Baseline**: where the claim is about a quantity that the near-untrained network (each run's earliest
-  capture, `repro.figures.untrained`) also has, the same rule is applied to the baseline's value; a claim the
-  baseline already meets is flagged (`baseline_meets`), and `reproduced` becomes `mixed` (the trained value alone
-  cannot show that it was learned).
+- A claim is one or more **parts**. An accuracy comparison ("E3 - V1 > 5 points") is read from the runs' best
+  captures: each run's per-validation-sequence scores under a reading (`repro.readings.sequence_scores`),
+  aligned across runs by `sample_id`, and the paired bootstrap over sequences and seeds
+  (`repro.stats.paired_difference`). Each comparison prints its interval and a power note: the smallest
+  difference the design detects with 80 % power (`Interval.detectable`). A threshold part holds when the seed
+  mean meets its bound.
+- The accuracy claims (1-4) are judged under each reading (`repro.readings.READINGS`, the default first) at the
+  best selection; the curve claims (5, 6) on the default reading's validation history; claim 9 under each jPCA
+  method the headline has.
+- Verdict: `reproduced` (every part holds), `mixed` (some do), `not reproduced` (none does), `uninformative`
+  (every part holds, and the near-untrained baseline, each run's earliest capture, meets every part too), `not
+  testable here` (a part cannot be computed, fewer than 2 seeds, runs scored on different validation sets, or a
+  run it needs has not converged: a diagnosis that could not be made counts as not converged).
 """
 
 from __future__ import annotations
@@ -29,18 +29,46 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from scipy import stats
+from scipy import stats as sps
 
+from repro import readings, stats
 from repro.aggregate import seed_stats, seed_values
-from repro.experiments import ACC, MSE
+from repro.experiments import MSE
 from repro.store import RunRecord, select
 from repro.training.convergence import run_convergence
 
-REPRODUCED, NOT_REPRODUCED, MIXED, NOT_TESTABLE = "reproduced", "not reproduced", "mixed", "not testable here"
+REPRODUCED, NOT_REPRODUCED, MIXED = "reproduced", "not reproduced", "mixed"
+UNINFORMATIVE, NOT_TESTABLE = "uninformative", "not testable here"
 HOLDS, CONTRADICTED, UNRESOLVED = "holds", "contradicted", "unresolved"
 FRACTION = 0.1  # the comparisons of the paper's 10 % data claims
-EQUIVALENCE_PTS = 5.0  # claim 3: "reaches the accuracy" = the interval of the difference lies above -5 points
-CURVE = "val/final_accuracy"
+POWER = 0.8  # the power of the power note
+
+# Claim 1: "considerably worse". 5 points is above the ~3-point standard error of one accuracy on 242 validation
+# sequences, and well below the paper's own gaps (E3 - V1 14.7, E3 - V2 12.2 points).
+CONSIDERABLE_PTS = 5.0
+# Claim 3: "negligible effects": equivalence within +-5 points, two one-sided tests at 0.05 = the 90 % interval.
+EQUIVALENCE_PTS = 5.0
+EQUIVALENCE_LEVEL = 0.90
+# Claim 5: the learning curves, smoothed by a centred moving mean over SMOOTH validations.
+SMOOTH = 3
+LATENT_ABOVE_MAJORITY_PTS = 5.0  # "near chance" = at most the majority-class rate + 5 points
+LATENT_MIN_EPOCHS = 20  # "approximately 20-50 epochs": at least 20
+SHARP_WINDOW_EPOCHS = 30
+SHARP_SHARE = 0.5  # "sharp": the largest 30-epoch gain is at least half of the whole gain
+EARLY_SHARE = 0.2  # "within the first 20 epochs" of the paper's 250 ~ the first 20 % of the epochs
+V_EARLY_OF_PLATEAU = 0.8  # V reaches 80 % of its plateau (the mean of the last 20 % of the epochs) early
+V_LATE_GAIN_PTS = 5.0  # "subsequently plateaued": it gains less than 5 points after
+# Claim 6: per-number accuracy.
+ORDER_RHO = 0.5  # Spearman rho of number vs the first epoch at 50 % accuracy
+PARTIAL = (0.2, 0.8)  # a (number, validation) cell strictly between these is "partial knowledge"
+PARTIAL_BOUND = 0.25  # all-or-none: fewer than a quarter of the cells partial
+V_EARLY_FLOOR = 0.10  # V's early accuracy on 9 and 10 above near-zero
+# Claims 7-9: two-sided bands around the paper's numbers.
+BAND = 0.10  # shares, rho and R^2: the paper's value +- 0.10
+PHASE_R_BELOW = 0.075  # phase vs count r >= the paper's r - 0.075 (10 %: 0.873 -> 0.80)
+SLOPE_BAND = 0.25  # phase slope within +-25 % of the paper's slope at that fraction
+OMEGA = (0.5, 0.9)  # the paper's 0.6-0.8 rad/step +- 0.1
+PAPER_PHASE = {1.0: (0.974, 30.6), 0.5: (0.975, 30.7), 0.1: (0.873, 22.2)}  # r, slope deg/count (Fig. 5k)
 
 
 class NotTestable(Exception):
@@ -60,6 +88,9 @@ class Evidence:
     condition: str
     runs: Sequence[RunRecord]
     headline: Mapping[str, Any] | None = None  # quantity -> repro.figures.untrained.QuantityBaselines
+    _scores: dict[tuple[str, str, str], tuple[np.ndarray, np.ndarray] | None] = dataclasses.field(
+        default_factory=dict, repr=False
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,21 +102,23 @@ class Outcome:
     baseline_meets: bool | None = None
 
 
-# --- parts -------------------------------------------------------------------------------------------
+# --- runs, seeds and sequences -----------------------------------------------------------------------
 def _fmt(values: np.ndarray, digits: int = 1) -> str:
     return seed_stats(values).text(digits)
 
 
 def converged_runs(runs: Sequence[RunRecord], row: str, fraction: float = FRACTION) -> list[RunRecord]:
-    """The runs of (row, fraction); raises `NotTestable` when there are fewer than 2 or one has not
-    converged."""
+    """The runs of (row, fraction); raises `NotTestable` when there are fewer than 2 or one has not converged
+    (a run whose convergence cannot be told counts as not converged: it is not a result)."""
     at = select(runs, row, fraction)
     if len(at) < 2:
         raise NotTestable(f"{row} {round(100 * fraction)}%: {len(at)} finished seed(s), 2 needed")
     bad = []
     for r in at:
         d = run_convergence(r)
-        if d is not None and not d.converged:
+        if d is None:
+            bad.append(f"s{r.seed} convergence unknown")
+        elif not d.converged or d.status == "unknown":
             bad.append(f"s{r.seed} {d.status}")
     if bad:
         raise NotTestable(f"{row} {round(100 * fraction)}% not converged ({', '.join(bad)})")
@@ -93,37 +126,100 @@ def converged_runs(runs: Sequence[RunRecord], row: str, fraction: float = FRACTI
 
 
 def converged_values(
-    runs: Sequence[RunRecord], row: str, metric: str = ACC, scale: float = 100.0
+    runs: Sequence[RunRecord], row: str, metric: str = MSE, scale: float = 1.0
 ) -> np.ndarray:
-    """A claim's values of ``row``: its converged runs' (`converged_runs`), at least 2 of them."""
+    """A `best/*` metric of ``row``'s converged runs (`converged_runs`), at least 2 of them."""
     values = seed_values(converged_runs(runs, row), metric, scale)
     if values.size < 2:
         raise NotTestable(f"{row}: {metric} logged by {values.size} seed(s)")
     return values
 
 
-def compare(
-    a: np.ndarray, b: np.ndarray, sign: int, label: str, digits: int = 1, margin: float = 0.0
+def first_capture(run: RunRecord) -> str | None:
+    """The run's earliest epoch capture (the near-untrained baseline, `repro.figures.untrained`)."""
+    epochs = [n for n in run.hidden_state_names() if n.startswith("epoch_")]
+    return min(epochs) if epochs else None
+
+
+def run_scores(
+    ev: Evidence, run: RunRecord, reading: str, capture: str = "best"
+) -> tuple[np.ndarray, np.ndarray]:
+    """(sample ids, per-sequence scores) of one run's capture under ``reading``, sorted by sample id."""
+    key = (run.run_id, reading, capture)
+    if key not in ev._scores:
+        name = capture if capture == "best" else first_capture(run)
+        if name is None or f"hidden_states/{name}.npz" not in run.artifacts:
+            raise NotTestable(f"{run.label}: no {'best' if capture == 'best' else 'earliest'} capture")
+        cap = run.hidden_states(name)
+        if "sample_id" not in cap:
+            raise NotTestable(f"{run.label}: its {name} capture has no sample_id to align sequences by")
+        ids = np.asarray(cap["sample_id"]).astype(str)
+        order = np.argsort(ids, kind="stable")
+        ev._scores[key] = (ids[order], readings.sequence_scores(cap, reading)[order])
+    return ev._scores[key]  # type: ignore[return-value]
+
+
+def row_scores(ev: Evidence, row: str, reading: str, capture: str = "best") -> list[np.ndarray]:
+    """Per converged seed of ``row`` at 10 %, its per-sequence scores under ``reading`` (aligned by sample id)."""
+    return [run_scores(ev, r, reading, capture)[1] for r in _aligned(ev, [row], reading, capture)[row]]
+
+
+def _aligned(ev: Evidence, rows: Sequence[str], reading: str, capture: str) -> dict[str, list[RunRecord]]:
+    """The converged runs of ``rows``; raises `NotTestable` when they were scored on different validation sets."""
+    at = {row: converged_runs(ev.runs, row) for row in rows}
+    ref: tuple[str, np.ndarray] | None = None
+    for runs in at.values():
+        for r in runs:
+            ids = run_scores(ev, r, reading, capture)[0]
+            if ref is None:
+                ref = (r.label, ids)
+            elif len(ids) != len(ref[1]) or not np.array_equal(ids, ref[1]):
+                raise NotTestable(f"{r.label} and {ref[0]} were scored on different validation sets")
+    return at
+
+
+def _power(iv: stats.Interval, unit: str = "points") -> str:
+    sides = " vs ".join(str(s) for s in iv.seeds)
+    over = f"{iv.sequences} sequences" if iv.sequences > 1 else "seeds only"
+    return f"detectable at {round(100 * POWER)} % power: {iv.detectable(POWER):.1f} {unit} ({sides} seeds, {over})"
+
+
+def superiority(
+    iv: stats.Interval, label: str, margin: float = 0.0, paper: float | None = None, unit: str = "points"
 ) -> Part:
-    """Part "a - b has the sign ``sign``" (beyond ``margin``: the difference is compared with -margin for
-    sign +1 with a margin, an equivalence bound), from the bootstrap interval of the difference of means."""
-    from repro.grid.table import bootstrap_ci
-
-    diff = float(a.mean() - b.mean())
-    lo, hi = bootstrap_ci(a, b)
-    bound = -margin if margin else 0.0
-    text = f"{label}: {diff:+.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
-    if (sign > 0 and lo > bound) or (sign < 0 and hi < -bound):
-        return Part(HOLDS, text)
-    if (sign > 0 and hi < bound) or (sign < 0 and lo > -bound):
-        return Part(CONTRADICTED, text)
-    return Part(UNRESOLVED, text)
+    """Part "a - b > margin": holds when the lower 95 % bound exceeds ``margin``, contradicted when the upper one
+    is below it; with ``paper``, says whether the paper's difference lies inside the interval."""
+    outcome = HOLDS if iv.low > margin else CONTRADICTED if iv.high < margin else UNRESOLVED
+    text = f"{label}: {iv.text()} {unit} (> {margin:g} needed)"
+    if paper is not None:
+        inside = iv.low <= paper <= iv.high
+        text += f"; paper {paper:+.1f} {'inside' if inside else 'outside'} it"
+    return Part(outcome, f"{text}; {_power(iv, unit)}")
 
 
-def threshold(value: float, ok: Callable[[float], bool], label: str) -> Part:
+def equivalence(iv: stats.Interval, label: str, bound: float = EQUIVALENCE_PTS) -> Part:
+    """Part "|a - b| < bound" (two one-sided tests at 0.05 = the 90 % interval inside +-bound); contradicted
+    when the interval lies wholly outside the bounds."""
+    if -bound < iv.low and iv.high < bound:
+        outcome = HOLDS
+    elif iv.low >= bound or iv.high <= -bound:
+        outcome = CONTRADICTED
+    else:
+        outcome = UNRESOLVED
+    text = f"{label}: {iv.text()} points (90 % interval inside ±{bound:g} needed, TOST at 0.05)"
+    return Part(outcome, f"{text}; {_power(iv)}")
+
+
+def sign_only(iv: stats.Interval, label: str) -> Part:
+    """Part "a - b > 0" by the sign of the estimate alone (a gap the design cannot resolve)."""
+    outcome = HOLDS if iv.estimate > 0 else CONTRADICTED if iv.estimate < 0 else UNRESOLVED
+    return Part(outcome, f"{label}: {iv.text()} points (sign of the estimate only); {_power(iv)}")
+
+
+def threshold(value: float, ok: bool, label: str) -> Part:
     if value is None or math.isnan(value):
         raise NotTestable(f"{label}: no value")
-    return Part(HOLDS if ok(value) else CONTRADICTED, label)
+    return Part(HOLDS if ok else CONTRADICTED, label)
 
 
 def combine(parts: Sequence[Part]) -> tuple[str, str]:
@@ -132,6 +228,239 @@ def combine(parts: Sequence[Part]) -> tuple[str, str]:
     return verdict, "; ".join(f"{p.text} ({p.outcome})" for p in parts)
 
 
+def _mean_text(ev: Evidence, row: str, reading: str) -> str:
+    iv = stats.mean_interval(row_scores(ev, row, reading))
+    return f"{row} {iv.estimate:.1f} [{iv.low:.1f}, {iv.high:.1f}] n={iv.seeds[0]}"
+
+
+# --- accuracy comparisons, per reading ---------------------------------------------------------------
+Comparison = tuple[str, str, Callable[[stats.Interval, str], Part]]  # a, b, rule
+
+
+def _comparison_parts(
+    ev: Evidence, reading: str, rows: Sequence[str], tests: Sequence[Comparison]
+) -> tuple[list[Part], str, list[Part] | None]:
+    """Accuracy comparisons of rows at 10 % under ``reading`` on the best captures, ours (each row's mean and
+    interval), and the same rule on the earliest captures (the baseline; None where a run has none)."""
+
+    def parts(capture: str) -> list[Part]:
+        _aligned(ev, rows, reading, capture)
+        return [
+            rule(stats.paired_difference(row_scores(ev, a, reading, capture), row_scores(ev, b, reading, capture)),
+                 f"{a} - {b}")
+            for a, b, rule in tests
+        ]  # fmt: skip
+
+    trained = parts("best")
+    ours = "; ".join(_mean_text(ev, r, reading) for r in rows)
+    try:
+        base: list[Part] | None = parts("first")
+    except NotTestable:
+        base = None
+    return trained, ours, base
+
+
+def _base_text(base: Sequence[Part]) -> str:
+    return "; ".join(f"{p.text.split(' points')[0]} ({p.outcome})" for p in base)
+
+
+def _comparisons(ev: Evidence, reading: str, rows: Sequence[str], tests: Sequence[Comparison]) -> Outcome:
+    parts, ours, base = _comparison_parts(ev, reading, rows, tests)
+    verdict, reason = combine(parts)
+    if base is None:
+        return Outcome(verdict, reason, ours)
+    return Outcome(verdict, reason, ours, _base_text(base), all(p.outcome == HOLDS for p in base))
+
+
+def claim_embodied_beats_vision(
+    ev: Evidence, reading: str, paper_acc: Mapping[tuple[str, float], float]
+) -> Outcome:
+    p = {r: paper_acc[(r, FRACTION)] for r in ("E3", "V1", "V2")}
+    return _comparisons(ev, reading, ("E3", "V1", "V2"), [
+        ("E3", "V1", lambda iv, lab: superiority(iv, lab, CONSIDERABLE_PTS, p["E3"] - p["V1"])),
+        ("E3", "V2", lambda iv, lab: superiority(iv, lab, CONSIDERABLE_PTS, p["E3"] - p["V2"])),
+    ])  # fmt: skip
+
+
+def claim_pretraining(ev: Evidence, reading: str, paper_acc: Mapping[tuple[str, float], float]) -> Outcome:
+    try:
+        converged_runs(ev.runs, "E9"), converged_runs(ev.runs, "V3")
+    except NotTestable as err:
+        raise NotTestable(f"needs the pretrained rows (ImageNet AlexNet weights): {err}") from None
+    return _comparisons(ev, reading, ("E9", "E3", "V1", "V3"), [
+        ("E9", "E3", lambda iv, lab: superiority(iv, lab)), ("V1", "V3", lambda iv, lab: superiority(iv, lab)),
+    ])  # fmt: skip
+
+
+def _shuffled(row: str) -> Callable[[Evidence, str], Outcome]:
+    def test(ev: Evidence, reading: str) -> Outcome:
+        parts, ours, base = _comparison_parts(ev, reading, ("E3", row), [(row, "E3", equivalence)])
+        m3, m6 = converged_values(ev.runs, "E3"), converged_values(ev.runs, row)
+        # The joint MSE is one number per run (no per-sequence values): the bootstrap is over seeds only.
+        iv = stats.paired_difference([np.array([x]) for x in m6], [np.array([x]) for x in m3])
+        parts.append(superiority(iv, f"{row} - E3 joint MSE", unit="x10^-2"))
+        verdict, reason = combine(parts)
+        ours += f"; MSE x10^-2 E3 {_fmt(100 * m3, 2)}, {row} {_fmt(100 * m6, 2)}"
+        if base is None:
+            return Outcome(verdict, reason, ours)
+        # the earliest capture has no joint MSE: the baseline can meet the accuracy part only, never the claim
+        return Outcome(verdict, reason, ours, _base_text(base) + "; joint MSE: none", False)
+
+    return test
+
+
+def claim_curriculum(ev: Evidence, reading: str, paper_acc: Mapping[tuple[str, float], float]) -> Outcome:
+    return _comparisons(ev, reading, ("E3", "E1", "E2"), [
+        ("E3", "E1", lambda iv, lab: superiority(iv, lab)), ("E3", "E2", lambda iv, lab: superiority(iv, lab)),
+        ("E1", "E2", sign_only),
+    ])  # fmt: skip
+
+
+# --- the learning curves (claims 5, 6) ---------------------------------------------------------------
+def smoothed_curve(run: RunRecord) -> pd.Series:
+    """The default reading's validation accuracy (`readings.history_key`), a centred moving mean over
+    `SMOOTH` validations."""
+    key = readings.history_key(run.history, readings.DEFAULT_READING)
+    if key is None:
+        raise NotTestable(f"{run.label}: no validation accuracy history")
+    curve = run.history[key].dropna().sort_index()
+    if len(curve) < 3:
+        raise NotTestable(f"{run.label}: {len(curve)} validated epochs")
+    return curve.rolling(SMOOTH, center=True, min_periods=1).mean()
+
+
+def majority_rate(ev: Evidence, run: RunRecord) -> float:
+    """The majority-class rate of the validation set (what a network that learned only the prior gets), from
+    the counts of the run's best capture."""
+    if "hidden_states/best.npz" not in run.artifacts:
+        raise NotTestable(f"{run.label}: no best capture for the majority-class rate")
+    counts = np.asarray(run.hidden_states("best")["ball_count"])
+    return float(np.bincount(counts.astype(np.int64)).max() / len(counts))
+
+
+def latent_period(curve: pd.Series, majority: float) -> float:
+    """The last validated epoch at or below majority + `LATENT_ABOVE_MAJORITY_PTS` before the curve first rises
+    above it (0 when the first validation is already above)."""
+    above = curve.to_numpy() > majority + LATENT_ABOVE_MAJORITY_PTS / 100
+    if not above.any():
+        return float(curve.index[-1])
+    first = int(np.argmax(above))
+    return float(curve.index[first - 1]) if first > 0 else 0.0
+
+
+def sharp_share(curve: pd.Series) -> float:
+    """The largest gain over any `SHARP_WINDOW_EPOCHS`-epoch window, as a share of the whole gain (the maximum
+    minus the first validation); NaN for a curve that does not rise."""
+    v, e = curve.to_numpy(), curve.index.to_numpy(dtype=float)
+    total = v.max() - v[0]
+    if total <= 0:
+        return math.nan
+    best = max(
+        v[j] - v[i] for i in range(len(v)) for j in range(i, len(v)) if e[j] - e[i] <= SHARP_WINDOW_EPOCHS
+    )
+    return float(best / total)
+
+
+def early_plateau(curve: pd.Series) -> tuple[float, float]:
+    """(the share of its plateau a curve reaches in the first `EARLY_SHARE` of the epochs, the points it gains
+    after): plateau = the mean of the last `EARLY_SHARE` of the epochs."""
+    last = float(curve.index[-1])
+    early = curve[curve.index <= EARLY_SHARE * last]
+    late = curve[curve.index >= (1 - EARLY_SHARE) * last]
+    if early.empty:
+        raise NotTestable(f"no validation in the first {round(100 * EARLY_SHARE)} % of the epochs")
+    plateau = float(late.mean())
+    return float(early.max() / plateau) if plateau > 0 else math.nan, 100 * (plateau - float(early.iloc[-1]))
+
+
+def _seed_list(values: Sequence[float], digits: int = 0) -> str:
+    return ", ".join(f"{v:.{digits}f}" for v in values)
+
+
+def claim_latent_period(ev: Evidence) -> Outcome:
+    e_runs, v_runs = converged_runs(ev.runs, "E3"), converged_runs(ev.runs, "V1")
+    latent = np.array([latent_period(smoothed_curve(r), majority_rate(ev, r)) for r in e_runs])
+    sharp = np.array([sharp_share(smoothed_curve(r)) for r in e_runs])
+    v = np.array([early_plateau(smoothed_curve(r)) for r in v_runs])
+    parts = [
+        threshold(latent.mean(), latent.mean() >= LATENT_MIN_EPOCHS,
+                  f"E3 latent period (smoothed accuracy ≤ majority + {LATENT_ABOVE_MAJORITY_PTS:g} points) "
+                  f"{latent.mean():.0f} epochs (seeds {_seed_list(latent)}; ≥ {LATENT_MIN_EPOCHS} needed, paper 20-50)"),
+        threshold(np.nanmean(sharp) if not np.isnan(sharp).all() else math.nan,
+                  bool(np.nanmean(sharp) >= SHARP_SHARE) if not np.isnan(sharp).all() else False,
+                  f"E3 largest {SHARP_WINDOW_EPOCHS}-epoch gain {np.nanmean(sharp):.2f} of its whole gain "
+                  f"(seeds {_seed_list(sharp, 2)}; ≥ {SHARP_SHARE:g} needed)"),
+        threshold(v[:, 0].mean(), bool(v[:, 0].mean() >= V_EARLY_OF_PLATEAU),
+                  f"V1 reaches {v[:, 0].mean():.2f} of its plateau in the first {round(100 * EARLY_SHARE)} % "
+                  f"of the epochs (≥ {V_EARLY_OF_PLATEAU:g} needed)"),
+        threshold(v[:, 1].mean(), bool(v[:, 1].mean() < V_LATE_GAIN_PTS),
+                  f"V1 gains {v[:, 1].mean():+.1f} points after (< {V_LATE_GAIN_PTS:g} needed)"),
+    ]  # fmt: skip
+    verdict, reason = combine(parts)
+    ours = (
+        f"E3 latent {_fmt(latent, 0)} epochs, sharp share {_fmt(sharp, 2)}; V1 early share {_fmt(v[:, 0], 2)}"
+    )
+    return Outcome(verdict, reason, ours)
+
+
+def _per_number(run: RunRecord, counts: Sequence[int]) -> pd.DataFrame:
+    keys = [f"val/acc_number_{n}" for n in counts]
+    missing = [k for k in keys if k not in run.history]
+    if missing:
+        raise NotTestable(f"{run.label}: no {missing[0]} history")
+    frame = run.history[keys].dropna(how="all").sort_index()
+    frame.columns = list(counts)
+    return frame
+
+
+def acquisition_order(run: RunRecord, counts: Sequence[int]) -> float:
+    """Spearman ρ of number vs the first validated epoch its accuracy reaches 50 % (never: after the last)."""
+    frame = _per_number(run, counts)
+    epochs = []
+    for n in counts:
+        hit = frame[n][frame[n] >= 0.5]
+        epochs.append(float(hit.index[0]) if len(hit) else float(frame.index.max() + 1))
+    return float(sps.spearmanr(counts, epochs).statistic)
+
+
+def partial_share(run: RunRecord, counts: Sequence[int]) -> float:
+    """The share of (number, validation) cells with an accuracy strictly inside `PARTIAL`."""
+    v = _per_number(run, counts).to_numpy(dtype=float)
+    v = v[~np.isnan(v)]
+    return float(((v > PARTIAL[0]) & (v < PARTIAL[1])).mean())
+
+
+def early_accuracy(run: RunRecord, n: int) -> float:
+    """The mean accuracy on number ``n`` over the validations in the first `EARLY_SHARE` of the epochs."""
+    frame = _per_number(run, [n])[n].dropna()
+    early = frame[frame.index <= EARLY_SHARE * float(frame.index.max())]
+    return float(early.mean()) if len(early) else math.nan
+
+
+def claim_per_number(ev: Evidence, counts: Sequence[int] = tuple(range(1, 11))) -> Outcome:
+    e_runs, v_runs = converged_runs(ev.runs, "E3"), converged_runs(ev.runs, "V1")
+    order = np.array([acquisition_order(r, counts) for r in e_runs])
+    e_partial = np.array([partial_share(r, counts) for r in e_runs])
+    v_partial = np.array([partial_share(r, counts) for r in v_runs])
+    v_early = {n: np.array([early_accuracy(r, n) for r in v_runs]) for n in (9, 10)}
+    lo, hi = PARTIAL
+    parts = [
+        threshold(np.nanmean(order), bool(np.nanmean(order) >= ORDER_RHO),
+                  f"E3 number vs first epoch at 50 % ρ {np.nanmean(order):+.2f} (≥ {ORDER_RHO:g} needed)"),
+        threshold(e_partial.mean(), bool(e_partial.mean() < PARTIAL_BOUND),
+                  f"E3 share of partial cells ({lo:g} < accuracy < {hi:g}) {e_partial.mean():.2f} (< {PARTIAL_BOUND:g} needed: all-or-none)"),
+        *(threshold(v.mean(), bool(v.mean() > V_EARLY_FLOOR),
+                    f"V1 early accuracy on {n} (first {round(100 * EARLY_SHARE)} % of the epochs) {v.mean():.2f} (> {V_EARLY_FLOOR:g} needed)")
+          for n, v in v_early.items()),
+        threshold(e_partial.mean() - v_partial.mean(), bool(e_partial.mean() < v_partial.mean()),
+                  f"E3 partial share {e_partial.mean():.2f} below V1's {v_partial.mean():.2f}"),
+    ]  # fmt: skip
+    verdict, reason = combine(parts)
+    ours = f"E3 ρ {_fmt(order, 2)}, partial {_fmt(e_partial, 2)}; V1 partial {_fmt(v_partial, 2)}"
+    return Outcome(verdict, reason, ours)
+
+
+# --- headline claims (7-9) ---------------------------------------------------------------------------
 def _headline(ev: Evidence, quantity: str) -> Any:
     if ev.headline is None:
         raise NotTestable(
@@ -147,147 +476,20 @@ def _hq(q: Any, kind: str = "trained") -> float:
     return math.nan if value is None else float(value)
 
 
-# --- the claims --------------------------------------------------------------------------------------
-def claim_embodied_beats_vision(ev: Evidence) -> Outcome:
-    e3, v1, v2 = (converged_values(ev.runs, r) for r in ("E3", "V1", "V2"))
-    parts = [compare(e3, v1, +1, "E3 - V1 (points)"), compare(e3, v2, +1, "E3 - V2 (points)")]
-    verdict, reason = combine(parts)
-    ours = f"E3 {_fmt(e3)}; V1 {_fmt(v1)}; V2 {_fmt(v2)}"
-    base, meets = "-", None
-    if (
-        ev.headline
-        and "accuracy at 10 % data, E3 (%)" in ev.headline
-        and "accuracy at 10 % data, V1 (%)" in ev.headline
-    ):
-        b3, b1 = (_hq(ev.headline[f"accuracy at 10 % data, {r} (%)"], "baseline") for r in ("E3", "V1"))
-        if not (math.isnan(b3) or math.isnan(b1)):
-            base, meets = f"E3 {b3:.1f}, V1 {b1:.1f}", b3 - b1 > 0
-    return Outcome(verdict, reason, ours, base, meets)
+HeadlineTest = tuple[str, Callable[[Callable[[str], float]], tuple[float, bool]], str]
 
 
-def claim_pretraining(ev: Evidence) -> Outcome:
-    try:
-        e9, v3 = converged_values(ev.runs, "E9"), converged_values(ev.runs, "V3")
-    except NotTestable as err:
-        raise NotTestable(f"needs the pretrained rows (ImageNet AlexNet weights): {err}") from None
-    e3, v1 = converged_values(ev.runs, "E3"), converged_values(ev.runs, "V1")
-    parts = [compare(e9, e3, +1, "E9 - E3 (points)"), compare(v3, v1, -1, "V3 - V1 (points)")]
-    verdict, reason = combine(parts)
-    return Outcome(verdict, reason, f"E9 {_fmt(e9)}; E3 {_fmt(e3)}; V3 {_fmt(v3)}; V1 {_fmt(v1)}")
-
-
-def claim_shuffled_joints(ev: Evidence) -> Outcome:
-    a3, a6 = converged_values(ev.runs, "E3"), converged_values(ev.runs, "E6")
-    m3, m6 = converged_values(ev.runs, "E3", MSE, 1.0), converged_values(ev.runs, "E6", MSE, 1.0)
-    parts = [
-        compare(a6, a3, +1, f"E6 - E3 accuracy (points; equivalence bound -{EQUIVALENCE_PTS:g})",
-                margin=EQUIVALENCE_PTS),
-        compare(m6, m3, +1, "E6 - E3 joint MSE (x10^2)", digits=2),
-    ]  # fmt: skip
-    verdict, reason = combine(parts)
-    ours = f"acc E3 {_fmt(a3)}, E6 {_fmt(a6)}; MSE E3 {_fmt(m3, 2)}, E6 {_fmt(m6, 2)}"
-    return Outcome(verdict, reason, ours)
-
-
-def claim_curriculum(ev: Evidence, paper_acc: Mapping[tuple[str, float], float]) -> Outcome:
-    rows = ("E3", "E1", "E2")  # random, easy-to-hard, hard-to-easy
-    values = {r: converged_values(ev.runs, r) for r in rows}
-    parts = []
-    for a, b in (("E3", "E1"), ("E3", "E2"), ("E1", "E2")):
-        paper = paper_acc[(a, FRACTION)] - paper_acc[(b, FRACTION)]
-        parts.append(compare(values[a], values[b], 1 if paper > 0 else -1, f"{a} - {b} (paper {paper:+.1f})"))
-    verdict, reason = combine(parts)
-    return Outcome(verdict, reason, "; ".join(f"{r} {_fmt(v)}" for r, v in values.items()))
-
-
-def rise_epochs(run: RunRecord, metric: str = CURVE) -> tuple[float, float, float]:
-    """Epochs at which the validation accuracy first covers 10, 50 and 90 % of its rise from the first validated
-    epoch to its maximum (NaN for a curve that does not rise)."""
-    if metric not in run.history:
-        raise NotTestable(f"{run.label}: no {metric} history")
-    curve = run.history[metric].dropna()
-    if len(curve) < 3:
-        raise NotTestable(f"{run.label}: {len(curve)} validated epochs")
-    first, top = float(curve.iloc[0]), float(curve.max())
-    if top - first <= 0:
-        return math.nan, math.nan, math.nan
-    share = (curve - first) / (top - first)
-    return tuple(float(share.index[np.argmax(share.to_numpy() >= q)]) for q in (0.1, 0.5, 0.9))  # type: ignore[return-value]
-
-
-def claim_latent_period(ev: Evidence) -> Outcome:
-    t = {r: np.array([rise_epochs(x) for x in converged_runs(ev.runs, r)]) for r in ("E3", "V1", "V2")}
-    t50 = {r: v[:, 1] for r, v in t.items()}
-    if any(np.isnan(v).any() for v in t50.values()):
-        raise NotTestable(
-            "a curve does not rise: " + ", ".join(r for r, v in t50.items() if np.isnan(v).any())
-        )
-    e_latent, e_rise = t["E3"][:, 0], t["E3"][:, 2] - t["E3"][:, 0]
-    parts = [
-        compare(t50["E3"], t50["V1"], +1, "E3 - V1 half-rise epoch", 0),
-        compare(t50["E3"], t50["V2"], +1, "E3 - V2 half-rise epoch", 0),
-        Part(HOLDS if (e_latent > e_rise).all() else CONTRADICTED,
-             f"E3 latent period longer than its 10-90 % rise (epochs {', '.join(f'{a:.0f} vs {b:.0f}' for a, b in zip(e_latent, e_rise, strict=True))})"),
-    ]  # fmt: skip
-    verdict, reason = combine(parts)
-    ours = "half-rise epoch " + "; ".join(f"{r} {_fmt(v, 0)}" for r, v in t50.items())
-    return Outcome(verdict, reason, ours)
-
-
-def acquisition_order(run: RunRecord, counts: Sequence[int]) -> float:
-    """Spearman ρ of number vs the first validated epoch its accuracy reaches 50 % (never: last)."""
-    epochs = []
-    for n in counts:
-        key = f"val/acc_number_{n}"
-        if key not in run.history:
-            raise NotTestable(f"{run.label}: no {key} history")
-        curve = run.history[key].dropna()
-        hit = curve[curve >= 0.5]
-        epochs.append(float(hit.index[0]) if len(hit) else float(curve.index.max() + 1))
-    return float(stats.spearmanr(counts, epochs).statistic)
-
-
-def final_number_trend(run: RunRecord, counts: Sequence[int]) -> float:
-    """Spearman ρ of number vs its accuracy at the last validated epoch."""
-    acc = []
-    for n in counts:
-        curve = run.history.get(f"val/acc_number_{n}")
-        if curve is None or curve.dropna().empty:
-            raise NotTestable(f"{run.label}: no val/acc_number_{n} history")
-        acc.append(float(curve.dropna().iloc[-1]))
-    return float(stats.spearmanr(counts, acc).statistic)
-
-
-def claim_per_number(ev: Evidence, counts: Sequence[int] = tuple(range(1, 11))) -> Outcome:
-    e = np.array([acquisition_order(r, counts) for r in converged_runs(ev.runs, "E3")])
-    v = np.array([final_number_trend(r, counts) for r in converged_runs(ev.runs, "V1")])
-    parts = [
-        threshold(float(np.nanmean(e)), lambda x: x >= 0.5, f"E3: number vs acquisition epoch ρ {np.nanmean(e):+.2f} (≥ 0.5: in sequence)"),
-        threshold(float(np.nanmean(v)), lambda x: x <= -0.5, f"V1: number vs final accuracy ρ {np.nanmean(v):+.2f} (≤ -0.5: ANS-like fall)"),
-    ]  # fmt: skip
-    verdict, reason = combine(parts)
-    return Outcome(verdict, reason, f"E3 ρ {_fmt(e, 2)}; V1 ρ {_fmt(v, 2)}")
-
-
-def _headline_claim(ev: Evidence, tests: Sequence[tuple[str, Callable[[Callable[[str], float]], tuple[float, bool]], str]],
-                    need: str = "E3") -> Outcome:  # fmt: skip
+def _headline_claim(ev: Evidence, tests: Sequence[HeadlineTest], need: str = "E3") -> Outcome:
     """Threshold parts on headline quantities, applied to the trained values and to the baseline's."""
     converged_runs(ev.runs, need, max((r.fraction for r in select(ev.runs, need)), default=FRACTION))
     parts, base_ok, base_txt, ours = [], [], [], []
     for label, test, show in tests:
-
-        def value(q: str, kind: str) -> float:
-            return _hq(_headline(ev, q), kind)
-
-        trained, ok = test(lambda q: value(q, "trained"))
+        trained, ok = test(lambda q: _hq(_headline(ev, q), "trained"))
         if math.isnan(trained):
             raise NotTestable(f"{label}: no value")
-        parts.append(Part(HOLDS if ok else CONTRADICTED, f"{label}: {trained:.{2}f}"))
+        parts.append(Part(HOLDS if ok else CONTRADICTED, f"{label}: {trained:.2f}"))
         ours.append(f"{show} {trained:.2f}")
-        try:
-            b, b_ok = test(lambda q: value(q, "baseline"))
-        except NotTestable:
-            b, b_ok = math.nan, False
+        b, b_ok = test(lambda q: _hq(_headline(ev, q), "baseline"))
         if not math.isnan(b):
             base_ok.append(b_ok)
             base_txt.append(f"{show} {b:.2f}")
@@ -296,35 +498,59 @@ def _headline_claim(ev: Evidence, tests: Sequence[tuple[str, Callable[[Callable[
     return Outcome(verdict, reason, "; ".join(ours), "; ".join(base_txt) or "-", meets)
 
 
+def _band(quantity: str, paper: float, show: str, width: float = BAND, top: float = math.inf) -> HeadlineTest:
+    lo, hi = paper - width, min(paper + width, top)
+    return (f"{quantity} in [{lo:.2f}, {hi:.2f}] (paper {paper:g} ± {width:g})",
+            lambda v: (x := v(quantity), lo <= x <= hi), show)  # fmt: skip
+
+
+def _log_beats_linear(prefix: str, show: str) -> HeadlineTest:
+    return (f"{prefix}: log-fit R² > linear-fit R²",
+            lambda v: (d := v(f"{prefix}: log-fit R²") - v(f"{prefix}: linear-fit R²"), d > 0), show)  # fmt: skip
+
+
 def claim_selective_units(ev: Evidence) -> Outcome:
     return _headline_claim(ev, [
-        ("selective share (positive + negative) ≥ 0.2",
-         lambda v: (s := v("positive detector share") + v("negative detector share"), s >= 0.2), "selective"),
-        ("positive detectors: log-fit R² > linear-fit R²",
-         lambda v: (d := v("positive detectors: log-fit R²") - v("positive detectors: linear-fit R²"), d > 0), "pos log-lin R²"),
-        ("negative detectors: log-fit R² > linear-fit R²",
-         lambda v: (d := v("negative detectors: log-fit R²") - v("negative detectors: linear-fit R²"), d > 0), "neg log-lin R²"),
+        _band("positive detector share", 0.281, "positive"),
+        _band("negative detector share", 0.273, "negative"),
+        _band("positive detectors: log-fit R²", 0.90, "pos log R²", top=1.0),
+        _band("negative detectors: log-fit R²", 0.89, "neg log R²", top=1.0),
+        _log_beats_linear("positive detectors", "pos log-lin R²"),
+        _log_beats_linear("negative detectors", "neg log-lin R²"),
     ])  # fmt: skip
 
 
 def claim_rsa_weber(ev: Evidence) -> Outcome:
     return _headline_claim(ev, [
-        ("RSA ρ, lowest condition ≥ 0.56 (paper 0.66 - 0.1)", lambda v: (x := v("RSA ρ, lowest condition"), x >= 0.56), "ρ min"),
-        ("distance vs ratio: Weber R² ≥ 0.74 (paper 0.84 - 0.1)", lambda v: (x := v("distance vs ratio: Weber R²"), x >= 0.74), "Weber R²"),
-        ("adjacent distance: log-fit R² > linear-fit R²",
-         lambda v: (d := v("adjacent distance: log-fit R²") - v("adjacent distance: linear-fit R²"), d > 0), "adj log-lin R²"),
+        _band("RSA ρ, lowest condition", 0.66, "ρ min"),
+        _band("RSA ρ, highest condition", 0.76, "ρ max"),
+        _band("distance vs ratio: linear R²", 0.85, "ratio lin R²", top=1.0),
+        _band("distance vs ratio: Weber R²", 0.84, "Weber R²", top=1.0),
+        _band("adjacent distance: log-fit R²", 0.45, "adj log R²"),
+        _log_beats_linear("adjacent distance", "adj log-lin R²"),
     ])  # fmt: skip
 
 
+def jpca_methods(ev: Evidence) -> list[str]:
+    """The jPCA methods the headline has phase-vs-count lines for (official first); ["official"] without any."""
+    from repro.figures.compute import JPCA_VARIANTS
+
+    have = [m for m in JPCA_VARIANTS if ev.headline and any(q.endswith(f", {m})") for q in ev.headline)]
+    return have or ["official"]
+
+
 def claim_rotation(ev: Evidence, method: str = "official") -> Outcome:
-    fractions = sorted({r.fraction for r in select(ev.runs, "E3")})
-    tests = [
-        (f"phase vs count r ({round(100 * f)}%, {method}) ≥ 0.5",
-         lambda v, f=f: (x := v(f"phase vs count r ({round(100 * f)}%, {method})"), x >= 0.5), f"r {round(100 * f)}%")
-        for f in fractions
-    ]  # fmt: skip
-    tests.append((f"ω in [0.5, 0.9] rad/step (paper 0.6-0.8), {method}",
-                  lambda v: (x := v(f"rotation frequency ω rad/step (E3, top layer, {method})"), 0.5 <= x <= 0.9), "ω"))  # fmt: skip
+    tests: list[HeadlineTest] = []
+    for f in sorted({r.fraction for r in select(ev.runs, "E3")}):
+        pr, ps = PAPER_PHASE.get(round(f, 2), (math.nan, math.nan))
+        at = f"{round(100 * f)}%, {method}"
+        tests.append((f"phase vs count r ({at}) ≥ {pr - PHASE_R_BELOW:.2f} (paper {pr:g} - {PHASE_R_BELOW:g})",
+                      lambda v, at=at, pr=pr: (x := v(f"phase vs count r ({at})"), x >= pr - PHASE_R_BELOW), f"r {at}"))  # fmt: skip
+        lo, hi = ps * (1 - SLOPE_BAND), ps * (1 + SLOPE_BAND)
+        tests.append((f"phase slope ({at}) in [{lo:.1f}, {hi:.1f}] deg/count (paper {ps:g} ± {round(100 * SLOPE_BAND)} %)",
+                      lambda v, at=at, lo=lo, hi=hi: (x := v(f"phase slope deg/count ({at})"), lo <= x <= hi), f"slope {at}"))  # fmt: skip
+    tests.append((f"ω in [{OMEGA[0]:g}, {OMEGA[1]:g}] rad/step (paper 0.6-0.8 ± 0.1), {method}",
+                  lambda v: (x := v(f"rotation frequency ω rad/step (E3, top layer, {method})"), OMEGA[0] <= x <= OMEGA[1]), "ω"))  # fmt: skip
     return _headline_claim(ev, tests)
 
 
@@ -335,95 +561,249 @@ def _not_testable(reason: str) -> Callable[[Evidence], Outcome]:
     return test
 
 
+# --- the claims --------------------------------------------------------------------------------------
 @dataclasses.dataclass(frozen=True)
 class Claim:
     number: int
     statement: str
+    quote: str  # the paper's sentence, verbatim
+    section: str  # where the paper says it
+    rule: str  # the rule, up front
     paper: str
-    test: Callable[[Evidence], Outcome]
+    test: Callable[
+        ..., Outcome
+    ]  # (ev) or (ev, reading, paper_acc) with by="reading", (ev, method) with "method"
+    by: str = ""  # "reading" | "method" | "": what the claim is judged under, each apart
+    variant: str = ""  # a catalogue variant the claim is evaluated on (labelled)
+
+    @property
+    def key(self) -> str:
+        return f"{self.number}" + (f" ({self.variant})" if self.variant else "")
+
+    def labels(self, ev: Evidence) -> list[str]:
+        if self.by == "reading":
+            return [
+                readings.DEFAULT_READING,
+                *(r for r in readings.READINGS if r != readings.DEFAULT_READING),
+            ]
+        if self.by == "method":
+            return jpca_methods(ev)
+        return [""]
+
+
+RESULTS_1 = 'Results, "Embodied learning enhances counting performance and data efficiency"'
+RESULTS_2 = 'Results, "Motor signals function as structural priors rather than information sources"'
+RESULTS_3 = 'Results, "Learning trajectory mirrors human numerical development"'
+RESULTS_4 = 'Results, "Biologically plausible representations and dynamics emerge spontaneously"'
 
 
 def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
-    """The paper's claims (issue list), each with its test."""
-    p = paper_acc
+    """The paper's claims, each with its sentence, its rule and its test."""
+    p = {k[0]: v for k, v in paper_acc.items() if math.isclose(k[1], FRACTION)}
+    shuffled_rule = (
+        f"equivalence: the 90 % interval of E6 - E3 accuracy inside ±{EQUIVALENCE_PTS:g} points (two one-sided "
+        "tests at 0.05); and E6 - E3 joint MSE > 0 (lower 95 % bound; the MSE has no per-sequence values: "
+        "bootstrap over seeds only)"
+    )
+    shuffled = dict(
+        statement="Shuffled joints: same accuracy, worse motor prediction (E6 vs E3)",
+        quote="Shuffling motor labels had negligible effects on counting accuracy but consistently impaired "
+        "motor prediction performance",
+        section=RESULTS_2, paper=f"E6 {p.get('E6')} vs E3 {p.get('E3')} %; MSE 2.08 vs 1.70 x10^-2", by="reading",
+    )  # fmt: skip
     return [
         Claim(1, "Embodied beats vision-only at 10 % data (E3 vs V1, V2)",
-              f"E3 {p[('E3', 0.1)]}, V1 {p[('V1', 0.1)]}, V2 {p[('V2', 0.1)]} %", claim_embodied_beats_vision),
-        Claim(2, "Pretraining helps embodied models and hurts vision-only ones",
-              f"E9 {p[('E9', 0.1)]} vs E3 {p[('E3', 0.1)]}; V3 {p[('V3', 0.1)]} vs V1 {p[('V1', 0.1)]} %", claim_pretraining),
-        Claim(3, "Shuffled joints reach the accuracy of intact joints, with a higher joint MSE (E6 vs E3)",
-              f"E6 {p[('E6', 0.1)]} vs E3 {p[('E3', 0.1)]} %", claim_shuffled_joints),
-        Claim(4, "Curriculum order: random vs easy-to-hard vs hard-to-easy (E3, E1, E2)",
-              f"E3 {p[('E3', 0.1)]}, E1 {p[('E1', 0.1)]}, E2 {p[('E2', 0.1)]} %", lambda ev: claim_curriculum(ev, p)),
-        Claim(5, "A latent period then a sharp rise for embodied models; vision-only models rise early and plateau",
-              "Fig. 2b / supplementary learning curves", claim_latent_period),
-        Claim(6, "Per-number accuracy is acquired in sequence for E and is ANS-like for V", "Fig. 4", claim_per_number),
-        Claim(7, "Number-selective units with logarithmic tuning (detector shares, fits)",
-              "28 % positive, 27 % negative; log-fit R² 0.90 / 0.89", claim_selective_units),
-        Claim(8, "RSA ρ 0.66-0.76, and Weber-like distance-vs-ratio fits",
+              "The vision-only baseline performed considerably worse under the same conditions", RESULTS_1,
+              f"superiority by a margin: the lower 95 % bound of E3 - V1 and of E3 - V2 above {CONSIDERABLE_PTS:g} "
+              f"points (\"considerably\": above the ~3-point standard error of one accuracy on 242 sequences, well "
+              "below the paper's 12-15); contradicted when the upper bound is below it; and whether the paper's "
+              "difference lies inside our interval",
+              f"E3 {p.get('E3')}, V1 {p.get('V1')}, V2 {p.get('V2')} %",
+              lambda ev, reading: claim_embodied_beats_vision(ev, reading, paper_acc), "reading"),
+        Claim(2, "Pretraining helps embodied models and hurts vision-only ones (E9 vs E3, V3 vs V1)",
+              "ImageNet initialization enhanced embodied model performance while substantially impairing "
+              "vision-only models", RESULTS_1,
+              "E9 - E3 > 0 and V1 - V3 > 0 (lower 95 % bounds)",
+              f"E9 {p.get('E9')} vs E3 {p.get('E3')}; V3 {p.get('V3')} vs V1 {p.get('V1')} %",
+              lambda ev, reading: claim_pretraining(ev, reading, paper_acc), "reading"),
+        Claim(3, **shuffled, rule=shuffled_rule,
+              test=_shuffled("E6")),
+        Claim(3, **shuffled, rule=shuffled_rule.replace("E6", "E6-within"),
+              test=_shuffled("E6-within"),
+              variant="E6-within: joints shuffled within the sequence, as the official code did"),
+        Claim(4, "Curriculum order: random > easy-to-hard > hard-to-easy (E3, E1, E2)",
+              "Random curriculum yielded the best results across most conditions, followed by easy-to-hard, "
+              "with hard-to-easy performing worst", RESULTS_3,
+              "E3 - E1 > 0 and E3 - E2 > 0 (lower 95 % bounds); E1 - E2 > 0 by the sign of the estimate only (the "
+              "paper's own 1.7-point gap, with a seed SD of about 3, cannot be resolved with its 3 seeds)",
+              f"E3 {p.get('E3')}, E1 {p.get('E1')}, E2 {p.get('E2')} %",
+              lambda ev, reading: claim_curriculum(ev, reading, paper_acc), "reading"),
+        Claim(5, "A latent period, then a sharp rise, for E; an early rise and a plateau for V",
+              "performance remained near chance for approximately 20-50 epochs before undergoing a sharp "
+              "transition to rapid improvement; [the vision-only model] reaching approximately 60% accuracy "
+              "within the first 20 epochs, but subsequently plateaued", RESULTS_1,
+              f"on the default reading's validation curve, smoothed by a centred mean over {SMOOTH} validations: "
+              f"E3's latent period (epochs at ≤ the majority-class rate + {LATENT_ABOVE_MAJORITY_PTS:g} points) ≥ "
+              f"{LATENT_MIN_EPOCHS} epochs; sharp: its largest {SHARP_WINDOW_EPOCHS}-epoch gain ≥ "
+              f"{round(100 * SHARP_SHARE)} % of its whole gain; V1 reaches ≥ {round(100 * V_EARLY_OF_PLATEAU)} % of "
+              f"its plateau (the mean of the last {round(100 * EARLY_SHARE)} % of the epochs) in the first "
+              f"{round(100 * EARLY_SHARE)} % of the epochs (the paper's 20 of 250 epochs, rounded up), and gains "
+              f"< {V_LATE_GAIN_PTS:g} points after; seed means",
+              "Fig. 2b: latent 20-50 epochs; V ~60 % by epoch 20", claim_latent_period),
+        Claim(6, "Per-number accuracy: all-or-none, in sequence, for E; partial across the range for V",
+              "Embodied models exhibited a strictly sequential acquisition pattern [...] numbers that had not yet "
+              "been \"learned\" showed near-zero accuracy [...] all-or-none; [vision-only models] showed partial "
+              "accuracy across the entire numerical range from early in training, with approximate discrimination "
+              "of all quantities including 9 and 10", RESULTS_3,
+              f"E3: Spearman ρ(number, first epoch at 50 %) ≥ {ORDER_RHO:g}; share of (number, validation) cells "
+              f"with {PARTIAL[0]:g} < accuracy < {PARTIAL[1]:g} below {PARTIAL_BOUND:g}; V1: mean accuracy on 9 and "
+              f"on 10 over the first {round(100 * EARLY_SHARE)} % of the epochs > {V_EARLY_FLOOR:g}; E3's share "
+              "of partial cells below V1's; seed means",
+              "Fig. 4", claim_per_number),
+        Claim(7, "Number-selective units with logarithmic tuning",
+              "we identified two classes of numerosity detectors [...] positive detectors [...] (144 units, "
+              "28.1%), and negative detectors [...] (140 units, 27.3%) [...] both detector populations exhibited "
+              "logarithmic scaling with numerosity", RESULTS_4,
+              f"two-sided bands: each detector share within the paper's ± {BAND:g}, each log-fit R² within the "
+              f"paper's ± {BAND:g} (capped at 1); log-fit R² > linear-fit R² for both",
+              "28.1 % positive, 27.3 % negative; log-fit R² 0.90 / 0.89", claim_selective_units),
+        Claim(8, "RSA ρ 0.66-0.76, and Weber-like distance fits",
+              "we observed significant positive correlations between neural distance and numerical distance "
+              "(Spearman ρ = 0.66-0.76 [...]); Logarithmic fits (R² = 0.45) outperformed linear fits (R² = 0.25)", RESULTS_4,
+              f"two-sided bands of ± {BAND:g}: lowest RSA ρ around 0.66, highest around 0.76, ratio linear R² "
+              "around 0.85 and Weber R² around 0.84, adjacent log-fit R² around 0.45; adjacent log-fit R² > "
+              "linear-fit R²",
               "ρ 0.66-0.76; ratio R² linear 0.85, Weber 0.84; adjacent log 0.45 > linear 0.25", claim_rsa_weber),
-        Claim(9, "Rotational jPCA dynamics: phase vs count r and slope, and ω",
-              "r 0.974 / 0.975 / 0.873 (100 / 50 / 10 %); ω 0.6-0.8 rad/step", claim_rotation),
-        Claim(10, "Grad-CAM on the balls for E, on the background for V", "Fig. 2c",
+        Claim(9, "Rotational jPCA dynamics: terminal phase vs count, and ω",
+              "we extracted the terminal phase angle for each numerosity and found a strong linear relationship "
+              "between phase and count value [...] (r = 0.974), with a slope of 30.6° per count [...] at 10% data "
+              "(r = 0.873, slope = 22.2°/count)", RESULTS_4,
+              f"at every fraction run: r ≥ the paper's r - {PHASE_R_BELOW:g} (10 %: ≥ 0.80), slope within ± "
+              f"{round(100 * SLOPE_BAND)} % of the paper's at that fraction; ω in [{OMEGA[0]:g}, {OMEGA[1]:g}] "
+              "rad/step (the paper's 0.6-0.8 ± 0.1); under each jPCA method in the headline",
+              "r 0.974 / 0.975 / 0.873, slope 30.6 / 30.7 / 22.2 deg/count (100 / 50 / 10 %); ω 0.6-0.8 rad/step",
+              claim_rotation, "method"),
+        Claim(10, "Grad-CAM on the balls for E, on the background for V",
+              "Embodied models maintain focused attention on target objects across all conditions, while "
+              "vision-only models, particularly with pretraining, allocate attention broadly to background regions",
+              "Fig. 2c caption", "none yet", "Fig. 2c",
               _not_testable("no quantitative Grad-CAM measure (the share of attribution on the balls) is "
                             "computed; fig2c_gradcam shows the maps")),
-        Claim(11, "Number-line PCA for E, a U shape for V", "Fig. 2d",
+        Claim(11, "Number-line PCA for E, a U shape for V",
+              "both vision-only models, regardless of pretraining, produced U-shaped representational geometries",
+              RESULTS_1, "none yet", "Fig. 2d",
               _not_testable("no statistic of the PCA trajectory's shape is computed; fig2 panel d shows it")),
     ]  # fmt: skip
 
 
-def evaluate(claim: Claim, ev: Evidence) -> Outcome:
+def evaluate(claim: Claim, ev: Evidence, label: str = "") -> Outcome:
+    """One claim on one condition under ``label`` (a reading, a jPCA method, or "")."""
     try:
-        out = claim.test(ev)
+        out = claim.test(ev, label) if claim.by else claim.test(ev)
     except NotTestable as err:
         return Outcome(NOT_TESTABLE, str(err), "-")
     if out.baseline_meets and out.verdict == REPRODUCED:
         return dataclasses.replace(
-            out, verdict=MIXED, reason=f"the near-untrained baseline already meets it; {out.reason}"
+            out,
+            verdict=UNINFORMATIVE,
+            reason=f"the near-untrained baseline meets every part too; {out.reason}",
         )
     return out
 
 
 def claims_table(evidence: Sequence[Evidence], paper_acc: Mapping[tuple[str, float], float]) -> pd.DataFrame:
-    """One line per claim; per condition c: ours_<c>, verdict_<c>, reason_<c>, baseline_<c>, baseline_meets_<c>."""
+    """One line per claim and condition: its sentence and rule, ``verdict`` (the default reading's or the
+    official method's), ``depends`` (what the verdict depends on, "" when nothing), and per label (a reading or
+    a jPCA method) ``verdict_<label>``, ``ours_<label>``, ``reason_<label>``, ``baseline_<label>``."""
     lines = []
     for claim in claims(paper_acc):
-        line: dict[str, Any] = {"claim": claim.number, "statement": claim.statement, "paper": claim.paper}
         for ev in evidence:
-            out = evaluate(claim, ev)
-            c = ev.condition
-            line |= {f"ours_{c}": out.ours, f"verdict_{c}": out.verdict, f"reason_{c}": out.reason,
-                     f"baseline_{c}": out.baseline, f"baseline_meets_{c}": out.baseline_meets}  # fmt: skip
-        lines.append(line)
+            line: dict[str, Any] = {
+                "claim": claim.number, "variant": claim.variant, "condition": ev.condition,
+                "statement": claim.statement, "quote": claim.quote, "section": claim.section,
+                "rule": claim.rule, "paper": claim.paper,
+            }  # fmt: skip
+            outs = {label: evaluate(claim, ev, label) for label in claim.labels(ev)}
+            first = next(iter(outs.values()))
+            verdicts = {o.verdict for o in outs.values()}
+            line |= {"verdict": first.verdict, "depends": {"reading": "reading", "method": "jPCA method"}.get(claim.by, "")
+                     if len(verdicts) > 1 else ""}  # fmt: skip
+            for label, out in outs.items():
+                s = f"_{label}" if label else ""
+                line |= {f"verdict{s}": out.verdict, f"ours{s}": out.ours, f"reason{s}": out.reason,
+                         f"baseline{s}": out.baseline, f"baseline_meets{s}": out.baseline_meets}  # fmt: skip
+            lines.append(line)
     return pd.DataFrame(lines)
 
 
+def _label_name(claim_by: str, label: str) -> str:
+    if claim_by == "reading":
+        name = readings.READINGS[label].label
+        return f"{name} (default)" if label == readings.DEFAULT_READING else name
+    return f"{label} jPCA" if label else ""
+
+
 def render_claims(table: pd.DataFrame, conditions: Sequence[str], note: str = "") -> str:
+    default = readings.READINGS[readings.DEFAULT_READING].label
     lines = [
         "# The paper's claims, as verdicts",
         "",
-        'Each verdict comes from a stated rule (`repro/figures/claims.py`, docs/figures.md "Claims"): a comparison '
-        "holds when the difference of seed means has the paper's sign and its bootstrap 95 % interval excludes 0; "
-        "reproduced = every part holds, mixed = some do, not reproduced = none does; not testable here = a part "
-        "cannot be computed or a run it needs has not converged. Baseline: the same rule on each run's earliest "
-        "capture; ⚑ = the near-untrained baseline already meets the claim (so reproduced becomes mixed)."
+        "Each claim quotes the paper's sentence, states its rule, and gets its verdict from that rule "
+        '(`repro/figures/claims.py`, docs/figures.md "Claims"). Accuracy comparisons are read from each run\'s '
+        "best capture: the per-validation-sequence scores, paired between rows, with a bootstrap over sequences "
+        "and seeds (95 % intervals; the 90 % interval for an equivalence). Each carries a power note: the "
+        f"smallest difference the design detects with {round(100 * POWER)} % power. Claims 1-4 are judged under "
+        f"each reading at the best checkpoint ({default} first, the default); claims 5-6 on the default "
+        "reading's validation curve; claim 9 under each jPCA method.",
+        "",
+        "Verdicts: **reproduced** = every part holds; **mixed** = some do; **not reproduced** = none does; "
+        "**uninformative** = every part holds and the near-untrained baseline (each run's earliest capture) "
+        "meets every part too; **not testable here** = a part cannot be computed, fewer than 2 seeds, or a run "
+        "it needs has not converged (a diagnosis that could not be made counts as not converged)."
         + (f" {note}" if note else ""),
         "",
     ]
-    head = ["#", "claim", "paper"]
-    for c in conditions:
-        head += [f"ours ({c})", f"verdict ({c})", f"baseline ({c})"]
+    head = ["#", "claim", *(f"verdict ({c})" for c in conditions)]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for _, r in table.iterrows():
-        cells = [str(r["claim"]), r["statement"], r["paper"]]
+    keys = list(dict.fromkeys(zip(table["claim"], table["variant"].fillna(""), strict=True)))
+    for number, variant in keys:
+        sub = table[(table["claim"] == number) & (table["variant"].fillna("") == variant)]
+        by_c = {r["condition"]: r for _, r in sub.iterrows()}
+        first = sub.iloc[0]
+        name = first["statement"] + (f" [{variant.split(':')[0]}]" if variant else "")
+        cells = [str(number), name]
         for c in conditions:
-            flag = " ⚑" if r.get(f"baseline_meets_{c}") is True else ""
-            cells += [r[f"ours_{c}"], f"**{r[f'verdict_{c}']}**{flag}", r[f"baseline_{c}"]]
-        lines.append("| " + " | ".join(str(x).replace("|", "/") for x in cells) + " |")
-    lines += ["", "## Reasons", ""]
-    for _, r in table.iterrows():
-        for c in conditions:
-            lines.append(f"- {r['claim']} ({c}): {r[f'verdict_{c}']}: {r[f'reason_{c}']}")
+            r = by_c.get(c)
+            cells.append(
+                "-"
+                if r is None
+                else f"**{r['verdict']}**" + (f" (depends on the {r['depends']})" if r["depends"] else "")
+            )
+        lines.append("| " + " | ".join(cells).replace("\n", " ") + " |")
+    for number, variant in keys:
+        sub = table[(table["claim"] == number) & (table["variant"].fillna("") == variant)]
+        first = sub.iloc[0]
+        lines += [
+            "",
+            f"## Claim {number}" + (f" ({variant})" if variant else "") + f": {first['statement']}",
+            "",
+        ]
+        lines += [f"> \"{first['quote']}\" ({first['section']})", "", f"Paper: {first['paper']}.", "",
+                  f"Rule: {first['rule']}."]  # fmt: skip
+        for _, r in sub.iterrows():
+            labels = [
+                k[len("verdict_") :] for k in r.index if k.startswith("verdict_") and isinstance(r[k], str)
+            ]
+            lines += ["", f"**{r['condition']}**: **{r['verdict']}**", ""]
+            by = "reading" if labels and labels[0] in readings.READINGS else "method" if labels else ""
+            for label in labels or [""]:
+                s = f"_{label}" if label else ""
+                head = f"{_label_name(by, label)}: " if label else ""
+                lines.append(f"- {head}**{r[f'verdict{s}']}**. Ours: {r[f'ours{s}']}. {r[f'reason{s}']}.")
+                if r[f"baseline{s}"] not in ("-", None) and not (isinstance(r[f"baseline{s}"], float)):
+                    lines.append(f"  Baseline (earliest capture): {r[f'baseline{s}']}.")
+            if r["depends"]:
+                lines.append(f"- The verdict depends on the {r['depends']}.")
     return "\n".join(lines) + "\n"
 
 
