@@ -796,10 +796,17 @@ def render_claims(table: pd.DataFrame, conditions: Sequence[str], note: str = ""
             ]
             lines += ["", f"**{r['condition']}**: **{r['verdict']}**", ""]
             by = "reading" if labels and labels[0] in readings.READINGS else "method" if labels else ""
-            for label in labels or [""]:
+            same = (
+                len({(r[f"verdict_{x}"], r[f"reason_{x}"]) for x in labels}) == 1
+                and r["verdict"] == NOT_TESTABLE
+            )
+            for label in (labels[:1] if same else labels) or [""]:
                 s = f"_{label}" if label else ""
-                head = f"{_label_name(by, label)}: " if label else ""
-                lines.append(f"- {head}**{r[f'verdict{s}']}**. Ours: {r[f'ours{s}']}. {r[f'reason{s}']}.")
+                head = (
+                    f"{_label_name(by, label)}: " if label and not same else f"every {by}: " if same else ""
+                )
+                ours = f" Ours: {r[f'ours{s}']}." if r[f"ours{s}"] != "-" else ""
+                lines.append(f"- {head}**{r[f'verdict{s}']}**.{ours} {r[f'reason{s}']}.")
                 if r[f"baseline{s}"] not in ("-", None) and not (isinstance(r[f"baseline{s}"], float)):
                     lines.append(f"  Baseline (earliest capture): {r[f'baseline{s}']}.")
             if r["depends"]:
