@@ -151,6 +151,16 @@ def test_not_converged_unknown_convergence_few_seeds_or_other_sequences_are_not_
     assert out.verdict == C.NOT_TESTABLE and "s1 convergence unknown" in out.reason
 
 
+def test_a_capture_without_what_a_reading_needs_is_not_testable_not_an_error():
+    runs = rows({"E3": 0.90, "V1": 0.50, "V2": 0.55})
+    del runs[0].captures["best"]["sequence_length"]  # the last real frame cannot be found
+    out = verdict(1, C.Evidence("c", runs), "last_real")
+    assert (
+        out.verdict == C.NOT_TESTABLE and "E3 10% s1: its best capture lacks 'sequence_length'" in out.reason
+    )
+    assert verdict(1, C.Evidence("c", runs), "padded_final").verdict == C.REPRODUCED
+
+
 def test_sequences_are_aligned_by_sample_id_not_by_storage_order():
     # the same right sequences stored in different orders (seeded shuffles): a paired difference of exactly 0
     runs = [run("E3", s, 0.7, base=None) for s in (1, 2)] + [run("E6", s, 0.7, base=None) for s in (3, 4)]
@@ -187,10 +197,17 @@ def test_a_verdict_that_depends_on_the_reading_says_so(tmp_path):
 # --- claim 3: equivalence of accuracy, MSE by seeds -------------------------------------------------------
 def test_shuffled_joints_equivalence_and_mse_and_the_within_sequence_variant():
     e3 = [run("E3", s, a, m) for s, a, m in ((1, 0.90, 0.017), (2, 0.91, 0.018))]
-    e6 = [run("E6", s, a, m) for s, a, m in ((1, 0.90, 0.021), (2, 0.91, 0.022))]
+    e6 = [run("E6", s, a, m) for s, a, m in ((1, 0.88, 0.021), (2, 0.90, 0.022))]
     out = verdict(3, C.Evidence("c", e3 + e6))
     assert out.verdict == C.REPRODUCED, out.reason
     assert "TOST at 0.05" in out.reason and "joint MSE" in out.reason and "seeds only" in out.reason
+    # the equivalence is judged on the 90 % interval (two one-sided tests at 0.05), not the 95 % one
+    from repro import stats
+
+    ev = C.Evidence("c", e3 + e6)
+    a, b = C.row_scores(ev, "E6", "last_real"), C.row_scores(ev, "E3", "last_real")
+    i90, i95 = stats.paired_difference(a, b, level=0.90), stats.paired_difference(a, b)
+    assert i90.text() != i95.text() and f"E6 - E3: {i90.text()} points" in out.reason
     assert (
         out.baseline_meets is False
     )  # the earliest capture has no MSE: it never makes claim 3 uninformative
@@ -239,11 +256,16 @@ def test_latent_period_sharp_rise_and_early_vision_plateau():
     v_early = sig(10, majority, 0.65)
     out = verdict(5, C.Evidence("c", curve_runs(late_sharp, v_early)))
     assert out.verdict == C.REPRODUCED, out.reason
-    assert "centred" not in out.reason and "E3 latent period" in out.reason
+    assert "E3 latent period" in out.reason and "≥ 20 needed, paper 20-50" in out.reason
     # an embodied curve that rises from the start, slowly: no latent period, no sharp transition
     slow = majority + (0.9 - majority) * EPOCHS / EPOCHS[-1]
     out = verdict(5, C.Evidence("c", curve_runs(slow, v_early)))
     assert out.verdict == C.MIXED and out.reason.count("(contradicted)") == 2
+    # a curve that never rises has no sharp transition (contradicted, not "not testable")
+    flat = np.full(len(EPOCHS), majority)
+    out = verdict(5, C.Evidence("c", curve_runs(flat, v_early)))
+    assert out.verdict == C.MIXED
+    assert "gain 0.00 of its whole gain (seeds 0.00, 0.00; ≥ 0.5 needed) (contradicted)" in out.reason
     # a latent period of 15 epochs is below the 20-epoch bound
     assert C.latent_period(pd.Series(sig(20, majority, 0.9, 1.0), EPOCHS), majority) == 15
     # a vision-only curve that keeps rising late

@@ -88,9 +88,23 @@ class Evidence:
     condition: str
     runs: Sequence[RunRecord]
     headline: Mapping[str, Any] | None = None  # quantity -> repro.figures.untrained.QuantityBaselines
-    _scores: dict[tuple[str, str, str], tuple[np.ndarray, np.ndarray] | None] = dataclasses.field(
+    _scores: dict[tuple[str, str, str], tuple[np.ndarray, np.ndarray]] = dataclasses.field(
         default_factory=dict, repr=False
     )
+    _captures: dict[tuple[str, str], dict[str, np.ndarray]] = dataclasses.field(
+        default_factory=dict, repr=False
+    )
+
+    def capture(self, run: RunRecord, name: str) -> dict[str, np.ndarray]:
+        """The arrays of a run's capture that score it (read once; the hidden states are left out)."""
+        key = (run.run_id, name)
+        if key not in self._captures:
+            if f"hidden_states/{name}.npz" not in run.artifacts:
+                raise NotTestable(f"{run.label}: no {name} capture")
+            cap = run.hidden_states(name)
+            keep = ("ball_count", "sequence_length", "final_pred", "step_pred", "frame_pred", "sample_id")
+            self._captures[key] = {k: np.asarray(cap[k]) for k in keep if k in cap}
+        return self._captures[key]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -148,14 +162,18 @@ def run_scores(
     key = (run.run_id, reading, capture)
     if key not in ev._scores:
         name = capture if capture == "best" else first_capture(run)
-        if name is None or f"hidden_states/{name}.npz" not in run.artifacts:
-            raise NotTestable(f"{run.label}: no {'best' if capture == 'best' else 'earliest'} capture")
-        cap = run.hidden_states(name)
+        if name is None:
+            raise NotTestable(f"{run.label}: no earliest capture")
+        cap = ev.capture(run, name)
         if "sample_id" not in cap:
             raise NotTestable(f"{run.label}: its {name} capture has no sample_id to align sequences by")
-        ids = np.asarray(cap["sample_id"]).astype(str)
+        try:
+            scores = readings.sequence_scores(cap, reading)
+        except KeyError as err:
+            raise NotTestable(f"{run.label}: its {name} capture lacks {err}") from None
+        ids = cap["sample_id"].astype(str)
         order = np.argsort(ids, kind="stable")
-        ev._scores[key] = (ids[order], readings.sequence_scores(cap, reading)[order])
+        ev._scores[key] = (ids[order], scores[order])
     return ev._scores[key]  # type: ignore[return-value]
 
 
@@ -234,7 +252,8 @@ def _mean_text(ev: Evidence, row: str, reading: str) -> str:
 
 
 # --- accuracy comparisons, per reading ---------------------------------------------------------------
-Comparison = tuple[str, str, Callable[[stats.Interval, str], Part]]  # a, b, rule
+Rule = Callable[[stats.Interval, str], Part]
+Comparison = tuple[str, str, Rule] | tuple[str, str, Rule, float]  # a, b, rule[, interval level]
 
 
 def _comparison_parts(
@@ -245,11 +264,12 @@ def _comparison_parts(
 
     def parts(capture: str) -> list[Part]:
         _aligned(ev, rows, reading, capture)
-        return [
-            rule(stats.paired_difference(row_scores(ev, a, reading, capture), row_scores(ev, b, reading, capture)),
-                 f"{a} - {b}")
-            for a, b, rule in tests
-        ]  # fmt: skip
+        out = []
+        for a, b, rule, *level in tests:
+            a_scores, b_scores = row_scores(ev, a, reading, capture), row_scores(ev, b, reading, capture)
+            iv = stats.paired_difference(a_scores, b_scores, level=level[0] if level else stats.LEVEL)
+            out.append(rule(iv, f"{a} - {b}"))
+        return out
 
     trained = parts("best")
     ours = "; ".join(_mean_text(ev, r, reading) for r in rows)
@@ -294,7 +314,9 @@ def claim_pretraining(ev: Evidence, reading: str, paper_acc: Mapping[tuple[str, 
 
 def _shuffled(row: str) -> Callable[[Evidence, str], Outcome]:
     def test(ev: Evidence, reading: str) -> Outcome:
-        parts, ours, base = _comparison_parts(ev, reading, ("E3", row), [(row, "E3", equivalence)])
+        parts, ours, base = _comparison_parts(
+            ev, reading, ("E3", row), [(row, "E3", equivalence, EQUIVALENCE_LEVEL)]
+        )
         m3, m6 = converged_values(ev.runs, "E3"), converged_values(ev.runs, row)
         # The joint MSE is one number per run (no per-sequence values): the bootstrap is over seeds only.
         iv = stats.paired_difference([np.array([x]) for x in m6], [np.array([x]) for x in m3])
@@ -332,9 +354,7 @@ def smoothed_curve(run: RunRecord) -> pd.Series:
 def majority_rate(ev: Evidence, run: RunRecord) -> float:
     """The majority-class rate of the validation set (what a network that learned only the prior gets), from
     the counts of the run's best capture."""
-    if "hidden_states/best.npz" not in run.artifacts:
-        raise NotTestable(f"{run.label}: no best capture for the majority-class rate")
-    counts = np.asarray(run.hidden_states("best")["ball_count"])
+    counts = ev.capture(run, "best")["ball_count"]
     return float(np.bincount(counts.astype(np.int64)).max() / len(counts))
 
 
@@ -350,11 +370,11 @@ def latent_period(curve: pd.Series, majority: float) -> float:
 
 def sharp_share(curve: pd.Series) -> float:
     """The largest gain over any `SHARP_WINDOW_EPOCHS`-epoch window, as a share of the whole gain (the maximum
-    minus the first validation); NaN for a curve that does not rise."""
+    minus the first validation); 0 for a curve that does not rise (no transition at all)."""
     v, e = curve.to_numpy(), curve.index.to_numpy(dtype=float)
     total = v.max() - v[0]
     if total <= 0:
-        return math.nan
+        return 0.0
     best = max(
         v[j] - v[i] for i in range(len(v)) for j in range(i, len(v)) if e[j] - e[i] <= SHARP_WINDOW_EPOCHS
     )
@@ -386,9 +406,8 @@ def claim_latent_period(ev: Evidence) -> Outcome:
         threshold(latent.mean(), latent.mean() >= LATENT_MIN_EPOCHS,
                   f"E3 latent period (smoothed accuracy ≤ majority + {LATENT_ABOVE_MAJORITY_PTS:g} points) "
                   f"{latent.mean():.0f} epochs (seeds {_seed_list(latent)}; ≥ {LATENT_MIN_EPOCHS} needed, paper 20-50)"),
-        threshold(np.nanmean(sharp) if not np.isnan(sharp).all() else math.nan,
-                  bool(np.nanmean(sharp) >= SHARP_SHARE) if not np.isnan(sharp).all() else False,
-                  f"E3 largest {SHARP_WINDOW_EPOCHS}-epoch gain {np.nanmean(sharp):.2f} of its whole gain "
+        threshold(sharp.mean(), bool(sharp.mean() >= SHARP_SHARE),
+                  f"E3 largest {SHARP_WINDOW_EPOCHS}-epoch gain {sharp.mean():.2f} of its whole gain "
                   f"(seeds {_seed_list(sharp, 2)}; ≥ {SHARP_SHARE:g} needed)"),
         threshold(v[:, 0].mean(), bool(v[:, 0].mean() >= V_EARLY_OF_PLATEAU),
                   f"V1 reaches {v[:, 0].mean():.2f} of its plateau in the first {round(100 * EARLY_SHARE)} % "
@@ -541,8 +560,8 @@ def jpca_methods(ev: Evidence) -> list[str]:
 
 def claim_rotation(ev: Evidence, method: str = "official") -> Outcome:
     tests: list[HeadlineTest] = []
-    for f in sorted({r.fraction for r in select(ev.runs, "E3")}):
-        pr, ps = PAPER_PHASE.get(round(f, 2), (math.nan, math.nan))
+    for f in sorted({r.fraction for r in select(ev.runs, "E3")} & set(PAPER_PHASE)):
+        pr, ps = PAPER_PHASE[f]
         at = f"{round(100 * f)}%, {method}"
         tests.append((f"phase vs count r ({at}) ≥ {pr - PHASE_R_BELOW:.2f} (paper {pr:g} - {PHASE_R_BELOW:g})",
                       lambda v, at=at, pr=pr: (x := v(f"phase vs count r ({at})"), x >= pr - PHASE_R_BELOW), f"r {at}"))  # fmt: skip
