@@ -251,23 +251,32 @@ def curve_runs(e_curve: np.ndarray, v_curve: np.ndarray) -> list[RunRecord]:
 
 
 def test_latent_period_sharp_rise_and_early_vision_plateau():
+    from repro.data.ceilings import floors
+
     majority = np.bincount(TRUTH).max() / N_SEQ
-    late_sharp = sig(80, majority, 0.9)  # at chance until ~epoch 70, then +80 points in ~20 epochs
+    # "chance" on the default reading (the last real frame) is the step-only floor: a network that knows only
+    # the step number scores the counts its prior favours at their own step
+    chance = floors(TRUTH, TRUTH)["last_real"]
+    assert chance > majority
+    late_sharp = sig(80, chance, 0.99)  # at chance until ~epoch 70, then a sharp rise in ~20 epochs
     v_early = sig(10, majority, 0.65)
     out = verdict(5, C.Evidence("c", curve_runs(late_sharp, v_early)))
     assert out.verdict == C.REPRODUCED, out.reason
     assert "E3 latent period" in out.reason and "≥ 20 needed, paper 20-50" in out.reason
     # an embodied curve that rises from the start, slowly: no latent period, no sharp transition
-    slow = majority + (0.9 - majority) * EPOCHS / EPOCHS[-1]
+    slow = chance + 0.06 + (0.99 - chance - 0.06) * EPOCHS / EPOCHS[-1]
     out = verdict(5, C.Evidence("c", curve_runs(slow, v_early)))
     assert out.verdict == C.MIXED and out.reason.count("(contradicted)") == 2
     # a curve that never rises has no sharp transition (contradicted, not "not testable")
-    flat = np.full(len(EPOCHS), majority)
+    flat = np.full(len(EPOCHS), chance)
     out = verdict(5, C.Evidence("c", curve_runs(flat, v_early)))
     assert out.verdict == C.MIXED
     assert "gain 0.00 of its whole gain (seeds 0.00, 0.00; ≥ 0.5 needed) (contradicted)" in out.reason
     # a latent period of 15 epochs is below the 20-epoch bound
-    assert C.latent_period(pd.Series(sig(20, majority, 0.9, 1.0), EPOCHS), majority) == 15
+    assert C.latent_period(pd.Series(sig(17.5, chance, 0.99, 1.0), EPOCHS), chance) == 15
+    # a curve that only reaches the step-only floor has not left its latent period
+    at_floor = sig(20, majority, chance + 0.02)
+    assert C.latent_period(pd.Series(at_floor, EPOCHS), chance) == EPOCHS[-1]
     # a vision-only curve that keeps rising late
     v_late = sig(200, majority, 0.65, 20.0)
     out = verdict(5, C.Evidence("c", curve_runs(late_sharp, v_late)))

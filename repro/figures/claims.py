@@ -51,7 +51,7 @@ EQUIVALENCE_PTS = 5.0
 EQUIVALENCE_LEVEL = 0.90
 # Claim 5: the learning curves, smoothed by a centred moving mean over SMOOTH validations.
 SMOOTH = 3
-LATENT_ABOVE_MAJORITY_PTS = 5.0  # "near chance" = at most the majority-class rate + 5 points
+LATENT_ABOVE_FLOOR_PTS = 5.0  # "near chance" = at most the reading's step-only floor + 5 points
 LATENT_MIN_EPOCHS = 20  # "approximately 20-50 epochs": at least 20
 SHARP_WINDOW_EPOCHS = 30
 SHARP_SHARE = 0.5  # "sharp": the largest 30-epoch gain is at least half of the whole gain
@@ -351,17 +351,21 @@ def smoothed_curve(run: RunRecord) -> pd.Series:
     return curve.rolling(SMOOTH, center=True, min_periods=1).mean()
 
 
-def majority_rate(ev: Evidence, run: RunRecord) -> float:
-    """The majority-class rate of the validation set (what a network that learned only the prior gets), from
-    the counts of the run's best capture."""
-    counts = ev.capture(run, "best")["ball_count"]
-    return float(np.bincount(counts.astype(np.int64)).max() / len(counts))
+def chance_rate(ev: Evidence, run: RunRecord) -> float:
+    """ "Chance" on the default reading: what a network that knows only the step number and the prior over counts
+    scores (`repro.data.ceilings.floors`: the majority class at padded step 10, 70.7 % at the last real frame
+    on the paper's split), with the validation counts of the run's best capture as the prior (the splits share
+    their distribution)."""
+    from repro.data.ceilings import floors
+
+    counts = ev.capture(run, "best")["ball_count"].astype(np.int64)
+    return floors(counts, counts)[readings.DEFAULT_READING]
 
 
-def latent_period(curve: pd.Series, majority: float) -> float:
-    """The last validated epoch at or below majority + `LATENT_ABOVE_MAJORITY_PTS` before the curve first rises
+def latent_period(curve: pd.Series, chance: float) -> float:
+    """The last validated epoch at or below chance + `LATENT_ABOVE_FLOOR_PTS` before the curve first rises
     above it (0 when the first validation is already above)."""
-    above = curve.to_numpy() > majority + LATENT_ABOVE_MAJORITY_PTS / 100
+    above = curve.to_numpy() > chance + LATENT_ABOVE_FLOOR_PTS / 100
     if not above.any():
         return float(curve.index[-1])
     first = int(np.argmax(above))
@@ -399,12 +403,12 @@ def _seed_list(values: Sequence[float], digits: int = 0) -> str:
 
 def claim_latent_period(ev: Evidence) -> Outcome:
     e_runs, v_runs = converged_runs(ev.runs, "E3"), converged_runs(ev.runs, "V1")
-    latent = np.array([latent_period(smoothed_curve(r), majority_rate(ev, r)) for r in e_runs])
+    latent = np.array([latent_period(smoothed_curve(r), chance_rate(ev, r)) for r in e_runs])
     sharp = np.array([sharp_share(smoothed_curve(r)) for r in e_runs])
     v = np.array([early_plateau(smoothed_curve(r)) for r in v_runs])
     parts = [
         threshold(latent.mean(), latent.mean() >= LATENT_MIN_EPOCHS,
-                  f"E3 latent period (smoothed accuracy ≤ majority + {LATENT_ABOVE_MAJORITY_PTS:g} points) "
+                  f"E3 latent period (smoothed accuracy ≤ the step-only floor + {LATENT_ABOVE_FLOOR_PTS:g} points) "
                   f"{latent.mean():.0f} epochs (seeds {_seed_list(latent)}; ≥ {LATENT_MIN_EPOCHS} needed, paper 20-50)"),
         threshold(sharp.mean(), bool(sharp.mean() >= SHARP_SHARE),
                   f"E3 largest {SHARP_WINDOW_EPOCHS}-epoch gain {sharp.mean():.2f} of its whole gain "
@@ -662,7 +666,8 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
               "transition to rapid improvement; [the vision-only model] reaching approximately 60% accuracy "
               "within the first 20 epochs, but subsequently plateaued", RESULTS_1,
               f"on the default reading's validation curve, smoothed by a centred mean over {SMOOTH} validations: "
-              f"E3's latent period (epochs at ≤ the majority-class rate + {LATENT_ABOVE_MAJORITY_PTS:g} points) ≥ "
+              f"E3's latent period (epochs at ≤ the reading's step-only floor, the accuracy of a network that knows "
+              f"only the step number, + {LATENT_ABOVE_FLOOR_PTS:g} points) ≥ "
               f"{LATENT_MIN_EPOCHS} epochs; sharp: its largest {SHARP_WINDOW_EPOCHS}-epoch gain ≥ "
               f"{round(100 * SHARP_SHARE)} % of its whole gain; V1 reaches ≥ {round(100 * V_EARLY_OF_PLATEAU)} % of "
               f"its plateau (the mean of the last {round(100 * EARLY_SHARE)} % of the epochs) in the first "
