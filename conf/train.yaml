@@ -5,6 +5,9 @@ defaults:
   - dataset: paper
   - data: default
   - model: embodied
+  - trainer: default             # the Lightning Trainer's arguments (conf/trainer/default.yaml)
+  - scheduler: cosine            # the learning-rate schedule: cosine | constant (conf/scheduler/)
+  - callbacks: default           # the run's Lightning callbacks (conf/callbacks/default.yaml)
   - experiment: null
   - profile: cpu
   - override hydra/job_logging: none   # the jobs print their own lines; no second copy through logging
@@ -19,19 +22,10 @@ optim:                          # Methods "Training" and the official trainer (n
   lr: 1.0e-4
   weight_decay: 1.0e-5          # L2 inside Adam (not AdamW)
   betas: [0.9, 0.999]
-  scheduler: cosine             # CosineAnnealingLR over trainer.max_epochs, stepped per epoch; none: constant
 
-trainer:
-  max_epochs: 250
-  gradient_clip_val: 1.0
-  accelerator: auto
-  devices: 1
-  precision: 32-true            # auto-bf16: bf16-mixed on a CPU with native bf16 (AMX / AVX512-BF16), else 32-true
-  channels_last: false          # speed options, measured in `make bench` (docs/training.md, "Benchmark")
+speed:                          # speed options of the module, not Trainer arguments (repro.training.speed); measured
+  channels_last: false          # in `make bench` (docs/training.md, "Benchmark"); not part of the run key
   compile: false                # torch.compile of the visual encoder
-  enable_progress_bar: true
-  deterministic: false
-  check_val_every_n_epoch: 1    # validation (and best-checkpoint selection) every n epochs
 
 tracking:
   uri: sqlite:///${runs_dir:}/mlflow.db

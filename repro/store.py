@@ -6,7 +6,8 @@
     found.reason("E9", 0.1)                     # why a (row, fraction) has no finished run, or None
 
 The grid's progress (`repro.grid.sweep`), the tables (`repro.grid.table`) and the figures (`repro.figures`)
-all read the store through `load_runs`, so they agree on which runs count and on what a missing cell says.
+all read the store through `load_runs`, so they agree on which runs count (`repro.training.tracking.counted_run`,
+the rule `repro train` skips by) and on what a missing cell says.
 With `keys`, only runs whose run key (`repro.training.tracking.run_key`) is a wanted cell's count; a store
 written before the current run identity is re-keyed first (`upgrade_run_keys`). Without `keys`, every run
 with a `row` tag counts, the newest FINISHED one per (row, fraction, seed).
@@ -29,7 +30,14 @@ import numpy as np
 import pandas as pd
 
 from repro.experiments import row_index
-from repro.training.tracking import CONDITION_TAG, DEFAULT_CONDITION, RUN_KEY_TAG, Tracker, upgrade_run_keys
+from repro.training.tracking import (
+    CONDITION_TAG,
+    DEFAULT_CONDITION,
+    RUN_KEY_TAG,
+    Tracker,
+    counted_run,
+    upgrade_run_keys,
+)
 
 # The figure stage downloads hundreds of small artifacts; MLflow's per-file progress bar would bury its own log.
 os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
@@ -165,8 +173,14 @@ def _lazy(name: str, load: Any) -> property:
     return property(get, put)
 
 
-RunRecord.history = _lazy("history", lambda r: _history(r._store(), r.run_id, r.metric_keys))  # type: ignore[assignment]
-RunRecord.artifacts = _lazy("artifacts", lambda r: _artifacts(r._store(), r.run_id))  # type: ignore[assignment]
+def _history(record: RunRecord) -> pd.DataFrame:
+    """Every epoch metric the run logged (not the system metrics, not the best/* summaries)."""
+    keys = [k for k in record.metric_keys if not k.startswith(("system/", "best/"))]
+    return record._store().history(record.run_id, keys)
+
+
+RunRecord.history = _lazy("history", _history)  # type: ignore[assignment]
+RunRecord.artifacts = _lazy("artifacts", lambda r: r._store().list_artifacts(r.run_id))  # type: ignore[assignment]
 
 
 @dataclasses.dataclass
@@ -315,33 +329,12 @@ def load_runs(
                 groups.setdefault((str(c.row), float(c.fraction), int(c.seed)), [])
     runs, missing = [], []
     for where, group in groups.items():
-        finished = [r for r in group if r.status == "FINISHED"]
-        if finished:
-            runs.append(finished[0])
+        counted = counted_run(group, lambda r: r.status)  # `group` is newest first
+        if counted is not None:
+            runs.append(counted)
         else:
             missing.append(_missing(*where[:3], group))
     return StoreRuns(sorted(runs, key=_sort_key), sorted(missing, key=_sort_key), attempts)
-
-
-def _artifacts(tracker: Tracker, run_id: str, path: str | None = None) -> list[str]:
-    out = []
-    for item in tracker.client.list_artifacts(run_id, path):
-        if item.is_dir:
-            out += _artifacts(tracker, run_id, item.path)
-        else:
-            out.append(item.path)
-    return out
-
-
-def _history(tracker: Tracker, run_id: str, keys: Iterable[str]) -> pd.DataFrame:
-    columns: dict[str, dict[int, float]] = {}
-    for key in keys:
-        if key.startswith(("system/", "best/")):
-            continue
-        columns[key] = {m.step: m.value for m in tracker.metric_history(run_id, key)}
-    frame = pd.DataFrame(columns).sort_index()
-    frame.index.name = "epoch"
-    return frame
 
 
 def select(

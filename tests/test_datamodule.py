@@ -84,7 +84,7 @@ def test_within_sequence_shuffle_permutes_steps_of_each_sequence_only():
 
 def test_datamodule_splits_fractions_and_shuffles_training_batches_only(fake_dataset: Path, tmp_path: Path):
     def make(**kw):
-        dm = CountingDataModule(
+        dm = CountingDataModule.with_defaults(
             root=fake_dataset / DATA_DIR_NAME, cache_dir=tmp_path / "cache", image_size=64, batch_size=4, **kw
         )
         dm.setup("fit")

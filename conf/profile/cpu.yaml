@@ -12,9 +12,9 @@
 # over full runs against fp32, bf16 kept E3 and V1 (mean paired differences -0.3 and +1.3 points) but put V2
 # 2.1 points lower in 4 of 4 paired runs, enough to move the E3 - V2 comparison (docs/training.md "Benchmark").
 # Whether each run converged is recorded per run (repro.training.convergence) and marked in every table.
+defaults:
+  - override /scheduler: constant
 profile_name: cpu
-optim:
-  scheduler: none
 data:
   image_size: 64
 trainer:

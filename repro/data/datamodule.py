@@ -102,23 +102,28 @@ class _Collate:
 
 
 class CountingDataModule(L.LightningDataModule):
+    """The training and validation batches of a run. Every setting is required: their values live in one place,
+    conf/data/default.yaml (the run's `seed` from conf/train.yaml), and `datamodule_from_config` passes them;
+    `with_defaults` fills those not given from there."""
+
     def __init__(
         self,
+        *,
         root: str | Path,
-        splits_dir: str | Path | None = None,
-        cache_dir: str | Path = "runs/cache",
-        image_size: int = 224,
-        fraction: float = 1.0,
-        curriculum: str = "random",
-        joint_shuffle: bool = False,
-        joint_shuffle_mode: str = "across_batch",
-        joint_indices: tuple[int, ...] = (0, 5),
-        max_len: int = 11,
-        batch_size: int = 32,
-        num_workers: int = 0,
-        order_seed: int = 42,
-        seed: int = 2048,
-        train_limit: int | None = None,
+        splits_dir: str | Path | None,
+        cache_dir: str | Path,
+        image_size: int,
+        fraction: float,
+        curriculum: str,
+        joint_shuffle: bool,
+        joint_shuffle_mode: str,
+        joint_indices: tuple[int, ...],
+        max_len: int,
+        batch_size: int,
+        num_workers: int,
+        order_seed: int,
+        seed: int,
+        train_limit: int | None,
     ) -> None:
         super().__init__()
         if joint_shuffle_mode not in MODES:
@@ -139,6 +144,20 @@ class CountingDataModule(L.LightningDataModule):
         self.seed = int(seed)
         self.train_limit = train_limit
         self.cache: FrameCache | None = None
+
+    @classmethod
+    def with_defaults(cls, **settings: Any) -> CountingDataModule:
+        """A DataModule with ``settings`` and, for every other setting, the value of the composed `train` config
+        (conf/data/default.yaml and `seed`): for tests and notebooks that change a few settings."""
+        from omegaconf import OmegaConf
+
+        from repro.config import compose
+
+        cfg = compose("train")
+        data = OmegaConf.to_container(cfg.data, resolve=True)
+        assert isinstance(data, dict)
+        data.pop("_target_", None)
+        return cls(**{**data, "seed": int(cfg.seed), **settings})
 
     def load_cache(self) -> FrameCache:
         if self.cache is None:

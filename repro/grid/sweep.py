@@ -398,13 +398,12 @@ def estimate_wall_time(cell: Cell, steps: int = 5) -> WallTimeEstimate:
     """Train `cell` for two short epochs (`steps` training steps each, a whole validation, checkpoints saved as a
     run saves them) with the torch threads its job will have; time the steps, the validation and the rest of
     the second epoch, and scale them to the whole run (every epoch's batches, every validation)."""
-    import lightning as L
     import torch
     from lightning.pytorch.callbacks import ModelCheckpoint
 
+    from repro.training.build import datamodule_from_config, module_from_config, trainer_from_config
     from repro.training.callbacks import checkpoint_interval
-    from repro.training.speed import trainer_precision
-    from repro.training.train import build_datamodule, build_module_from_config
+    from repro.training.speed import apply_options
 
     cfg = cell.cfg
     assert cfg is not None
@@ -414,24 +413,22 @@ def estimate_wall_time(cell: Cell, steps: int = 5) -> WallTimeEstimate:
     scratch = Path(cfg.tracking.checkpoint_dir).parent
     scratch.mkdir(parents=True, exist_ok=True)
     try:
-        dm = build_datamodule(cfg)
-        module = build_module_from_config(cfg)
+        dm = datamodule_from_config(cfg)
+        module = apply_options(module_from_config(cfg), cfg.speed)  # as the run trains it
         timer = _epoch_timer()
         with tempfile.TemporaryDirectory(dir=scratch, prefix=".estimate-") as tmp:
             checkpoint = ModelCheckpoint(
                 dirpath=tmp, filename="best", monitor="val/loss", save_last=True, save_on_train_epoch_end=True
             )
-            trainer = L.Trainer(
+            # the run's Trainer, for two short epochs, both validated (the second one is timed)
+            trainer = trainer_from_config(
+                cfg,
+                [timer, checkpoint],
                 max_epochs=2,
                 limit_train_batches=steps,
-                accelerator=str(cfg.trainer.accelerator),
-                devices=cfg.trainer.devices,
-                precision=trainer_precision(cfg.trainer),
-                logger=False,
+                check_val_every_n_epoch=1,
                 enable_progress_bar=False,
-                enable_model_summary=False,
-                num_sanity_val_steps=0,
-                callbacks=[timer, checkpoint],
+                default_root_dir=tmp,
             )
             trainer.fit(module, datamodule=dm)
         train_batches = len(dm.train_dataloader())

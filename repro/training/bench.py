@@ -37,9 +37,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from repro.models import embodied_losses, padded_images, reference_embodied_forward
 from repro.training import speed
+from repro.training.build import datamodule_from_config, module_from_config, trainer_from_config
 from repro.training.callbacks import checkpoint_interval
-from repro.training.modules import build_module
-from repro.training.train import build_datamodule
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,18 +95,17 @@ class _Batches(torch.utils.data.Dataset):
 
 
 def _trainer(cfg: DictConfig, precision: str) -> L.Trainer:
-    return L.Trainer(
+    """The run config's Trainer (`repro.training.build.trainer_from_config`) for one epoch of the given batches on
+    the CPU in ``precision``: no validation, no checkpoints, no progress bar."""
+    return trainer_from_config(
+        cfg,
         max_epochs=1,
         accelerator="cpu",
         devices=1,
         precision=precision,
-        gradient_clip_val=float(cfg.trainer.gradient_clip_val),
-        logger=False,
         enable_checkpointing=False,
         enable_progress_bar=False,
-        enable_model_summary=False,
         limit_val_batches=0,
-        num_sanity_val_steps=0,
     )
 
 
@@ -147,13 +145,9 @@ def _floor_epoch(module: Any, batches: list[dict[str, Any]], bf16: bool = False)
 
 def _module(cfg: DictConfig, variant: Variant | None = None) -> Any:
     L.seed_everything(int(cfg.seed), verbose=False)
-    module = build_module(
-        "embodied",
-        model=OmegaConf.to_container(cfg.model, resolve=True),
-        optim=OmegaConf.to_container(cfg.optim, resolve=True),
-        max_epochs=1,
-        max_count=int(cfg.dataset.max_count),
-    )
+    module = module_from_config(
+        cfg
+    )  # the run's module; its speed options are the variant's, not the config's
     if variant is not None and variant.channels_last:
         speed.to_channels_last(module)
     if variant is not None and variant.compile:
@@ -193,7 +187,7 @@ def run_benchmark(
             "the benchmark compares embodied training steps; use an embodied experiment (e.g. E3)"
         )
     L.seed_everything(int(cfg.seed), verbose=False)
-    dm = build_datamodule(cfg)
+    dm = datamodule_from_config(cfg)
     dm.setup("fit")
     n_train = len(dm.train_dataloader())  # the run config's training batches per epoch
     batches = list(dm.train_dataloader())[: max(1, int(n_batches))]
@@ -355,7 +349,7 @@ def loss_curve(
 ) -> list[float]:
     """The training loss of the first ``steps`` optimiser steps of the package step with ``variant`` (same seed,
     same batches in the same order, cycling): what `tests/test_speed.py` compares between options."""
-    dm = build_datamodule(cfg)
+    dm = datamodule_from_config(cfg)
     dm.setup("fit")
     L.seed_everything(int(cfg.seed), verbose=False)
     batches = list(dm.train_dataloader())[: n_batches or None]

@@ -20,7 +20,7 @@ import json
 import os
 import random
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import lightning as L
 import numpy as np
@@ -30,15 +30,25 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from repro.training.tracking import Tracker
 
 
+class TrainingRun(Protocol):
+    """What the callbacks that write to the store are given (`repro.training.tracked_run.TrackedRun`)."""
+
+    tracker: Tracker
+    run_id: str | None
+    checkpoint_dir: Path
+
+
 def _epoch(trainer: L.Trainer) -> int:
     return int(trainer.current_epoch) + 1  # 1-based, as the official epoch_K checkpoints
 
 
 class EpochMetricsLogger(L.Callback):
-    def __init__(self, tracker: Tracker, run_id: str, out_dir: Path) -> None:
-        self.tracker = tracker
-        self.run_id = run_id
-        self.out_dir = Path(out_dir)
+    """Writes to ``run`` (its store and its checkpoint folder, where `val_confusion.json` is kept)."""
+
+    def __init__(self, run: TrainingRun) -> None:
+        self.tracker = run.tracker
+        self.run_id = str(run.run_id)
+        self.out_dir = Path(run.checkpoint_dir)
         self.best_loss = float("inf")
         self.best_epoch = 0
         self.best: dict[str, float] = {}
@@ -93,18 +103,12 @@ def capture_arrays(capture: dict[str, list[np.ndarray]]) -> dict[str, np.ndarray
 
 
 class HiddenStateCapture(L.Callback):
-    def __init__(
-        self,
-        tracker: Tracker,
-        run_id: str,
-        out_dir: Path,
-        epochs: list[int],
-        best: bool = True,
-        last: bool = True,
-    ) -> None:
-        self.tracker = tracker
-        self.run_id = run_id
-        self.out_dir = Path(out_dir)
+    """Writes `<checkpoint folder>/hidden_states/<name>.npz` of ``run`` and logs them to its store."""
+
+    def __init__(self, run: TrainingRun, epochs: list[int], best: bool, last: bool) -> None:
+        self.tracker = run.tracker
+        self.run_id = str(run.run_id)
+        self.out_dir = Path(run.checkpoint_dir) / "hidden_states"
         self.epochs = {int(e) for e in epochs}
         self.best = best
         self.last = last

@@ -49,8 +49,6 @@ import lightning as L
 import numpy as np
 import pandas as pd
 
-from repro.training.tracking import Tracker
-
 PREFIX = "convergence/"
 STATUS_TAG = "convergence"
 REASON_TAG = "convergence_reason"
@@ -60,7 +58,11 @@ RULE_TAG = "convergence_rule"
 # 3: the validation accuracy's change is the difference of the means of the last two fifths, not a slope.
 RULE_VERSION = "3"
 CONVERGED, STILL_LEARNING, NOT_LEARNED = "converged", "still learning", "not learned"
+# A diagnosis that could not be made (no usable history, an unreadable artifact): its reason is the error, and it
+# counts as not converged (`Diagnosis.converged`, `run_converged`); the tables mark it `UNKNOWN_MARK`.
+DIAGNOSIS_FAILED = "diagnosis failed"
 TRAIN_LOSS, VAL_LOSS, VAL_ACC = "train/loss", "val/loss", "val/final_accuracy"
+HISTORY_KEYS = (TRAIN_LOSS, VAL_LOSS, VAL_ACC)  # what `diagnose` reads of a run's history
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,7 +76,7 @@ class ConvergenceRule:
 
 @dataclasses.dataclass(frozen=True)
 class Diagnosis:
-    status: str  # converged | still learning | not learned
+    status: str  # converged | still learning | not learned | diagnosis failed
     reason: str
     best_epoch: int
     train_loss_change_rel: float
@@ -84,7 +86,19 @@ class Diagnosis:
 
     @property
     def converged(self) -> bool:
+        """True only for a run that passed the rule; False for every other status, a failed diagnosis included."""
         return self.status == CONVERGED
+
+    @property
+    def failed(self) -> bool:
+        """The diagnosis could not be made; `reason` says why."""
+        return self.status == DIAGNOSIS_FAILED
+
+    @classmethod
+    def of_error(cls, err: BaseException) -> Diagnosis:
+        """The diagnosis of a run whose diagnosis raised ``err``: DIAGNOSIS_FAILED, the error as the reason."""
+        reason = f"{type(err).__name__}: {err}".split("\n")[0][:500]
+        return cls(DIAGNOSIS_FAILED, reason, 0, math.nan, math.nan, math.nan, 0)
 
     def metrics(self) -> dict[str, float]:
         return {
@@ -186,15 +200,6 @@ def majority_rate(confusion: Any) -> float:
     return float(c.sum(1).max() / total) if total > 0 else math.nan
 
 
-def store_history(
-    tracker: Tracker, run_id: str, keys: tuple[str, ...] = (TRAIN_LOSS, VAL_LOSS, VAL_ACC)
-) -> pd.DataFrame:
-    columns = {k: {m.step: m.value for m in tracker.metric_history(run_id, k)} for k in keys}
-    frame = pd.DataFrame(columns).sort_index()
-    frame.index.name = "epoch"
-    return frame
-
-
 def recorded(tags: Mapping[str, str], metrics: Mapping[str, float]) -> Diagnosis | None:
     """The diagnosis a run recorded (its tags and latest metrics), or None for a run from before it or recorded
     under another version of the rule (`RULE_VERSION`)."""
@@ -214,20 +219,24 @@ class ConvergenceDiagnostic(L.Callback):
     """At the end of fit: the run's diagnosis (`diagnose`) from its history in the store, logged to the run.
     The chance level is the majority-class rate of the last validation's confusion matrix."""
 
-    def __init__(self, tracker: Tracker, run_id: str, rule: ConvergenceRule | None = None) -> None:
-        self.tracker = tracker
-        self.run_id = run_id
+    def __init__(self, run: Any, rule: ConvergenceRule | None = None) -> None:
+        # run: a `repro.training.callbacks.TrainingRun` (its store and run id)
+        self.tracker = run.tracker
+        self.run_id = str(run.run_id)
         self.rule = rule or ConvergenceRule()
         self.diagnosis: Diagnosis | None = None
 
     def on_fit_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if trainer.interrupted:
             return
-        history = store_history(self.tracker, self.run_id)
+        history = self.tracker.history(self.run_id, HISTORY_KEYS)
         if history.empty:
             return
-        chance = majority_rate(pl_module.metrics["val"].confusion)
-        self.diagnosis = diagnose(history, chance, self.rule)
+        try:
+            chance = majority_rate(pl_module.metrics["val"].confusion)
+            self.diagnosis = diagnose(history, chance, self.rule)
+        except Exception as err:  # noqa: BLE001 - the run trained; its diagnosis says why it could not be made
+            self.diagnosis = Diagnosis.of_error(err)
         self.tracker.log_metrics(self.run_id, self.diagnosis.metrics(), step=int(history.index.max()))
         self.tracker.set_tags(self.run_id, self.diagnosis.tags())
         print(f"[train] convergence: {self.diagnosis.status} ({self.diagnosis.reason})", flush=True)
@@ -235,13 +244,14 @@ class ConvergenceDiagnostic(L.Callback):
 
 # --- reading it back: the tables and figures ----------------------------------------------------------
 NOT_CONVERGED_MARK = "†"  # a cell with a seed that has not converged
-UNKNOWN_MARK = "?"  # a cell with a seed whose convergence cannot be told (no history in the store)
+UNKNOWN_MARK = "?"  # a cell with a seed whose convergence cannot be told (the diagnosis failed: it says why)
 
 
-def run_convergence(run: Any) -> Diagnosis | None:
+def run_convergence(run: Any) -> Diagnosis:
     """A stored run's diagnosis (a `repro.store.RunRecord`): the one it recorded, or for a run from before the
-    diagnostic, `diagnose` on its history with the chance level of its last validation confusion matrix;
-    None when neither can be read."""
+    diagnostic, `diagnose` on its history with the chance level of its last validation confusion matrix. When
+    that cannot be made (no usable history, an unreadable artifact), a DIAGNOSIS_FAILED diagnosis whose reason is
+    the error (`Diagnosis.of_error`): never None, never an exception."""
     cached = getattr(run, "_convergence", None)
     if cached is not None:
         return cached
@@ -255,28 +265,33 @@ def run_convergence(run: Any) -> Diagnosis | None:
                 confusions = json.loads(run.artifact_file("metrics/val_confusion.json").read_text())
                 chance = majority_rate(confusions[max(confusions, key=int)])
             found = diagnose(run.history, chance)
-        except Exception:  # noqa: BLE001 - a run without a usable history is "unknown", never an error
-            found = None
-    if found is not None:
-        try:
-            run._convergence = found
-        except AttributeError:  # a frozen or slotted stand-in: read again next time
-            pass
+        except Exception as err:  # noqa: BLE001 - a diagnosis that cannot be made says why, never raises
+            found = Diagnosis.of_error(err)
+    try:
+        run._convergence = found
+    except AttributeError:  # a frozen or slotted stand-in: read again next time
+        pass
     return found
+
+
+def run_converged(run: Any) -> bool:
+    """Has this stored run converged? `run_convergence(run).converged`: False for a run still learning, one that
+    has not learned, and one whose diagnosis failed. What the claims and the tables ask."""
+    return run_convergence(run).converged
 
 
 def cell_convergence(runs: Any) -> tuple[str, str, int]:
     """The mark of a cell (its runs: the seeds of one row and fraction), a note naming each seed that has not
-    converged or cannot be told, and how many have converged. Mark: "" (every seed converged),
-    `NOT_CONVERGED_MARK` or `UNKNOWN_MARK`."""
+    converged or whose diagnosis failed (with why), and how many have converged. Mark: "" (every seed
+    converged), `NOT_CONVERGED_MARK` (a seed has not), else `UNKNOWN_MARK` (a seed's diagnosis failed)."""
     notes, mark, n = [], "", 0
     for run in runs:
         d = run_convergence(run)
-        if d is None:
-            notes.append(f"s{run.seed}: convergence unknown")
-            mark = mark or UNKNOWN_MARK
-        elif d.converged:
+        if d.converged:
             n += 1
+        elif d.failed:
+            notes.append(f"s{run.seed}: convergence unknown ({d.reason})")
+            mark = mark or UNKNOWN_MARK
         else:
             notes.append(f"s{run.seed}: {d.status} ({d.reason})")
             mark = NOT_CONVERGED_MARK

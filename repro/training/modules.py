@@ -1,8 +1,8 @@
 """LightningModules: the embodied model and the two vision-only baselines, with their losses and metrics.
 
 Optimisation follows the paper and the official trainer (Methods "Training"; notes §5): Adam, lr 1e-4,
-weight decay 1e-5 (L2 inside Adam, not AdamW), cosine annealing over all epochs stepped once per epoch,
-gradient clipping at norm 1.0 (set on the Trainer), batch 32.
+weight decay 1e-5 (L2 inside Adam, not AdamW), cosine annealing over all epochs stepped once per epoch
+(`scheduler:`, conf/scheduler/), gradient clipping at norm 1.0 (set on the Trainer), batch 32.
 
 Each validation epoch the module keeps what the figure stage needs (`capture`): both LSTM layers' hidden
 states at every step, final predictions, and the visual-encoder features of every distinct frame; the
@@ -38,15 +38,15 @@ class CountingModule(L.LightningModule):
         self,
         model: dict[str, Any],
         optim: dict[str, Any],
-        max_epochs: int,
-        max_count: int = 10,
-        joint_dim: int = 2,
+        scheduler: dict[str, Any] | None,
+        max_count: int,
+        joint_dim: int,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
         self.model_cfg = dict(model)
         self.optim_cfg = dict(optim)
-        self.max_epochs = int(max_epochs)
+        self.scheduler_cfg = dict(scheduler) if scheduler else None
         self.max_count = int(max_count)
         self.num_classes = self.max_count + 1  # counts 0..max_count (per-step labels start at 0)
         self.net = build_network(self.model_cfg, self.num_classes, joint_dim)
@@ -88,12 +88,12 @@ class CountingModule(L.LightningModule):
         self.log("val/final_accuracy", metrics["val/final_accuracy"], prog_bar=True, logger=False)
 
     def configure_optimizers(self) -> dict[str, Any]:
-        # `optim` is `_target_: torch.optim.Adam` with its arguments (conf/train.yaml) and the `scheduler` choice.
-        settings = {k: v for k, v in self.optim_cfg.items() if k != "scheduler"}
-        opt = instantiate(settings, params=self.parameters(), _convert_="all")
-        if self.optim_cfg["scheduler"] in (None, "none"):
+        # `optim`: `_target_: torch.optim.Adam` with its arguments (conf/train.yaml); `scheduler`: a
+        # `torch.optim.lr_scheduler` class with its arguments (conf/scheduler/), stepped once per epoch.
+        opt = instantiate(self.optim_cfg, params=self.parameters(), _convert_="all")
+        if self.scheduler_cfg is None:
             return {"optimizer": opt}
-        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=self.max_epochs)
+        sched = instantiate(self.scheduler_cfg, optimizer=opt, _convert_="all")
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}
 
     # --- helpers -----------------------------------------------------------------------------------

@@ -4,16 +4,15 @@ MLflow 3 refuses the old `./mlruns` file store, so the default is `sqlite:///<ru
 explicit artifact root `<runs>/mlartifacts/<experiment>`. Several training processes may write the same
 store: every write goes through `retry`, which waits out SQLite's "database is locked".
 
-A run is identified by its *run key* (`run_key`), a hash of its *identity* (`run_identity`): what defines
-the experiment (row, data fraction, seed, dataset condition, the training settings of the model, data,
-optimiser and trainer, the dataset's content hash and the training code's version), never where files are,
-how they are reported or how fast they are made. The key is stored as the tag `repro.run_key`; that is how a
-rerun finds the run it should resume or skip, and how the tables and figures find a grid's runs. Moving the
-clone, `REPRO_RUNS_DIR`, `grid.*`, `table.*`, `tracking.*`, the launcher or `run_name` keep every key.
+A run is identified by its *run key* (`run_key`), a hash of its *identity* (`run_identity`); docs/training.md
+"Run identity" says what it holds and what it leaves out. The key is stored as the tag `repro.run_key`; that is
+how a rerun finds the run it should resume or skip, and how the tables and figures find a grid's runs. Of a
+cell's runs, the one that counts is `counted_run`'s; a run's metric history is read by `Tracker.history`.
 """
 
 from __future__ import annotations
 
+import copy
 import fcntl
 import hashlib
 import json
@@ -26,6 +25,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any, TypeVar
 
+import pandas as pd
 from mlflow.entities import Metric, Param, RunTag
 from mlflow.tracking import MlflowClient
 
@@ -33,21 +33,23 @@ from repro.data.cache import CACHE_VERSION
 
 T = TypeVar("T")
 RUN_KEY_TAG = "repro.run_key"
-KEY_SCHEME_TAG = (
-    "repro.key_scheme"  # "2": keys from `run_identity`; runs without it predate it (`upgrade_run_keys`)
-)
-KEY_SCHEME = "2"
+# The scheme of a run's key: "3" (today) holds the class paths (`_target_`) and the `scheduler:` section; "2"
+# left out every `_target_` and had `optim.scheduler: cosine | none`; runs without the tag predate `run_identity`.
+# `upgrade_run_keys` re-keys runs of an older scheme from their logged config.
+KEY_SCHEME_TAG = "repro.key_scheme"
+KEY_SCHEME = "3"
 # Bump when a change to the training code changes what a run computes (its losses, batches, metrics): every
 # run key changes with it, so the grid trains again and the tables use only the new runs.
 TRAINING_CODE_VERSION = 1
 # Tags a user groups runs by (the MLflow UI, `repro.store.load_runs`): row, fraction, seed and condition.
 CONDITION_TAG = "condition"
 DEFAULT_CONDITION = "as_recorded"
-# What a run's identity leaves out of the sections it takes: locations, reporting and speed, not the maths.
+# What a run's identity (`run_identity`) leaves out of the sections it takes: locations, reporting and speed,
+# not the maths. Every other key counts, `_target_` (the class that a section builds) included.
 NOT_IDENTITY = {
     "data": ("root", "splits_dir", "cache_dir", "num_workers"),
     "model": ("weights_path",),  # where the ImageNet weights are read from; `pretrained` says whether
-    "trainer": ("enable_progress_bar", "accelerator", "channels_last", "compile"),  # speed options too
+    "trainer": ("enable_progress_bar", "accelerator", "logger", "enable_model_summary"),
 }
 TRACKED_PACKAGES = ("repro", "torch", "torchvision", "lightning", "mlflow", "numpy", "mujoco", "dm-control")
 
@@ -81,18 +83,14 @@ def dataset_condition(cfg: Mapping[str, Any]) -> str:
 
 
 def _settings(section: Mapping[str, Any] | None, leave_out: tuple[str, ...] = ()) -> dict[str, Any]:
-    # `_target_` and the like name the class that builds a section, not a setting of the experiment.
-    return {k: v for k, v in (section or {}).items() if k not in leave_out and not str(k).startswith("_")}
+    # `_target_` stays: another optimiser, network or data class is another experiment.
+    return {k: v for k, v in (section or {}).items() if k not in leave_out}
 
 
 def run_identity(cfg: Mapping[str, Any], dataset_fingerprint: str) -> dict[str, Any]:
-    """What defines a run, from its resolved config (a plain dict) and its dataset's content hash.
-
-    The dataset enters through its content hash (`BallCountingDataset.fingerprint`: the simulated dataset's
-    manifest hash, or a hash of the real files), never its path; `dataset.max_count` sets the model's classes
-    and `dataset.conditions` is a factor of its own. Sections other than those below (tracking, table, grid,
-    hydra, profile and run names) say where and how results are reported and are left out.
-    """
+    """What defines a run, from its resolved config (a plain dict) and its dataset's content hash: what
+    docs/training.md "Run identity" lists (the cell, the data, model, optim, scheduler and trainer sections less
+    `NOT_IDENTITY`, the dataset's content hash, the code's version)."""
     data = _settings(cfg.get("data"), NOT_IDENTITY["data"])
     return {
         "row": str(cfg.get("row")),
@@ -106,6 +104,7 @@ def run_identity(cfg: Mapping[str, Any], dataset_fingerprint: str) -> dict[str, 
         "data": data,
         "model": _settings(cfg.get("model"), NOT_IDENTITY["model"]),
         "optim": _settings(cfg.get("optim")),
+        "scheduler": _settings(cfg.get("scheduler")),
         "trainer": _trainer_identity(cfg.get("trainer")),
         "code": {"training": TRAINING_CODE_VERSION, "cache": CACHE_VERSION},
     }
@@ -120,6 +119,13 @@ def _trainer_identity(section: Mapping[str, Any] | None) -> dict[str, Any]:
 
         settings["precision"] = trainer_precision(section or {})
     return settings
+
+
+def counted_run(runs: Iterable[T], status: Callable[[T], str] = lambda run: run.info.status) -> T | None:
+    """The run of a cell that counts: the newest FINISHED one of ``runs`` (newest first, as `Tracker.find_runs`
+    and `Tracker.runs` return them), or None. ``status`` reads a run's status (default: an MLflow run's).
+    `repro train` skips a cell that has one, and the tables and figures (`repro.store.load_runs`) use it."""
+    return next((run for run in runs if status(run) == "FINISHED"), None)
 
 
 def run_key(cfg: Mapping[str, Any], dataset_fingerprint: str) -> str:
@@ -289,15 +295,75 @@ class Tracker:
     def metric_history(self, run_id: str, key: str) -> list[Any]:
         return retry(self.client.get_metric_history, run_id, key)
 
+    def history(self, run_id: str, keys: Iterable[str]) -> pd.DataFrame:
+        """The run's epoch history: index `epoch` (the metrics' step, 1-based), one column per metric of
+        ``keys`` (NaN on epochs that did not log it). The one reader of metric histories (the convergence
+        diagnosis, `repro.store.RunRecord.history`)."""
+        columns = {key: {m.step: m.value for m in self.metric_history(run_id, key)} for key in keys}
+        frame = pd.DataFrame(columns).sort_index()
+        frame.index.name = "epoch"
+        return frame
+
+    def list_artifacts(self, run_id: str, path: str | None = None) -> list[str]:
+        """Every artifact file of the run under ``path`` (all of them by default), folders walked."""
+        out = []
+        for item in retry(self.client.list_artifacts, run_id, path):
+            out += self.list_artifacts(run_id, item.path) if item.is_dir else [item.path]
+        return out
+
     def download(self, run_id: str, path: str, dst: str | Path) -> Path:
         return Path(retry(self.client.download_artifacts, run_id, path, str(dst)))
 
 
+# What the training code did with a config of key scheme 1 or 2, written out as today's sections: the
+# scheduler choice `optim.scheduler` as a `scheduler:` section, and the Trainer arguments it set by hand.
+_SCHEDULERS_OF_SCHEME_2 = {
+    "cosine": lambda epochs: {"_target_": "torch.optim.lr_scheduler.CosineAnnealingLR", "T_max": epochs},
+    "none": lambda epochs: {
+        "_target_": "torch.optim.lr_scheduler.ConstantLR",
+        "factor": 1.0,
+        "total_iters": 0,
+    },
+}
+_TRAINER_OF_SCHEME_2 = {
+    "_target_": "lightning.pytorch.Trainer",
+    "check_val_every_n_epoch": 1,
+    "deterministic": False,
+    "num_sanity_val_steps": 0,
+    "logger": False,
+    "enable_model_summary": False,
+}
+
+
+def current_layout(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """A config logged under key scheme 1 or 2 in today's layout, so that its run key is the one a run of the
+    same meaning gets today: the classes the code of the time always used (`torch.optim.Adam`, the data class,
+    the network of the model kind, the Lightning Trainer) and its scheduler choice as a `scheduler:` section."""
+    from repro.training.modules import NETWORKS
+
+    out = copy.deepcopy(dict(cfg))
+    optim = out["optim"] = dict(out.get("optim") or {})
+    choice = optim.pop("scheduler", "cosine")
+    optim.setdefault("_target_", "torch.optim.Adam")
+    trainer = dict(out.get("trainer") or {})
+    out["speed"] = {k: trainer.pop(k) for k in ("channels_last", "compile") if k in trainer}
+    out["trainer"] = {**_TRAINER_OF_SCHEME_2, **trainer}
+    if choice not in (None, "none") and choice not in _SCHEDULERS_OF_SCHEME_2:
+        raise ValueError(f"optim.scheduler {choice!r} of an old run config is neither cosine nor none")
+    out["scheduler"] = _SCHEDULERS_OF_SCHEME_2[choice or "none"](trainer.get("max_epochs"))
+    out["data"] = {"_target_": "repro.data.datamodule.CountingDataModule", **dict(out.get("data") or {})}
+    model = out["model"] = dict(out.get("model") or {})
+    if model.get("kind") in NETWORKS:
+        model.setdefault("_target_", NETWORKS[model["kind"]])
+    return out
+
+
 def upgrade_run_keys(tracker: Tracker) -> int:
-    """Give the runs made before `run_identity` (no `repro.key_scheme` tag) their key under it, computed from
-    their `config.json` artifact and `dataset_fingerprint` tag; the old key is kept as `repro.run_key_v1`.
-    Such runs are taken as made by training code version 1. Returns how many runs were re-keyed; a run without
-    its config keeps its old key (and so matches no current cell)."""
+    """Give the runs keyed under an older scheme (`KEY_SCHEME_TAG` other than `KEY_SCHEME`) their key under the
+    current one, computed from their `config.json` artifact in today's layout (`current_layout`) and their
+    `dataset_fingerprint` tag; the old key is kept as `repro.run_key_v<scheme>` (v1: runs without the tag). Runs
+    before the tag are taken as made by training code version 1. Returns how many runs were re-keyed; a run
+    without its config keeps its old key (and so matches no current cell)."""
     import tempfile
 
     if getattr(tracker, "_keys_upgraded", False):  # runs written since then have the current scheme
@@ -310,13 +376,14 @@ def upgrade_run_keys(tracker: Tracker) -> int:
         with tempfile.TemporaryDirectory() as tmp:
             try:
                 cfg = json.loads(tracker.download(run.info.run_id, "config.json", tmp).read_text())
+                cfg = current_layout(cfg)
             except Exception:  # noqa: BLE001 - no config artifact (or unreadable): leave the run as it is
                 continue
         tracker.set_tags(
             run.info.run_id,
             {
                 RUN_KEY_TAG: run_key(cfg, tags["dataset_fingerprint"]),
-                "repro.run_key_v1": tags.get(RUN_KEY_TAG, ""),
+                f"repro.run_key_v{tags.get(KEY_SCHEME_TAG, '1')}": tags.get(RUN_KEY_TAG, ""),
                 KEY_SCHEME_TAG: KEY_SCHEME,
                 CONDITION_TAG: dataset_condition(cfg),
             },
