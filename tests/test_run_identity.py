@@ -1,5 +1,6 @@
-"""The run identity: what keeps a run's key (locations, output and launch options) and what changes it (the
-data, a training setting, the dataset condition); and a store written before it gets its runs re-keyed."""
+"""The run identity: what keeps a run's key (locations, output, launch and speed options) and what changes it (the
+data, a training setting, a class path, the dataset condition); and a store written under an older key scheme gets
+its runs re-keyed, so that a run of the same meaning is still found."""
 
 from __future__ import annotations
 
@@ -63,6 +64,10 @@ def test_moving_the_clone_or_the_runs_folder_keeps_the_key(base_key, monkeypatch
         "tracking.capture_epochs=[2]",
         "trainer.enable_progress_bar=false",
         "trainer.accelerator=cpu",
+        "trainer.enable_model_summary=true",
+        "speed.channels_last=true",
+        "speed.compile=true",
+        "callbacks.hidden_states.epochs=[3]",
         "data.num_workers=3",
         "data.cache_dir=/tmp/cache",
         "dataset.out_dir=/tmp/data",
@@ -78,7 +83,8 @@ def test_output_launch_and_location_options_keep_the_key(base_key, override):
     "override",
     [
         "optim.lr=0.001",
-        "optim.scheduler=cosine",
+        "scheduler=cosine",
+        "scheduler.factor=0.5",
         "trainer.max_epochs=7",
         "trainer.check_val_every_n_epoch=1",
         "model.joint_loss_weight=1.0",
@@ -95,6 +101,25 @@ def test_output_launch_and_location_options_keep_the_key(base_key, override):
 )
 def test_a_training_setting_or_cell_change_gives_a_new_key(base_key, override):
     assert key_of([override]) != base_key
+
+
+@pytest.mark.parametrize(
+    ("section", "other"),
+    [
+        ("optim", "torch.optim.SGD"),
+        ("model", "repro.models.SequencePoolingClassifier"),
+        ("data", "my_package.OtherDataModule"),
+        ("scheduler", "torch.optim.lr_scheduler.LinearLR"),
+        ("trainer", "my_package.OtherTrainer"),
+    ],
+)
+def test_another_class_gives_a_new_key(base_key, section, other):
+    """Every `_target_` the run key takes: another optimiser, network, data, schedule or trainer class is another
+    experiment (the key used to leave them out, so SGD was "already finished" as Adam)."""
+    cfg = OmegaConf.to_container(compose("train", CELL), resolve=True)
+    assert cfg[section]["_target_"] != other
+    assert key_of([f"{section}._target_={other}"]) != base_key
+    assert run_identity(cfg, FINGERPRINT)[section]["_target_"] == cfg[section]["_target_"]
 
 
 def test_other_data_gives_a_new_key(base_key):
@@ -140,3 +165,43 @@ def test_a_store_from_before_the_identity_is_rekeyed_from_each_run_config(tmp_pa
     assert tags["repro.run_key_v1"] == "oldkey0123456789abcd" and tags[CONDITION_TAG] == "as_recorded"
     assert tracker.run(bare).data.tags[RUN_KEY_TAG] == "bare"  # no config: left as it was
     assert upgrade_run_keys(Tracker(tracker.uri, tmp_path / "art", "repro-cpu")) == 0  # once only
+
+
+OLD_CONFIGS = json.loads((Path(__file__).parent / "data" / "configs_key_scheme_2.json").read_text())
+OLD_CELLS = {
+    "cpu_E3": CELL,
+    "paper_V1": ["profile=paper", "experiment=V1", "data.fraction=0.5", "seed=4096"],
+}
+
+
+@pytest.mark.parametrize("name", sorted(OLD_CELLS))
+def test_a_finished_run_of_key_scheme_2_is_rekeyed_and_found_under_todays_key(tmp_path: Path, name: str):
+    """`tests/data/configs_key_scheme_2.json`: the config that key scheme 2 logged for a cell (before the class
+    paths were in the key and the scheduler had its own section: `optim.scheduler: none` in the cpu profile,
+    `cosine` in the paper's) and the key it had. Re-keyed, the run is found under the key that today's config of
+    the same cell gives, and `repro train` skips it."""
+    old = OLD_CONFIGS[name]
+    tracker = Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path / "art", "repro-cpu")
+    tags = {"row": old["config"]["row"], "dataset_fingerprint": FINGERPRINT, KEY_SCHEME_TAG: "2"}
+    run = tracker.create_run(old["key"], name, tags, {})
+    tracker.log_dict(run, old["config"], "config.json")
+    tracker.terminate(run, "FINISHED")
+    today = OmegaConf.to_container(compose("train", OLD_CELLS[name]), resolve=True)
+    key = run_key(today, FINGERPRINT)
+    assert key != old["key"] and tracker.find_runs(key) == []
+    assert upgrade_run_keys(tracker) == 1
+    (found,) = tracker.find_runs(key)
+    assert found.info.run_id == run and found.info.status == "FINISHED"
+    assert found.data.tags["repro.run_key_v2"] == old["key"] and found.data.tags[KEY_SCHEME_TAG] == KEY_SCHEME
+
+
+def test_a_run_of_key_scheme_2_with_another_meaning_is_not_found_under_todays_key(tmp_path: Path):
+    """Re-keying keeps meanings apart: the old cpu E3 run (constant learning rate) is not today's cosine run."""
+    old = OLD_CONFIGS["cpu_E3"]
+    tracker = Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path / "art", "repro-cpu")
+    tags = {"row": "E3", "dataset_fingerprint": FINGERPRINT, KEY_SCHEME_TAG: "2"}
+    run = tracker.create_run(old["key"], "E3", tags, {})
+    tracker.log_dict(run, old["config"], "config.json")
+    upgrade_run_keys(tracker)
+    assert tracker.find_runs(key_of(["scheduler=cosine"])) == []
+    assert [r.info.run_id for r in tracker.find_runs(key_of([]))] == [run]

@@ -157,6 +157,8 @@ class CountingDataModule(L.LightningDataModule):
         data = OmegaConf.to_container(cfg.data, resolve=True)
         assert isinstance(data, dict)
         data.pop("_target_", None)
+        if "root" in settings:  # the config's split folder is its own dataset's: find the one beside `root`
+            data["splits_dir"] = None
         return cls(**{**data, "seed": int(cfg.seed), **settings})
 
     def load_cache(self) -> FrameCache:

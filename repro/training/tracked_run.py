@@ -19,22 +19,21 @@ The decision, made on entering:
   is emptied and a run is created from `describe()` (tags, params, dict artifacts).
 
 Every store write goes through `repro.training.tracking.retry`. The end-status writes after an interrupt first
-release the store connection that the interrupted write may have left open (`_release_interrupted_writes`).
+release the store connection that an interrupted write may have left open
+(`repro.training.tracking.release_interrupted_writes`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import fcntl
-import gc
 import shutil
-import traceback
 from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
-from repro.training.tracking import Tracker, counted_run
+from repro.training.tracking import Tracker, counted_run, release_interrupted_writes
 
 NEW, RESUMED, SKIPPED, BUSY = "new", "resumed", "skipped", "busy"
 
@@ -65,24 +64,6 @@ def _lock(path: Path) -> IO[str] | None:
         handle.close()
         return None
     return handle
-
-
-def _release_interrupted_writes(err: BaseException | None) -> None:
-    """Let go of what an interrupted store write still holds.
-
-    A KeyboardInterrupt raised by a signal handler in the middle of an MLflow write (MLflow's session handling
-    rolls back on `Exception`, not on a KeyboardInterrupt) leaves that write's SQLite connection open, and with
-    it the write lock on the database: the frames of the exception's traceback still reference it. The process's
-    own next write (the run marked KILLED) then waits on its own lock until SQLite says "database is locked", and
-    every retry fails alike. Clearing the finished frames of the traceback (and of the exceptions it chains, e.g.
-    Lightning's SystemExit after a KeyboardInterrupt) drops those references; collecting closes the connection,
-    which rolls the write back and frees the lock."""
-    seen: set[int] = set()
-    while err is not None and id(err) not in seen:
-        seen.add(id(err))
-        traceback.clear_frames(err.__traceback__)
-        err = err.__context__
-    gc.collect()
 
 
 class TrackedRun:
@@ -227,7 +208,7 @@ class TrackedRun:
         # Lightning ends its graceful shutdown after an interrupt with SystemExit(1): name the interrupt
         cause = err.__context__ if isinstance(err, SystemExit) and err.__context__ is not None else err
         error = f"{type(cause).__name__}: {cause}"[:4000]
-        _release_interrupted_writes(err)
+        release_interrupted_writes(err)  # an interrupt outside `retry` too
         try:
             self.tracker.set_tags(self._id(), {"error": error})
             self._log_run_log()

@@ -14,12 +14,14 @@ from __future__ import annotations
 
 import copy
 import fcntl
+import gc
 import hashlib
 import json
 import os
 import random
 import subprocess
 import time
+import traceback
 from collections.abc import Callable, Iterable, Mapping
 from importlib import metadata
 from pathlib import Path
@@ -63,8 +65,29 @@ def _is_locked(err: BaseException) -> bool:
     return "database is locked" in text or "database table is locked" in text or "busy" in text
 
 
+def release_interrupted_writes(err: BaseException | None) -> None:
+    """Let go of what a store write interrupted by ``err`` still holds.
+
+    A signal handler's KeyboardInterrupt (Ctrl-C, or SIGTERM in `repro train` and the grid's jobs) can land in
+    the middle of an MLflow write, inside SQLAlchemy's own commit or clean-up, and leave that write's SQLite
+    connection open with the database's write lock: the frames of the exception's traceback still reference it.
+    The process's own next write, the run marked KILLED, then waits on that lock until SQLite says "database
+    is locked", and every retry fails alike (the grid's SIGTERM test, now and then). Clearing the finished
+    frames of the traceback (and of the exceptions it chains, e.g. Lightning's SystemExit after the interrupt)
+    drops those references; collecting closes the connection, which rolls the write back and frees the lock.
+    The traceback still prints; only the finished frames' local variables are gone."""
+    seen: set[int] = set()
+    while err is not None and id(err) not in seen:
+        seen.add(id(err))
+        traceback.clear_frames(err.__traceback__)
+        err = err.__context__
+    gc.collect()
+
+
 def retry(fn: Callable[..., T], *args: Any, attempts: int = 30, **kwargs: Any) -> T:
-    """``fn(*args, **kwargs)``, retried while SQLite says the store is locked by another writer."""
+    """``fn(*args, **kwargs)``, retried while SQLite says the store is locked by another writer. A write
+    interrupted by a KeyboardInterrupt or SystemExit lets go of its connection before the interrupt goes on
+    (`release_interrupted_writes`), so that the writes made on the way out (the run marked KILLED) can lock."""
     delay = 0.05
     for attempt in range(attempts):
         try:
@@ -74,6 +97,9 @@ def retry(fn: Callable[..., T], *args: Any, attempts: int = 30, **kwargs: Any) -
                 raise
             time.sleep(delay * (1 + random.random()))
             delay = min(delay * 2, 2.0)
+        except BaseException as err:
+            release_interrupted_writes(err)
+            raise
     raise AssertionError("unreachable")
 
 
@@ -343,14 +369,15 @@ def current_layout(cfg: Mapping[str, Any]) -> dict[str, Any]:
 
     out = copy.deepcopy(dict(cfg))
     optim = out["optim"] = dict(out.get("optim") or {})
-    choice = optim.pop("scheduler", "cosine")
     optim.setdefault("_target_", "torch.optim.Adam")
     trainer = dict(out.get("trainer") or {})
     out["speed"] = {k: trainer.pop(k) for k in ("channels_last", "compile") if k in trainer}
     out["trainer"] = {**_TRAINER_OF_SCHEME_2, **trainer}
-    if choice not in (None, "none") and choice not in _SCHEDULERS_OF_SCHEME_2:
-        raise ValueError(f"optim.scheduler {choice!r} of an old run config is neither cosine nor none")
-    out["scheduler"] = _SCHEDULERS_OF_SCHEME_2[choice or "none"](trainer.get("max_epochs"))
+    if "scheduler" in optim or "scheduler" not in out:  # the choice of the time (cosine when not given)
+        choice = optim.pop("scheduler", "cosine") or "none"
+        if choice not in _SCHEDULERS_OF_SCHEME_2:
+            raise ValueError(f"optim.scheduler {choice!r} of an old run config is neither cosine nor none")
+        out["scheduler"] = _SCHEDULERS_OF_SCHEME_2[choice](trainer.get("max_epochs"))
     out["data"] = {"_target_": "repro.data.datamodule.CountingDataModule", **dict(out.get("data") or {})}
     model = out["model"] = dict(out.get("model") or {})
     if model.get("kind") in NETWORKS:
