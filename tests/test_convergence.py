@@ -10,12 +10,18 @@ import pytest
 
 from repro.training.convergence import (
     CONVERGED,
+    DIAGNOSIS_FAILED,
     NOT_LEARNED,
     STILL_LEARNING,
+    UNKNOWN_MARK,
     ConvergenceRule,
+    Diagnosis,
+    cell_convergence,
     diagnose,
     majority_rate,
     recorded,
+    run_converged,
+    run_convergence,
 )
 
 
@@ -176,3 +182,41 @@ def test_a_diagnosis_recorded_under_another_rule_version_is_not_reused():
     assert recorded(tags, d.metrics()) is not None
     assert recorded({**tags, "convergence_rule": "1"}, d.metrics()) is None
     assert recorded({k: v for k, v in tags.items() if k != "convergence_rule"}, d.metrics()) is None
+
+
+class StoredRun:
+    """A stand-in for `repro.store.RunRecord`: tags, a history and artifacts, as the store gives them."""
+
+    def __init__(self, seed: int, history: pd.DataFrame | None = None, tags: dict | None = None) -> None:
+        self.seed, self.tags, self.artifacts, self._history = seed, tags or {}, [], history
+
+    @property
+    def history(self) -> pd.DataFrame:
+        if self._history is None:
+            raise ConnectionError("the store went away")
+        return self._history
+
+
+def test_a_diagnosis_that_fails_says_why_and_is_not_converged():
+    plateau = history(np.exp(-E / 20) + 0.2, np.exp(-E / 20) + 0.5, 0.8 - 0.4 * np.exp(-E / 20))
+    good, unreadable, empty = StoredRun(1, plateau), StoredRun(2), StoredRun(3, pd.DataFrame())
+    assert run_converged(good) and run_convergence(good).status == CONVERGED
+    for run, why in (
+        (unreadable, "ConnectionError: the store went away"),
+        (empty, "ValueError: history lacks"),
+    ):
+        d = run_convergence(run)
+        assert d.status == DIAGNOSIS_FAILED and d.failed and not d.converged and d.reason.startswith(why)
+        assert not run_converged(run)
+    mark, note, n = cell_convergence([good, unreadable])
+    assert (mark, n) == (
+        UNKNOWN_MARK,
+        1,
+    ) and "s2: convergence unknown (ConnectionError: the store went away)" in note
+
+
+def test_a_failed_diagnosis_recorded_by_the_run_reads_back_as_failed():
+    d = Diagnosis.of_error(KeyError("val/loss"))
+    back = recorded(d.tags(), d.metrics())
+    assert back is not None and back.failed and not back.converged and back.reason == "KeyError: 'val/loss'"
+    assert not run_converged(StoredRun(1, tags=d.tags()))

@@ -107,7 +107,7 @@ def test_speed_options_stay_out_of_the_run_key_and_auto_bf16_enters_as_what_runs
     def key(*extra: str) -> str:
         return run_key(OmegaConf.to_container(compose("train", [*cell, *extra]), resolve=True), "manifest:x")
 
-    assert key("trainer.channels_last=true", "trainer.compile=true") == key()
+    assert key("speed.channels_last=true", "speed.compile=true") == key()
     monkeypatch.setattr(speed, "native_bf16", lambda cpuinfo="": True)
     cfg = OmegaConf.to_container(
         compose("train", [*cell, "trainer.precision=auto-bf16", "trainer.accelerator=cpu"]), resolve=True
@@ -126,7 +126,7 @@ def test_the_benchmark_runs_the_configured_precision_and_prices_the_checkpoint(c
     from omegaconf import OmegaConf
 
     from repro.training.bench import report, run_benchmark
-    from repro.training.train import build_datamodule
+    from repro.training.build import datamodule_from_config as build_datamodule
 
     cfg = OmegaConf.merge(
         cfg, {"trainer": {"precision": "auto-bf16"}, "tracking": {"checkpoint_every_n_epochs": 5}}
@@ -145,3 +145,22 @@ def test_the_benchmark_runs_the_configured_precision_and_prices_the_checkpoint(c
     text = report(result)
     assert "must stay >= 2.5x" in text and "every 5 epoch(s)" in text and result["precision"] in text
     assert json.loads((tmp_path / "bench.json").read_text())["speedup"] == pytest.approx(result["speedup"])
+
+
+def test_the_bench_and_the_run_build_the_same_trainer_from_the_config(monkeypatch):
+    """`repro.training.build.trainer_from_config` is the one Trainer builder: the bench's Trainer takes the run
+    config's arguments (here a changed clipping norm and validation interval), with only its own few overrides."""
+    from repro.training import bench
+    from repro.training.build import trainer_from_config
+
+    cfg = compose(
+        "train", ["profile=smoke", "trainer.gradient_clip_val=0.5", "trainer.check_val_every_n_epoch=3"]
+    )
+    run, timed = trainer_from_config(cfg), bench._trainer(cfg, "32-true")
+    for trainer in (run, timed):
+        assert trainer.gradient_clip_val == 0.5 and trainer.max_epochs in (cfg.trainer.max_epochs, 1)
+        assert trainer.check_val_every_n_epoch == 3
+    assert run.max_epochs == cfg.trainer.max_epochs and timed.max_epochs == 1 and timed.limit_val_batches == 0
+    monkeypatch.setattr(speed, "native_bf16", lambda cpuinfo="": True)
+    auto = compose("train", ["profile=smoke", "trainer.precision=auto-bf16", "trainer.accelerator=cpu"])
+    assert trainer_from_config(auto).precision == "bf16-mixed"  # our one value, resolved in the builder

@@ -12,14 +12,20 @@ import pytest
 from repro.grid.sweep import Cell, grid_status
 from repro.grid.table import write_tables
 from repro.store import load_runs
-from repro.training.tracking import Tracker
+from repro.training.tracked_run import SKIPPED, RunDescription, TrackedRun
+from repro.training.tracking import KEY_SCHEME, KEY_SCHEME_TAG, Tracker
 
 PAPER_CSV = Path(__file__).resolve().parents[1] / "repro" / "reference" / "paper_table1.csv"
 WEIGHTS_ERROR = "PretrainedWeightsMissing: ImageNet AlexNet weights not found at /x"
 
 
 def _run(tracker: Tracker, cell: Cell, status: str, acc: float | None = None, error: str = "") -> str:
-    tags = {"row": cell.row, "fraction": str(cell.fraction), "seed": str(cell.seed), "repro.key_scheme": "2"}
+    tags = {
+        "row": cell.row,
+        "fraction": str(cell.fraction),
+        "seed": str(cell.seed),
+        KEY_SCHEME_TAG: KEY_SCHEME,
+    }
     run_id = tracker.create_run(
         cell.key, cell.name, tags, {"trainer.max_epochs": "4", "data.image_size": "64"}
     )
@@ -154,3 +160,35 @@ def test_a_run_loaded_without_a_cache_folder_still_reads_its_small_artifacts(tmp
     assert json.loads(run.artifact_file("metrics/val_confusion.json").read_text()) == {
         "300": [[3, 1], [0, 4]]
     }
+
+
+def test_repro_train_skips_the_run_that_the_tables_count(store, tmp_path):
+    """One rule (`repro.training.tracking.counted_run`): the newest FINISHED run of a cell is the one the tables
+    use and the one `repro train` finds finished."""
+    tracker, cells, ids = store
+    counted = [r.run_id for r in load_runs(tracker, keys=[cells["e3a"]]).runs]
+    describe = lambda: RunDescription({}, {})  # noqa: E731 - never called: the cell has a finished run
+    with TrackedRun(tracker, "k-e3a", "E3", tmp_path / "ckpt" / "k-e3a", tmp_path / "log", describe) as run:
+        assert run.state == SKIPPED
+    assert counted == [run.run_id] == [ids["e3a_new"]]
+
+
+def test_artifacts_and_histories_are_read_through_the_retry(store, monkeypatch):
+    """A store locked by a writer (the grid's jobs) delays the readers; it does not fail them."""
+    tracker, cells, ids = store
+    tracker.log_artifact(ids["e3b"], __file__, "code")
+    tracker.log_metrics(ids["e3b"], {"val/loss": 1.0}, step=1)
+    tracker.log_metrics(ids["e3b"], {"val/loss": 0.5}, step=2)
+    for name in ("list_artifacts", "get_metric_history"):
+        real, calls = getattr(tracker.client, name), []
+
+        def locked_once(*args, _real=real, _calls=calls, **kwargs):
+            _calls.append(args)
+            if len(_calls) == 1:
+                raise RuntimeError("(sqlite3.OperationalError) database is locked")
+            return _real(*args, **kwargs)
+
+        monkeypatch.setattr(tracker.client, name, locked_once)
+    (run,) = load_runs(tracker, keys=[cells["e3b"]]).runs
+    assert run.artifacts == ["code/test_store.py"]
+    assert run.history["val/loss"].to_dict() == {1: 1.0, 2: 0.5} and run.history.index.name == "epoch"
