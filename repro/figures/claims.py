@@ -129,11 +129,9 @@ def converged_runs(runs: Sequence[RunRecord], row: str, fraction: float = FRACTI
         raise NotTestable(f"{row} {round(100 * fraction)}%: {len(at)} finished seed(s), 2 needed")
     bad = []
     for r in at:
-        d = run_convergence(r)
-        if d is None:
-            bad.append(f"s{r.seed} convergence unknown")
-        elif not d.converged or d.status == "unknown":
-            bad.append(f"s{r.seed} {d.status}")
+        d = run_convergence(r)  # a diagnosis that failed is not converged (`run_converged`), and says why
+        if not d.converged:
+            bad.append(f"s{r.seed} {d.status}" + (f": {d.reason}" if d.failed else ""))
     if bad:
         raise NotTestable(f"{row} {round(100 * fraction)}% not converged ({', '.join(bad)})")
     return at
