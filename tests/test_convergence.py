@@ -1,194 +1,252 @@
-"""The convergence rule on constructed metric histories: flat at chance, still rising, plateaued, overfitting."""
+"""The convergence rule (version 4) on constructed metric histories.
+
+No run store is at hand in the tests, so the recorded curves it was validated on are constructed to match what
+was recorded of them (cpu profile, 300 epochs validated every 5, accuracy jumping 5-25 points between
+validations at 10 % data): E6's false alarm under version 3 (best epoch 155, a collapse near epoch 190 and its
+recovery, +3.6 / +3.8 points over the last fifth; trained on to 450 epochs, the same best epoch) must read
+"converged"; E1's real late rise (leaves the majority class at about epoch 150, still rising at 300, best epochs
+265 and 290 at 52.5 and 62.0 %) must read "still learning"."""
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
+from repro.data.ceilings import floors
 from repro.training.convergence import (
     CONVERGED,
     DIAGNOSIS_FAILED,
+    HISTORY_KEYS,
     NOT_LEARNED,
+    RULE_VERSION,
     STILL_LEARNING,
     UNKNOWN_MARK,
     ConvergenceRule,
     Diagnosis,
     cell_convergence,
+    confusion_counts,
     diagnose,
-    majority_rate,
     recorded,
     run_converged,
     run_convergence,
 )
 
+REPORTED, PADDED = "val/true_final_accuracy", "val/final_accuracy"
+# A 242-sequence validation set whose step-only predictor is f = (0, 1, 2, 3, 4, 1, 1, ...), as on the official
+# 10 % split: many one-ball sequences. Its floors: 60.3 % at the last real frame, 40.5 % (the majority) at step 10.
+VAL_COUNTS = np.repeat(np.arange(11), [0, 98] + [16] * 9)
+FLOOR = floors(VAL_COUNTS, VAL_COUNTS)
+NOISE = 0.07  # the validation accuracy's scatter between validations at 10 % data (jumps of 5-25 points)
 
-def history(train_loss, val_loss, val_acc, every: int = 5) -> pd.DataFrame:
-    """Per-epoch training loss; validation every ``every`` epochs (NaN between), as the store gives it."""
-    epochs = np.arange(1, len(train_loss) + 1)
-    validated = (epochs % every == 0) | (epochs == epochs[-1])
+
+def history(epochs, train_loss, val_loss, reported, padded=None, every: int = 5) -> pd.DataFrame:
+    """Per-epoch training loss; validation every ``every`` epochs and at the last (NaN between), as the store
+    gives it. ``reported``: `val/true_final_accuracy` (None: the run logged none); ``padded``: `val/final_accuracy`."""
+    e = np.asarray(epochs)
+    validated = (e % every == 0) | (e == e[-1])
+    columns = {"train/loss": train_loss, "val/loss": val_loss, REPORTED: reported, PADDED: padded}
     frame = pd.DataFrame(
         {
-            "train/loss": train_loss,
-            "val/loss": np.where(validated, val_loss, np.nan),
-            "val/final_accuracy": np.where(validated, val_acc, np.nan),
+            k: np.where(validated, v, np.nan) if k != "train/loss" else v
+            for k, v in columns.items()
+            if v is not None
         },
-        index=pd.Index(epochs, name="epoch"),
+        index=pd.Index(e.astype(int), name="epoch"),
     )
     return frame
-
-
-E = np.arange(1, 181, dtype=float)
-CHANCE = 0.34
 
 
 def sigmoid(x):
     return 1 / (1 + np.exp(-x))
 
 
-def test_a_run_that_rose_and_plateaued_has_converged():
-    rise = sigmoid((E - 60) / 8)  # latent period, rise around epoch 60, flat after 100
-    d = diagnose(history(1.9 - 1.5 * rise, 1.9 - 1.4 * rise, CHANCE + 0.6 * rise), CHANCE)
-    assert d.status == CONVERGED and d.converged
-    assert abs(d.train_loss_change_rel) < 0.01 and abs(d.val_acc_change) < 0.005
-    assert d.best_acc_over_chance == pytest.approx(0.6, abs=0.01)
+def v3_change(h: pd.DataFrame, epochs: int) -> float:
+    """What version 3 read: mean `val/final_accuracy` of the last fifth minus that of the fifth before."""
+    acc, w = h[PADDED].dropna(), epochs // 5
+    return (
+        acc[acc.index > epochs - w].mean()
+        - acc[(acc.index > epochs - 2 * w) & (acc.index <= epochs - w)].mean()
+    )
 
 
-def test_a_run_stopped_in_the_middle_of_its_rise_is_still_learning():
-    rise = sigmoid((E - 160) / 10)  # rising through the last fifth
-    d = diagnose(history(1.9 - 1.5 * rise, 1.9 - 1.4 * rise, CHANCE + 0.6 * rise), CHANCE)
-    assert d.status == STILL_LEARNING and not d.converged
-    assert d.train_loss_change_rel < -0.05 and d.val_acc_change > 0.02
-    assert "training loss" in d.reason and "validation accuracy" in d.reason
-    assert d.best_epoch == 180
+def e6_like(seed: int, v3_reading: float, epochs: int = 300) -> pd.DataFrame:
+    """E6 as recorded (10 %): the validation accuracy risen by epoch ~120 and flat after, with a collapse at
+    epochs 190-195 and its recovery; the validation loss lowest at epoch 155 and rising slowly after (the
+    training loss still falls). The 300 epochs are the first of the same 450-epoch curve; the last fifth is
+    shifted so that version 3 reads ``v3_reading`` on it, as it did."""
+    e = np.arange(1, 451, dtype=float)
+    rng = np.random.default_rng(seed)
+    rise = sigmoid((e - 80) / 15)
+    padded = 0.40 + 0.15 * rise + NOISE * rng.standard_normal(len(e))
+    padded[(e == 190) | (e == 195)] -= 0.25
+    val_loss = 1.9 - 1.0 * rise + 0.002 * np.maximum(e - 155, 0) + 0.01 * np.abs(rng.standard_normal(len(e)))
+    val_loss[e == 155] -= 0.05
+    h300 = history(e[:300], 1.9 * np.exp(-e[:300] / 80), val_loss[:300], padded[:300] + 0.25, padded[:300])
+    padded[(e > 240) & (e <= 300)] += v3_reading - v3_change(h300, 300)
+    keep = e <= epochs
+    return history(e[keep], 1.9 * np.exp(-e[keep] / 80), val_loss[keep], padded[keep] + 0.25, padded[keep])
 
 
-def test_a_flat_run_at_chance_has_not_learned():
+@pytest.mark.parametrize(("seed", "v3_reading"), [(1, 0.036), (2, 0.038)])
+def test_e6s_false_alarm_under_version_3_has_converged(seed, v3_reading):
+    h = e6_like(seed, v3_reading)
+    assert v3_change(h, 300) == pytest.approx(v3_reading)  # version 3: >= 2 points, "still learning"
+    d = diagnose(h, VAL_COUNTS)
+    assert d.status == CONVERGED and d.best_epoch == 155 and "has stood" in d.reason
+    longer = diagnose(e6_like(seed, v3_reading, epochs=450), VAL_COUNTS)  # trained on: the same best epoch
+    assert longer.status == CONVERGED and longer.best_epoch == 155
+    assert h.loc[155, REPORTED] == e6_like(seed, v3_reading, epochs=450).loc[155, REPORTED]  # the same number
+
+
+def e1_like(seed: int, best_epoch: int, best_acc: float) -> pd.DataFrame:
+    """E1 (sorted curriculum, 10 %): at the majority class until about epoch 150, then a steady rise through
+    epoch 300 to ``best_acc`` at step 10 (and 20 points more at the last real frame), scattered by NOISE; the
+    validation loss falls with it, lowest at ``best_epoch``."""
+    e = np.arange(1, 301, dtype=float)
+    rng = np.random.default_rng(seed)
+    ramp = np.clip((e - 150) / (best_epoch - 150), 0, None)
+    padded = (
+        FLOOR["padded_final"] + (best_acc - FLOOR["padded_final"]) * ramp + NOISE * rng.standard_normal(300)
+    )
+    val_loss = 1.9 - 0.5 * sigmoid((e - 20) / 5) - 0.4 * np.clip((e - 150) / 150, 0, None)
+    val_loss = val_loss + 0.03 * rng.standard_normal(300)
+    val_loss[e == best_epoch] = val_loss.min() - 0.02
+    padded[e == best_epoch] = best_acc
+    return history(e, 1.9 * np.exp(-e / 80), val_loss, padded + 0.2, padded)
+
+
+@pytest.mark.parametrize(("seed", "best_epoch", "best_acc"), [(1, 265, 0.525), (2, 290, 0.620)])
+def test_e1s_late_rise_is_still_learning(seed, best_epoch, best_acc):
+    d = diagnose(e1_like(seed, best_epoch, best_acc), VAL_COUNTS)
+    assert d.best_epoch == best_epoch >= 196  # in the window: patience does not decide
+    assert d.status == STILL_LEARNING and "rose" in d.reason
+    assert d.val_acc_change_t >= 2 and d.val_acc_change >= 0.02
+
+
+def test_the_rise_is_read_without_bias_and_against_the_curves_own_noise():
+    # The same scatter on a flat and a rising curve: the rise reads as the true one, its t grows with it.
+    e = np.arange(1, 301, dtype=float)
+    scatter = NOISE * np.random.default_rng(3).standard_normal(300)
+    val_loss = 1.0 - 0.001 * e  # lowest at the end: the trend test decides
+    flat = diagnose(history(e, np.ones(300), val_loss, 0.8 + scatter), VAL_COUNTS)
+    rising = diagnose(history(e, np.ones(300), val_loss, 0.8 + scatter + 0.001 * e), VAL_COUNTS)
+    assert rising.val_acc_change == pytest.approx(
+        flat.val_acc_change + 0.105
+    )  # 0.1 points/epoch x 105 epochs
+    assert rising.val_acc_change_t > flat.val_acc_change_t + 2
+    quiet = diagnose(history(e, np.ones(300), val_loss, 0.8 + scatter / 10 + 0.0002 * e), VAL_COUNTS)
+    assert quiet.val_acc_change_t > 2 and quiet.val_acc_change < 0.03  # significant, but 2.1 points only
+    assert quiet.status == STILL_LEARNING
+    tiny = diagnose(history(e, np.ones(300), val_loss, 0.8 + scatter / 10 + 0.0001 * e), VAL_COUNTS)
+    assert tiny.val_acc_change_t > 2 and tiny.val_acc_change < 0.02 and tiny.status == CONVERGED  # too small
+
+
+def test_a_noisy_plateau_whose_best_checkpoint_moves_by_noise_has_converged():
+    # Flat around 80 % at the scatter of 10 % data, with a collapse and recovery just before the window (as
+    # E6's near epoch 190, what version 3's window means read as a rise), and a validation loss that drifts down
+    # by noise, lowest late: the trend test decides, and finds no rise.
+    e = np.arange(1, 301, dtype=float)
+    rng = np.random.default_rng(7)
+    acc = 0.8 + NOISE * rng.standard_normal(300)
+    acc[(e == 185) | (e == 190)] = 0.45
+    val_loss = 0.9 - 0.0001 * e + 0.02 * rng.standard_normal(300)
+    d = diagnose(history(e, np.full(300, 0.5), val_loss, acc), VAL_COUNTS)
+    assert d.best_epoch >= 196 and d.status == CONVERGED and "no rise" in d.reason
+    assert d.val_acc_change_t < 2
+    assert (
+        v3_change(history(e, np.full(300, 0.5), val_loss, acc, padded=acc), 300) > 0.02
+    )  # version 3: rising
+
+
+def test_a_flat_run_at_the_step_only_floor_has_not_learned():
+    e = np.arange(1, 181, dtype=float)
     rng = np.random.default_rng(0)
-    flat = 1.9 + 0.01 * rng.standard_normal(len(E))
-    d = diagnose(history(flat, flat, CHANCE + 0.005 * rng.standard_normal(len(E))), CHANCE)
-    assert d.status == NOT_LEARNED and not d.converged
-    assert "majority class" in d.reason
+    flat = 1.9 + 0.01 * rng.standard_normal(180)
+    d = diagnose(history(e, flat, flat, FLOOR["last_real"] + 0.01 * rng.standard_normal(180)), VAL_COUNTS)
+    assert d.status == NOT_LEARNED and not d.converged and "step-only floor 60.3 %" in d.reason
+    assert d.chance_accuracy == pytest.approx(FLOOR["last_real"])  # the reported reading's floor
 
 
-def test_a_run_below_the_majority_class_has_not_learned():
-    d = diagnose(history(np.full(180, 1.5), np.full(180, 1.8), np.full(180, CHANCE - 0.1)), CHANCE)
-    assert d.status == NOT_LEARNED and d.best_acc_over_chance == pytest.approx(-0.1)
+def test_a_model_with_one_prediction_per_sequence_is_judged_against_the_majority_class():
+    # V1 logs `val/final_accuracy` only (the store may give an all-NaN column for the key it never logged): its
+    # chance is the step-10 floor, the majority class (40.5 %), not the last-real-frame floor (60.3 %).
+    e = np.arange(1, 181, dtype=float)
+    rise = sigmoid((e - 40) / 8)
+    h = history(e, 1.9 - rise, 1.9 - rise, None, padded=0.405 + 0.15 * rise)
+    h[REPORTED] = np.nan
+    d = diagnose(h, VAL_COUNTS)
+    assert d.chance_accuracy == pytest.approx(FLOOR["padded_final"]) and d.status == CONVERGED
+    assert d.best_acc_over_chance == pytest.approx(0.15, abs=0.01)
 
 
 def test_an_overfitting_run_has_converged_at_its_early_best_epoch():
-    rise = sigmoid((E - 30) / 5)
-    train = 1.9 - 1.8 * rise * (1 - 0.0005 * E)  # training loss keeps creeping down, by far less than 5 %
-    val_loss = 1.9 - 1.2 * rise + 0.004 * np.maximum(E - 60, 0)  # rises after epoch 60
-    val_acc = CHANCE + 0.5 * rise - 0.001 * np.maximum(E - 60, 0)  # falls slowly
-    d = diagnose(history(train, val_loss, val_acc), CHANCE)
-    assert d.status == CONVERGED and d.val_acc_change < 0
-    assert 55 <= d.best_epoch <= 70
+    e = np.arange(1, 181, dtype=float)
+    rise = sigmoid((e - 30) / 5)
+    train = 1.9 * np.exp(-e / 30)  # still falling fast on the training set
+    val_loss = 1.9 - 1.2 * rise + 0.004 * np.maximum(e - 60, 0)  # rises after epoch 60
+    acc = 0.65 + 0.3 * rise - 0.001 * np.maximum(e - 60, 0)  # falls slowly
+    d = diagnose(history(e, train, val_loss, acc), VAL_COUNTS)
+    assert d.status == CONVERGED and 55 <= d.best_epoch <= 65 and "has stood" in d.reason
+    assert d.train_loss_change_rel < -0.5 and d.val_acc_change < 0  # recorded, not judged
 
 
-def test_training_loss_still_falling_alone_is_still_learning_while_the_validation_loss_improves():
-    train = 1.0 * np.exp(-E / 60)  # falls by far more than 5 % over the last fifth
-    val_loss = 0.95 - 0.0002 * E  # still improving (slowly) at the end
-    d = diagnose(history(train, val_loss, np.full(180, 0.9)), CHANCE)
-    assert d.status == STILL_LEARNING and "training loss" in d.reason and "validation" not in d.reason
-    assert d.best_epoch == 180
+def test_too_few_validations_in_the_window_cannot_show_a_plateau():
+    three = diagnose(history(np.arange(1, 4), np.ones(3), np.ones(3), np.full(3, 0.9), every=1), VAL_COUNTS)
+    assert three.status == STILL_LEARNING and "only 2 validated epochs" in three.reason
+    e = np.arange(1, 301)
+    sparse = history(e, np.ones(300), 1.0 + 0.001 * np.abs(e - 100), np.full(300, 0.9), every=25)
+    d = diagnose(sparse, VAL_COUNTS)  # a flat curve whose best epoch stood, but 5 validations in the window
+    assert d.status == STILL_LEARNING and "only 5 validated epochs" in d.reason
+    assert diagnose(sparse, VAL_COUNTS, ConvergenceRule(min_window_points=5)).status == CONVERGED
 
 
-def test_a_falling_training_loss_after_the_best_validation_epoch_is_overfitting_not_learning():
-    # The cpu grid's E3: validation flat around 0.5 from epoch ~180 of 300, its loss lowest at epoch 140, while
-    # the training loss keeps falling (-46 % over the last fifth) on the 94 training sequences.
-    e = np.arange(1, 301, dtype=float)
-    rise = sigmoid((e - 90) / 20)
-    train = 1.9 * np.exp(-e / 80)
-    val_loss = 1.9 - 0.6 * rise + 0.003 * np.maximum(e - 140, 0)
-    val_acc = CHANCE + 0.18 * rise
-    d = diagnose(history(train, val_loss, val_acc), CHANCE)
-    assert d.train_loss_change_rel < -0.05 and 135 <= d.best_epoch <= 145
-    assert d.status == CONVERGED and "overfitting" in d.reason
-
-
-def _noisy_plateau(e: np.ndarray, rise_per_fifth: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The cpu grid's shuffled E3 at 10 % data: validation accuracy around 0.55 from epoch ~150 of 300, jumping
-    by +-7 points between validations, with a transient collapse to 0.30 just after the tail begins (epoch 245),
-    its validation loss lowest at epoch ~160 and rising after; ``rise_per_fifth`` adds a real linear rise."""
-    rng = np.random.default_rng(7)
-    rise = sigmoid((e - 90) / 15)
-    acc = CHANCE + 0.21 * rise + 0.07 * rng.standard_normal(len(e))
-    acc[e == 245] = 0.30
-    acc = acc + rise_per_fifth * np.maximum(e - 180, 0) / 60
-    val_loss = 1.9 - 1.1 * rise + 0.004 * np.maximum(e - 160, 0)
-    return 1.9 * np.exp(-e / 80), val_loss, acc
-
-
-def test_a_noisy_plateau_with_a_dip_early_in_the_tail_has_converged():
-    e = np.arange(1, 301, dtype=float)
-    train, val_loss, acc = _noisy_plateau(e)
-    h = history(train, val_loss, acc)
-    tail = h.loc[241:, "val/final_accuracy"].dropna()
-    slope_change = np.polyfit(tail.index, tail.to_numpy(), 1)[0] * (tail.index[-1] - tail.index[0])
-    assert slope_change > 0.02  # what version 2's least-squares slope read as "still rising"
-    d = diagnose(h, CHANCE)
-    assert d.status == CONVERGED and d.val_acc_change < 0.02
-    prev = h.loc[181:240, "val/final_accuracy"].dropna()
-    assert d.val_acc_change == pytest.approx(tail.mean() - prev.mean())
-
-
-def test_a_real_rise_through_noise_is_still_learning():
-    e = np.arange(1, 301, dtype=float)
-    train, val_loss, acc = _noisy_plateau(e, rise_per_fifth=0.08)  # +8 points per fifth over the last two
-    d = diagnose(history(train, val_loss, acc), CHANCE)
-    assert d.status == STILL_LEARNING and "validation accuracy" in d.reason
-    flat = diagnose(history(*_noisy_plateau(e)), CHANCE)
-    assert d.val_acc_change == pytest.approx(flat.val_acc_change + 0.08)  # a rise of r per fifth reads as r
-
-
-def test_too_few_validations_in_the_tail_cannot_show_a_plateau():
-    d = diagnose(history(np.full(3, 1.0), np.full(3, 1.0), np.full(3, 0.9), every=1), CHANCE)
-    assert d.status == STILL_LEARNING and "validated epochs" in d.reason
-
-
-def test_unknown_chance_level_skips_the_learned_test_and_says_so():
-    d = diagnose(history(np.full(180, 1.9), np.full(180, 1.9), np.full(180, CHANCE)), math.nan)
-    assert d.status == CONVERGED and "chance level unknown" in d.reason
+def test_unknown_counts_skip_the_learned_test_and_say_so():
+    e = np.arange(1, 181)
+    d = diagnose(history(e, np.full(180, 1.9), 1.9 + 0.001 * e, np.full(180, 0.3)), None)
+    assert d.status == CONVERGED and "chance level unknown" in d.reason and math.isnan(d.chance_accuracy)
 
 
 def test_the_rule_thresholds_are_the_ones_used():
-    rise = sigmoid((E - 160) / 30)  # a slow rise: a loose rule calls it a plateau, the default does not
-    h = history(1.9 - 0.3 * rise, 1.9 - 0.3 * rise, CHANCE + 0.3 * rise)
-    assert diagnose(h, CHANCE).status == STILL_LEARNING
-    loose = ConvergenceRule(max_train_loss_drop_rel=0.5, max_val_acc_rise=0.5)
-    assert diagnose(h, CHANCE, loose).status == CONVERGED
+    h = e1_like(1, 265, 0.525)
+    assert diagnose(h, VAL_COUNTS).status == STILL_LEARNING
+    assert diagnose(h, VAL_COUNTS, ConvergenceRule(min_rise=0.5)).status == CONVERGED
+    assert diagnose(h, VAL_COUNTS, ConvergenceRule(min_rise_t=10)).status == CONVERGED
+    short = diagnose(h, VAL_COUNTS, ConvergenceRule(patience_fraction=0.1))  # epochs 271-300: 265 stood
+    assert short.status == CONVERGED and "has stood" in short.reason
 
 
 def test_a_history_without_validation_metrics_is_a_clear_error():
     with pytest.raises(ValueError, match="val/loss"):
-        diagnose(pd.DataFrame({"train/loss": [1.0]}, index=[1]), CHANCE)
+        diagnose(pd.DataFrame({"train/loss": [1.0]}, index=[1]), VAL_COUNTS)
+    with pytest.raises(ValueError, match="val/true_final_accuracy"):
+        diagnose(pd.DataFrame({"val/loss": [1.0]}, index=[1]), VAL_COUNTS)
+    assert {"val/loss", REPORTED, PADDED} <= set(HISTORY_KEYS)
 
 
-def test_majority_rate_of_a_confusion_matrix_and_the_recorded_round_trip():
-    assert majority_rate([[3, 1], [0, 6]]) == pytest.approx(0.6)
-    rise = sigmoid((E - 60) / 8)
-    d = diagnose(history(1.9 - 1.5 * rise, 1.9 - 1.4 * rise, CHANCE + 0.6 * rise), CHANCE)
+def test_confusion_counts_and_the_recorded_round_trip():
+    assert confusion_counts([[3, 1], [0, 6]]).tolist() == [0] * 4 + [1] * 6
+    with pytest.raises(ValueError, match="square"):
+        confusion_counts([[1, 2, 3]])
+    d = diagnose(e6_like(1, 0.036), VAL_COUNTS)
     back = recorded(d.tags(), d.metrics())
     assert back is not None and back.status == d.status and back.best_epoch == d.best_epoch
+    assert back.val_acc_change_t == pytest.approx(d.val_acc_change_t)
+    assert back.chance_accuracy == pytest.approx(d.chance_accuracy)
     assert recorded({}, {}) is None
-
-
-def test_a_diagnosis_recorded_under_another_rule_version_is_not_reused():
-    d = diagnose(history(np.full(180, 1.9), np.full(180, 1.9), np.full(180, CHANCE)), CHANCE)
-    tags = d.tags()
-    assert recorded(tags, d.metrics()) is not None
-    assert recorded({**tags, "convergence_rule": "1"}, d.metrics()) is None
-    assert recorded({k: v for k, v in tags.items() if k != "convergence_rule"}, d.metrics()) is None
 
 
 class StoredRun:
     """A stand-in for `repro.store.RunRecord`: tags, a history and artifacts, as the store gives them."""
 
-    def __init__(self, seed: int, history: pd.DataFrame | None = None, tags: dict | None = None) -> None:
-        self.seed, self.tags, self.artifacts, self._history = seed, tags or {}, [], history
+    def __init__(self, seed: int, history: pd.DataFrame | None = None, tags: dict | None = None,
+                 confusion: Path | None = None) -> None:  # fmt: skip
+        self.seed, self.tags, self._history, self._confusion = seed, tags or {}, history, confusion
+        self.artifacts = ["metrics/val_confusion.json"] if confusion else []
 
     @property
     def history(self) -> pd.DataFrame:
@@ -196,9 +254,32 @@ class StoredRun:
             raise ConnectionError("the store went away")
         return self._history
 
+    def artifact_file(self, path: str) -> Path:
+        assert path == "metrics/val_confusion.json" and self._confusion is not None
+        return self._confusion
+
+
+def test_a_diagnosis_recorded_under_version_3_is_made_again(tmp_path):
+    # E6 as the cpu grid recorded it under version 3, with its confusion matrices: the tables re-diagnose it.
+    confusion = tmp_path / "val_confusion.json"
+    confusion.write_text(json.dumps({"5": [[1]], "300": np.diag(np.bincount(VAL_COUNTS)).tolist()}))
+    v3 = {"convergence": STILL_LEARNING, "convergence_rule": "3",
+          "convergence_reason": "over epochs 241-300: validation accuracy +3.6 points on the fifth before"}  # fmt: skip
+    assert RULE_VERSION == "4" and recorded(v3, {}) is None
+    run = StoredRun(1, e6_like(1, 0.036), v3, confusion)
+    d = run_convergence(run)
+    assert d.status == CONVERGED and d.best_epoch == 155 and run_converged(run)
+    assert d.chance_accuracy == pytest.approx(FLOOR["last_real"])  # counts from the last matrix's row sums
+    mark, note, n = cell_convergence([run])
+    assert (mark, note, n) == ("", "", 1)
+    # One recorded under version 4 is read back as it is, without its history.
+    v4 = StoredRun(2, None, d.tags())
+    assert run_convergence(v4).status == CONVERGED
+
 
 def test_a_diagnosis_that_fails_says_why_and_is_not_converged():
-    plateau = history(np.exp(-E / 20) + 0.2, np.exp(-E / 20) + 0.5, 0.8 - 0.4 * np.exp(-E / 20))
+    e = np.arange(1, 181)
+    plateau = history(e, np.exp(-e / 20) + 0.2, np.exp(-e / 20) + 0.5, 0.8 - 0.4 * np.exp(-e / 20))
     good, unreadable, empty = StoredRun(1, plateau), StoredRun(2), StoredRun(3, pd.DataFrame())
     assert run_converged(good) and run_convergence(good).status == CONVERGED
     for run, why in (
@@ -209,10 +290,8 @@ def test_a_diagnosis_that_fails_says_why_and_is_not_converged():
         assert d.status == DIAGNOSIS_FAILED and d.failed and not d.converged and d.reason.startswith(why)
         assert not run_converged(run)
     mark, note, n = cell_convergence([good, unreadable])
-    assert (mark, n) == (
-        UNKNOWN_MARK,
-        1,
-    ) and "s2: convergence unknown (ConnectionError: the store went away)" in note
+    assert (mark, n) == (UNKNOWN_MARK, 1)
+    assert "s2: convergence unknown (ConnectionError: the store went away)" in note
 
 
 def test_a_failed_diagnosis_recorded_by_the_run_reads_back_as_failed():

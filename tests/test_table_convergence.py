@@ -90,7 +90,7 @@ def test_a_run_from_before_the_diagnostic_is_diagnosed_from_its_history(tracker,
     table = pd.read_csv(paths["csv"], keep_default_na=False)
     assert (
         cell(table, "E3")["mark"] == NOT_CONVERGED_MARK
-        and "training loss" in cell(table, "E3")["convergence"]
+        and "val/final_accuracy rose" in cell(table, "E3")["convergence"]
     )
     assert (
         cell(table, "V1")["mark"] == UNKNOWN_MARK

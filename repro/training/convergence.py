@@ -4,50 +4,64 @@ Every run ends with `ConvergenceDiagnostic` (a Lightning callback, after the las
 run's epoch history back from the store and logs
 
 - `convergence/best_epoch`: the epoch of the lowest validation loss (the best checkpoint's epoch);
-- `convergence/train_loss_change_rel`: the change of the training loss over the last fifth of the epochs, as a
-  fraction of its mean there (least-squares slope x the span of the tail; -0.10 = it fell by 10 %);
-- `convergence/val_acc_change`: the change of the validation accuracy (`val/final_accuracy`, a fraction) over
-  the last fifth: its mean over the last fifth of the epochs minus its mean over the fifth before, in accuracy
-  units (0.05 = rose by 5 points);
-- `convergence/best_acc_over_chance`: the best checkpoint's validation accuracy minus the majority-class rate
-  of the validation set (what a network that learned nothing but the class prior gets);
+- `convergence/val_acc_change`: the rise of the *reported accuracy* over the patience window (the last
+  `patience_fraction` of the epochs): its least-squares slope over the window's validations x the window's
+  width in epochs, in accuracy units (0.05 = rose by 5 points);
+- `convergence/val_acc_change_t`: that slope over its standard error (from the fit's residuals): the rise in
+  units of the curve's own noise;
+- `convergence/best_acc_over_chance`: the reported accuracy at the best checkpoint minus its chance level;
+- `convergence/chance_accuracy`: that chance level (NaN: unknown);
+- `convergence/train_loss_change_rel`: the training loss's least-squares change over the window as a fraction
+  of its level there (-0.10 = fell by 10 %): recorded to show overfitting, not judged;
 - `convergence/converged`: 1 or 0, by the rule below;
 
 and tags `convergence` (converged | still learning | not learned) and `convergence_reason` (one line).
 
-The rule (`ConvergenceRule`, docs/training.md "Convergence"): a run has converged when
+The reported accuracy is the one the tables report: `repro.readings`'s default reading
+(`val/true_final_accuracy`, the prediction at the last real frame; `val/final_accuracy` for a model that makes
+one prediction per sequence or a run that logged no other). Its chance level is the step-only floor of that
+reading (`repro.data.ceilings.floors`) on the validation counts, which are the row sums of the last validation's
+confusion matrix: for `val/true_final_accuracy` the last-real-frame floor, for `val/final_accuracy` the padded
+step-10 floor, which is the majority-class rate (a model with one prediction per sequence knows no step).
 
-1. it has plateaued: the validation accuracy of the last fifth of its epochs is on average less than 2 points
-   above that of the fifth before (a
-   falling validation accuracy, overfitting, is a plateau: the best checkpoint is chosen by validation loss
-   before it), and the training loss fell by less than 5 % of its level, unless the lowest validation loss lies
-   before the last fifth (then a falling training loss only fits the training set: overfitting, a plateau), and
-2. it learned: its best validation accuracy is at least 5 points above the majority-class rate.
+The rule (`ConvergenceRule`, version 4, docs/training.md "Convergence"), with the window = the last 35 % of
+the epochs:
 
-A run that fails 1 is "still learning" (it stopped while its curves were moving: its numbers are not a
-result); one that passes 1 and fails 2 is "not learned" (flat at chance, e.g. still in the latent period).
-Fewer than 3 validated epochs in either window cannot show a plateau: "still learning".
+1. Too few validations: fewer than 6 validated epochs in the window cannot show a plateau: "still learning".
+2. Patience: the best checkpoint (lowest validation loss) lies before the window, so it has stood for the last
+   35 % of the training. The reported number is the one at that checkpoint, and more of the same training did
+   not change it: a plateau (overfitting included: the validation loss rose while the training loss fell).
+3. Otherwise (the best checkpoint is recent) a trend test on the reported accuracy over the window: "still
+   learning" when its rise is both significant (t = slope / standard error >= 2) and at least 2 points; anything
+   less is a plateau whose best checkpoint moved by noise.
+4. A plateau is "converged" when the run learned: its reported accuracy at the best checkpoint is at least 5
+   points above the chance level, else "not learned" (flat at the floor, e.g. still in the latent period).
+   Chance unknown (no confusion matrix): the test is skipped and the reason says so.
 
-Why window means and not a slope for the validation accuracy (version 3): validated every 5 epochs, the last
-fifth of a 300-epoch run holds 12 points, and on the 94 training sequences of the 10 % split the validation
-accuracy jumps by 5-25 points between validations (a transient collapse and recovery is common). A
-least-squares slope over 12 such points has a standard error of about 7 points over the span, so version 2
-called plateaued runs "still rising" whenever a low point fell early in the tail (the cpu grid's shuffled E3 and
-V2: +5 to +12 points by the slope, while their tail means were 0-3 points *below* the fifth before and their
-validation loss had been rising for 100+ epochs). The difference of two window means has a third of that
-error, and reads a real rise of r points per fifth as r.
+Why (version 4): validated every 5 epochs, a 300-epoch run's last fifth holds 12 validations, and on the 94
+training sequences of the 10 % split the validation accuracy jumps 5-25 points between validations. Version 3's
+difference of two window means of 12 such points has a standard error of about 2.5 points, against its 2-point
+limit: it said "still learning" of the cpu grid's E6 (+3.6 and +3.8 points after a collapse near epoch 190 and
+its recovery), whose best checkpoint (epoch 155) did not move when trained on to 450 epochs. Patience asks
+the question the table's number depends on (does more training move the best checkpoint?), and it is not
+fooled by the accuracy's noise. Where the best checkpoint is recent, the trend test measures the rise against
+the curve's own scatter (a t of 2 is about a 3 % one-sided false alarm on a flat curve of 21 validations) and
+asks for 2 points besides, so that a slow drift too small to matter in a table is not "still learning".
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import lightning as L
 import numpy as np
 import pandas as pd
+
+from repro import readings
+from repro.data.ceilings import floors
 
 PREFIX = "convergence/"
 STATUS_TAG = "convergence"
@@ -56,22 +70,31 @@ RULE_TAG = "convergence_rule"
 # The rule's version: a diagnosis recorded under another version is made again from the run's history, so the
 # tables always apply the current rule. 2: a falling training loss after the best validation epoch is overfitting.
 # 3: the validation accuracy's change is the difference of the means of the last two fifths, not a slope.
-RULE_VERSION = "3"
+# 4: the reported accuracy (the default reading), patience of the best checkpoint, a trend test scaled to the
+# curve's noise, the step-only floor as chance; the training loss is no longer judged.
+RULE_VERSION = "4"
 CONVERGED, STILL_LEARNING, NOT_LEARNED = "converged", "still learning", "not learned"
 # A diagnosis that could not be made (no usable history, an unreadable artifact): its reason is the error, and it
 # counts as not converged (`Diagnosis.converged`, `run_converged`); the tables mark it `UNKNOWN_MARK`.
 DIAGNOSIS_FAILED = "diagnosis failed"
-TRAIN_LOSS, VAL_LOSS, VAL_ACC = "train/loss", "val/loss", "val/final_accuracy"
-HISTORY_KEYS = (TRAIN_LOSS, VAL_LOSS, VAL_ACC)  # what `diagnose` reads of a run's history
+TRAIN_LOSS, VAL_LOSS = "train/loss", readings.LOSS_KEY
+REPORTED_KEYS = readings.READINGS[
+    readings.DEFAULT_READING
+].history_keys  # the reported accuracy, first present
+HISTORY_KEYS = (TRAIN_LOSS, VAL_LOSS, *REPORTED_KEYS)  # what `diagnose` reads of a run's history
 
 
 @dataclasses.dataclass(frozen=True)
 class ConvergenceRule:
-    tail_fraction: float = 0.2  # the last fifth of the epochs
-    max_train_loss_drop_rel: float = 0.05  # the training loss may fall by less than 5 % over the tail
-    max_val_acc_rise: float = 0.02  # the validation accuracy may rise by less than 2 points over the tail
-    min_acc_over_chance: float = 0.05  # the best accuracy is at least 5 points above the majority class
-    min_tail_points: int = 3  # validated epochs in the tail needed to see a plateau
+    # The window: the last 35 % of the epochs (105 of 300). A best checkpoint that has stood that long is the
+    # plateau's; the window also holds 21 validations at every 5 epochs, enough for a slope's standard error.
+    patience_fraction: float = 0.35
+    min_rise_t: float = 2.0  # a rise is significant at t = slope / its standard error >= 2
+    min_rise: float = 0.02  # and counts when it is at least 2 points over the window
+    min_acc_over_chance: float = (
+        0.05  # the best reported accuracy is at least 5 points above its chance level
+    )
+    min_window_points: int = 6  # validated epochs in the window needed to see a plateau
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,6 +106,8 @@ class Diagnosis:
     val_acc_change: float
     best_acc_over_chance: float
     epochs: int
+    val_acc_change_t: float = math.nan
+    chance_accuracy: float = math.nan
 
     @property
     def converged(self) -> bool:
@@ -106,98 +131,118 @@ class Diagnosis:
             f"{PREFIX}best_epoch": float(self.best_epoch),
             f"{PREFIX}train_loss_change_rel": self.train_loss_change_rel,
             f"{PREFIX}val_acc_change": self.val_acc_change,
+            f"{PREFIX}val_acc_change_t": self.val_acc_change_t,
             f"{PREFIX}best_acc_over_chance": self.best_acc_over_chance,
+            f"{PREFIX}chance_accuracy": self.chance_accuracy,
         }
 
     def tags(self) -> dict[str, str]:
         return {STATUS_TAG: self.status, REASON_TAG: self.reason, RULE_TAG: RULE_VERSION}
 
 
-def _tail_change(series: pd.Series) -> tuple[float, int]:
-    """Least-squares slope x span of ``series`` (index: epoch), and how many points it rests on."""
+def _trend(series: pd.Series, width: int) -> tuple[float, float]:
+    """The least-squares slope of ``series`` (index: epoch) x ``width`` epochs, and the slope over its standard
+    error from the residuals (inf for an exact rise, 0 for an exact plateau; NaN under 3 points)."""
     s = series.dropna()
-    if len(s) < 2:
-        return math.nan, len(s)
-    x = s.index.to_numpy(dtype=float)
-    slope = np.polyfit(x, s.to_numpy(dtype=float), 1)[0]
-    return float(slope * (x[-1] - x[0])), len(s)
+    if len(s) < 3:
+        return math.nan, math.nan
+    x, y = s.index.to_numpy(dtype=float), s.to_numpy(dtype=float)
+    slope, intercept = np.polyfit(x, y, 1)
+    residual = y - (slope * x + intercept)
+    se = math.sqrt(float(residual @ residual) / (len(s) - 2) / float(((x - x.mean()) ** 2).sum()))
+    # An exact line (no residual) is its own evidence: any rise on it is certain, a flat one is none.
+    t = slope / se if se > 1e-12 else (math.copysign(math.inf, slope) if abs(slope) > 1e-12 else 0.0)
+    return float(slope * width), float(t)
 
 
-def _window_change(series: pd.Series, start: int, width: int) -> tuple[float, int]:
-    """Mean of ``series`` over epochs [start, start + width) minus its mean over the ``width`` epochs before,
-    and the number of points in the smaller window."""
-    s = series.dropna()
-    tail = s[(s.index >= start) & (s.index < start + width)]
-    before = s[(s.index >= start - width) & (s.index < start)]
-    n = min(len(tail), len(before))
-    if n == 0:
-        return math.nan, n
-    return float(tail.mean() - before.mean()), n
+def reported_key(history: pd.DataFrame) -> str:
+    """The history column of the reported accuracy (`repro.readings`'s default reading), among the columns that
+    hold a value (the store gives an all-NaN column for a key the run never logged)."""
+    logged = history.loc[:, history.notna().any()] if len(history) else history
+    key = readings.history_key(logged, readings.DEFAULT_READING)
+    if key is None:
+        raise ValueError(
+            f"history lacks the reported accuracy {list(REPORTED_KEYS)}; columns: {sorted(history)}"
+        )
+    return key
 
 
-def diagnose(history: pd.DataFrame, chance_accuracy: float, rule: ConvergenceRule | None = None) -> Diagnosis:
-    """The diagnosis of one run from its epoch history (index: epoch, 1-based; columns `train/loss`,
-    `val/loss`, `val/final_accuracy`, NaN on epochs without validation) and the majority-class rate of its
-    validation set (NaN: unknown, the "learned" test is skipped and the reason says so)."""
+def confusion_counts(confusion: Any) -> np.ndarray:
+    """The validation sequences' ball counts from a confusion matrix (rows: true count 0..C-1): its row sums."""
+    c = np.asarray(confusion, dtype=np.int64)
+    if c.ndim != 2 or c.shape[0] != c.shape[1] or (c < 0).any():
+        raise ValueError(f"a confusion matrix must be square with non-negative entries, got shape {c.shape}")
+    return np.repeat(np.arange(len(c)), c.sum(1))
+
+
+def chance_accuracy(key: str, val_counts: np.ndarray | Sequence[int] | None) -> float:
+    """The chance level of the reported accuracy ``key``: the step-only floor (`repro.data.ceilings.floors`) of the
+    reading whose own metric it is, on the validation counts (NaN: counts unknown). `val/true_final_accuracy`:
+    the last-real-frame floor; `val/final_accuracy` (a model with one prediction per sequence, which knows no
+    step): the padded step-10 floor, the majority-class rate."""
+    if val_counts is None or len(val_counts) == 0:
+        return math.nan
+    reading = next(name for name, r in readings.READINGS.items() if r.history_keys[0] == key)
+    return floors(val_counts, val_counts)[reading]
+
+
+def diagnose(
+    history: pd.DataFrame, val_counts: np.ndarray | Sequence[int] | None, rule: ConvergenceRule | None = None
+) -> Diagnosis:
+    """The diagnosis of one run from its epoch history (index: epoch, 1-based; columns `val/loss` and the
+    reported accuracy, `val/true_final_accuracy` or `val/final_accuracy`, NaN on epochs without validation;
+    `train/loss` if logged) and the ball counts of its validation sequences (`confusion_counts`; None: unknown,
+    the "learned" test is skipped and the reason says so)."""
     rule = rule or ConvergenceRule()
-    missing = {TRAIN_LOSS, VAL_LOSS, VAL_ACC} - set(history.columns)
-    if missing:
-        raise ValueError(f"history lacks {sorted(missing)}; columns: {sorted(history.columns)}")
+    if VAL_LOSS not in history.columns:
+        raise ValueError(f"history lacks {VAL_LOSS!r}; columns: {sorted(history.columns)}")
+    key = reported_key(history)
     history = history.sort_index()
     epochs = int(history.index.max())
-    width = max(1, math.ceil(rule.tail_fraction * epochs))
+    width = max(1, math.ceil(rule.patience_fraction * epochs))
     start = epochs - width + 1
-    tail = history.loc[history.index >= start]
+    window = history.loc[history.index >= start]
     val = history[VAL_LOSS].dropna()
-    best_epoch = int(val.idxmin()) if len(val) else 0
-    best_acc = float(history.loc[best_epoch, VAL_ACC]) if best_epoch else math.nan
-    loss_change, _ = _tail_change(tail[TRAIN_LOSS])
-    level = float(tail[TRAIN_LOSS].dropna().mean()) if tail[TRAIN_LOSS].notna().any() else math.nan
-    loss_rel = loss_change / level if level and not math.isnan(level) else math.nan
-    acc_change, n_val = _window_change(history[VAL_ACC], start, width)
-    over = best_acc - chance_accuracy if not math.isnan(chance_accuracy) else math.nan
-    values = dict(best_epoch=best_epoch, train_loss_change_rel=loss_rel, val_acc_change=acc_change,
-                  best_acc_over_chance=over, epochs=epochs)  # fmt: skip
-    tail_txt = f"epochs {start}-{epochs}"
-    if n_val < rule.min_tail_points or math.isnan(loss_rel):
+    if val.empty:
+        raise ValueError(f"history has no {VAL_LOSS!r} value: no validation to diagnose")
+    best_epoch = int(val.idxmin())
+    best_acc = float(history.loc[best_epoch, key])
+    rise, t = _trend(window[key], width)
+    loss_rel = math.nan
+    if TRAIN_LOSS in window and window[TRAIN_LOSS].notna().sum() >= 3:
+        loss_change, _ = _trend(window[TRAIN_LOSS], width)
+        loss_rel = loss_change / float(window[TRAIN_LOSS].mean())
+    chance = chance_accuracy(key, val_counts)
+    over = best_acc - chance
+    values = dict(best_epoch=best_epoch, train_loss_change_rel=loss_rel, val_acc_change=rise,
+                  best_acc_over_chance=over, epochs=epochs, val_acc_change_t=t, chance_accuracy=chance)  # fmt: skip
+    window_txt = f"the last {round(100 * rule.patience_fraction)} % (epochs {start}-{epochs})"
+    n_val = int(window[key].notna().sum())
+    if n_val < rule.min_window_points:
+        return Diagnosis(STILL_LEARNING, f"only {n_val} validated epochs in {window_txt}", **values)
+    if best_epoch < start:
+        plateau = f"best epoch {best_epoch} has stood through {window_txt}"
+    elif t >= rule.min_rise_t and rise >= rule.min_rise:
         return Diagnosis(
             STILL_LEARNING,
-            f"only {n_val} validated epochs in the tail ({tail_txt}) or the fifth before",
+            f"best epoch {best_epoch} in {window_txt}, and {key} rose {100 * rise:+.1f} points over it (t = {t:.1f})",
             **values,
         )
-    moving = []
-    # A falling training loss is learning only while the validation loss still improves: once the lowest
-    # validation loss (the best checkpoint) lies before the tail, more training only fits the training set.
-    overfitting = 0 < best_epoch < start
-    if loss_rel <= -rule.max_train_loss_drop_rel and not overfitting:
-        moving.append(f"training loss {100 * loss_rel:+.0f} %")
-    if acc_change >= rule.max_val_acc_rise:
-        moving.append(f"validation accuracy {100 * acc_change:+.1f} points on the fifth before")
-    if moving:
-        return Diagnosis(STILL_LEARNING, f"over {tail_txt}: {', '.join(moving)}", **values)
+    else:
+        plateau = (
+            f"best epoch {best_epoch} in {window_txt}, but {key} shows no rise over it "
+            f"({100 * rise:+.1f} points, t = {t:.1f})"
+        )
     if math.isnan(over):
-        return Diagnosis(CONVERGED, f"plateau over {tail_txt} (chance level unknown)", **values)
+        return Diagnosis(CONVERGED, f"{plateau} (chance level unknown)", **values)
     if over < rule.min_acc_over_chance:
         return Diagnosis(
             NOT_LEARNED,
-            f"best accuracy {100 * best_acc:.1f} % is {100 * over:+.1f} points from the majority class",
+            f"{plateau}; best accuracy {100 * best_acc:.1f} % is {100 * over:+.1f} points from the step-only floor "
+            f"{100 * chance:.1f} %",
             **values,
         )
-    if overfitting and loss_rel <= -rule.max_train_loss_drop_rel:
-        return Diagnosis(
-            CONVERGED,
-            f"validation plateau over {tail_txt}, best epoch {best_epoch}; the training loss still falls "
-            f"({100 * loss_rel:+.0f} %) but the validation loss has not improved since: overfitting",
-            **values,
-        )
-    return Diagnosis(CONVERGED, f"plateau over {tail_txt}, best epoch {best_epoch}", **values)
-
-
-def majority_rate(confusion: Any) -> float:
-    """The majority-class rate of a confusion matrix (rows: true labels)."""
-    c = np.asarray(confusion, dtype=float)
-    total = c.sum()
-    return float(c.sum(1).max() / total) if total > 0 else math.nan
+    return Diagnosis(CONVERGED, plateau, **values)
 
 
 def recorded(tags: Mapping[str, str], metrics: Mapping[str, float]) -> Diagnosis | None:
@@ -211,13 +256,14 @@ def recorded(tags: Mapping[str, str], metrics: Mapping[str, float]) -> Diagnosis
 
     return Diagnosis(
         tags[STATUS_TAG], tags.get(REASON_TAG, ""), int(m("best_epoch")) if not math.isnan(m("best_epoch")) else 0,
-        m("train_loss_change_rel"), m("val_acc_change"), m("best_acc_over_chance"), 0,
+        m("train_loss_change_rel"), m("val_acc_change"), m("best_acc_over_chance"), 0, m("val_acc_change_t"),
+        m("chance_accuracy"),
     )  # fmt: skip
 
 
 class ConvergenceDiagnostic(L.Callback):
     """At the end of fit: the run's diagnosis (`diagnose`) from its history in the store, logged to the run.
-    The chance level is the majority-class rate of the last validation's confusion matrix."""
+    The validation counts are the row sums of the last validation's confusion matrix."""
 
     def __init__(self, run: Any, rule: ConvergenceRule | None = None) -> None:
         # run: a `repro.training.callbacks.TrainingRun` (its store and run id)
@@ -233,8 +279,8 @@ class ConvergenceDiagnostic(L.Callback):
         if history.empty:
             return
         try:
-            chance = majority_rate(pl_module.metrics["val"].confusion)
-            self.diagnosis = diagnose(history, chance, self.rule)
+            counts = confusion_counts(pl_module.metrics["val"].confusion)
+            self.diagnosis = diagnose(history, counts, self.rule)
         except Exception as err:  # noqa: BLE001 - the run trained; its diagnosis says why it could not be made
             self.diagnosis = Diagnosis.of_error(err)
         self.tracker.log_metrics(self.run_id, self.diagnosis.metrics(), step=int(history.index.max()))
@@ -249,22 +295,22 @@ UNKNOWN_MARK = "?"  # a cell with a seed whose convergence cannot be told (the d
 
 def run_convergence(run: Any) -> Diagnosis:
     """A stored run's diagnosis (a `repro.store.RunRecord`): the one it recorded, or for a run from before the
-    diagnostic, `diagnose` on its history with the chance level of its last validation confusion matrix. When
-    that cannot be made (no usable history, an unreadable artifact), a DIAGNOSIS_FAILED diagnosis whose reason is
-    the error (`Diagnosis.of_error`): never None, never an exception."""
+    diagnostic or recorded under another version of the rule, `diagnose` on its history with the validation
+    counts of its last validation confusion matrix. When that cannot be made (no usable history, an unreadable
+    artifact), a DIAGNOSIS_FAILED diagnosis whose reason is the error (`Diagnosis.of_error`): never None, never an exception."""
     cached = getattr(run, "_convergence", None)
     if cached is not None:
         return cached
     found = recorded(getattr(run, "tags", None) or {}, {})
     if found is None:
         try:
-            chance = math.nan
+            counts = None
             if "metrics/val_confusion.json" in run.artifacts:
                 import json
 
                 confusions = json.loads(run.artifact_file("metrics/val_confusion.json").read_text())
-                chance = majority_rate(confusions[max(confusions, key=int)])
-            found = diagnose(run.history, chance)
+                counts = confusion_counts(confusions[max(confusions, key=int)])
+            found = diagnose(run.history, counts)
         except Exception as err:  # noqa: BLE001 - a diagnosis that cannot be made says why, never raises
             found = Diagnosis.of_error(err)
     try:
