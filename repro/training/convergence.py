@@ -46,7 +46,10 @@ its recovery), whose best checkpoint (epoch 155) did not move when trained on to
 the question the table's number depends on (does more training move the best checkpoint?), and it is not
 fooled by the accuracy's noise. Where the best checkpoint is recent, the trend test measures the rise against
 the curve's own scatter (a t of 2 is about a 3 % one-sided false alarm on a flat curve of 21 validations) and
-asks for 2 points besides, so that a slow drift too small to matter in a table is not "still learning".
+asks for 2 points besides, so that a slow drift too small to matter in a table is not "still learning". Its
+known weakness: a collapse within the window's first validations pulls the fitted line up (docs/training.md
+"Convergence" gives the rates measured on simulated curves); patience decides first where the best checkpoint
+precedes it.
 """
 
 from __future__ import annotations
