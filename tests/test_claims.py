@@ -145,10 +145,12 @@ def test_not_converged_unknown_convergence_few_seeds_or_other_sequences_are_not_
     other = rows({"E3": 0.90, "V2": 0.55}) + [run("V1", s, 0.5, ids="t") for s in (1, 2)]
     out = verdict(1, C.Evidence("c", other))
     assert out.verdict == C.NOT_TESTABLE and "different validation sets" in out.reason
-    # a diagnosis that could not be made is not "converged"
-    monkeypatch.setattr(C, "run_convergence", lambda r: None)
+    # a diagnosis that could not be made is not "converged", and says why
+    from repro.training.convergence import Diagnosis
+
+    monkeypatch.setattr(C, "run_convergence", lambda r: Diagnosis.of_error(OSError("no history")))
     out = verdict(1, C.Evidence("c", rows({"E3": 0.90, "V1": 0.50, "V2": 0.55})))
-    assert out.verdict == C.NOT_TESTABLE and "s1 convergence unknown" in out.reason
+    assert out.verdict == C.NOT_TESTABLE and "s1 diagnosis failed: OSError: no history" in out.reason
 
 
 def test_a_capture_without_what_a_reading_needs_is_not_testable_not_an_error():

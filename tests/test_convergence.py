@@ -163,13 +163,19 @@ def test_a_noisy_plateau_whose_best_checkpoint_moves_by_noise_has_converged():
     )  # version 3: rising
 
 
-def test_a_flat_run_at_the_step_only_floor_has_not_learned():
+def test_a_flat_run_at_the_majority_class_has_not_learned_and_one_below_the_step_floor_has():
     e = np.arange(1, 181, dtype=float)
     rng = np.random.default_rng(0)
     flat = 1.9 + 0.01 * rng.standard_normal(180)
-    d = diagnose(history(e, flat, flat, FLOOR["last_real"] + 0.01 * rng.standard_normal(180)), VAL_COUNTS)
-    assert d.status == NOT_LEARNED and not d.converged and "step-only floor 60.3 %" in d.reason
-    assert d.chance_accuracy == pytest.approx(FLOOR["last_real"])  # the reported reading's floor
+    majority = FLOOR["padded_final"]  # the step-10 floor is the majority class
+    d = diagnose(history(e, flat, flat, majority + 0.01 * rng.standard_normal(180)), VAL_COUNTS)
+    assert d.status == NOT_LEARNED and not d.converged and "from the majority class 40.5 %" in d.reason
+    assert d.chance_accuracy == pytest.approx(majority)
+    # a plateau between the majority class and the last real frame's step-only floor (60.3 %) has learned: how
+    # its number compares with that floor is read in the tables and claims, not hidden behind a mark
+    between = majority + 0.1 + 0.01 * rng.standard_normal(180)
+    assert between.max() < FLOOR["last_real"]
+    assert diagnose(history(e, flat, flat, between), VAL_COUNTS).status == CONVERGED
 
 
 def test_a_model_with_one_prediction_per_sequence_is_judged_against_the_majority_class():
@@ -180,7 +186,7 @@ def test_a_model_with_one_prediction_per_sequence_is_judged_against_the_majority
     h = history(e, 1.9 - rise, 1.9 - rise, None, padded=0.405 + 0.15 * rise)
     h[REPORTED] = np.nan
     d = diagnose(h, VAL_COUNTS)
-    assert d.chance_accuracy == pytest.approx(FLOOR["padded_final"]) and d.status == CONVERGED
+    assert d.chance_accuracy == pytest.approx(FLOOR["padded_final"]) and d.status == CONVERGED  # the majority
     assert d.best_acc_over_chance == pytest.approx(0.15, abs=0.01)
 
 
@@ -269,7 +275,7 @@ def test_a_diagnosis_recorded_under_version_3_is_made_again(tmp_path):
     run = StoredRun(1, e6_like(1, 0.036), v3, confusion)
     d = run_convergence(run)
     assert d.status == CONVERGED and d.best_epoch == 155 and run_converged(run)
-    assert d.chance_accuracy == pytest.approx(FLOOR["last_real"])  # counts from the last matrix's row sums
+    assert d.chance_accuracy == pytest.approx(FLOOR["padded_final"])  # counts from the last matrix's row sums
     mark, note, n = cell_convergence([run])
     assert (mark, note, n) == ("", "", 1)
     # One recorded under version 4 is read back as it is, without its history.

@@ -132,15 +132,7 @@ def test_gradcam_is_refused_in_one_line(batch) -> None:
 OPTIM = {"_target_": "torch.optim.Adam", "lr": 1e-3, "weight_decay": 1e-5, "scheduler": "none"}
 
 
-class _Batches(torch.utils.data.Dataset):
-    def __init__(self, batches: list[dict[str, Any]]) -> None:
-        self.batches = batches
-
-    def __len__(self) -> int:
-        return len(self.batches)
-
-    def __getitem__(self, i: int) -> dict[str, Any]:
-        return self.batches[i]
+from repro.training.bench import _Batches  # noqa: E402 - pre-collated batches, one per item
 
 
 def _fit(visual_stream: bool, tmp_path: Path) -> tuple[Any, L.Trainer]:

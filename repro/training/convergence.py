@@ -19,10 +19,12 @@ and tags `convergence` (converged | still learning | not learned) and `convergen
 
 The reported accuracy is the one the tables report: `repro.readings`'s default reading
 (`val/true_final_accuracy`, the prediction at the last real frame; `val/final_accuracy` for a model that makes
-one prediction per sequence or a run that logged no other). Its chance level is the step-only floor of that
-reading (`repro.data.ceilings.floors`) on the validation counts, which are the row sums of the last validation's
-confusion matrix: for `val/true_final_accuracy` the last-real-frame floor, for `val/final_accuracy` the padded
-step-10 floor, which is the majority-class rate (a model with one prediction per sequence knows no step).
+one prediction per sequence or a run that logged no other). Its chance level is the majority-class rate of the
+validation counts (the row sums of the last validation's confusion matrix): what a network in its latent period,
+which predicts the majority count at every step, scores on any reading. "Learned" asks only that the run left
+that state; how a number compares with the reading's step-only floor (`repro.data.ceilings.floors`, 70.7 % at
+the last real frame on the paper's split) is a finding about the number, read in the tables and claims, not a
+reason to withhold it.
 
 The rule (`ConvergenceRule`, version 4, docs/training.md "Convergence"), with the window = the last 35 % of
 the epochs:
@@ -35,7 +37,7 @@ the epochs:
    learning" when its rise is both significant (t = slope / standard error >= 2) and at least 2 points; anything
    less is a plateau whose best checkpoint moved by noise.
 4. A plateau is "converged" when the run learned: its reported accuracy at the best checkpoint is at least 5
-   points above the chance level, else "not learned" (flat at the floor, e.g. still in the latent period).
+   points above the chance level, else "not learned" (flat at chance, e.g. still in the latent period).
    Chance unknown (no confusion matrix): the test is skipped and the reason says so.
 
 Why (version 4): validated every 5 epochs, a 300-epoch run's last fifth holds 12 validations, and on the 94
@@ -64,7 +66,6 @@ import numpy as np
 import pandas as pd
 
 from repro import readings
-from repro.data.ceilings import floors
 
 PREFIX = "convergence/"
 STATUS_TAG = "convergence"
@@ -74,7 +75,7 @@ RULE_TAG = "convergence_rule"
 # tables always apply the current rule. 2: a falling training loss after the best validation epoch is overfitting.
 # 3: the validation accuracy's change is the difference of the means of the last two fifths, not a slope.
 # 4: the reported accuracy (the default reading), patience of the best checkpoint, a trend test scaled to the
-# curve's noise, the step-only floor as chance; the training loss is no longer judged.
+# curve's noise, the majority class as chance; the training loss is no longer judged.
 RULE_VERSION = "4"
 CONVERGED, STILL_LEARNING, NOT_LEARNED = "converged", "still learning", "not learned"
 # A diagnosis that could not be made (no usable history, an unreadable artifact): its reason is the error, and it
@@ -179,14 +180,12 @@ def confusion_counts(confusion: Any) -> np.ndarray:
 
 
 def chance_accuracy(key: str, val_counts: np.ndarray | Sequence[int] | None) -> float:
-    """The chance level of the reported accuracy ``key``: the step-only floor (`repro.data.ceilings.floors`) of the
-    reading whose own metric it is, on the validation counts (NaN: counts unknown). `val/true_final_accuracy`:
-    the last-real-frame floor; `val/final_accuracy` (a model with one prediction per sequence, which knows no
-    step): the padded step-10 floor, the majority-class rate."""
+    """The chance level of the reported accuracy ``key`` (any reading): the majority-class rate of the validation
+    counts, what a network that predicts the majority count at every step scores (NaN: counts unknown)."""
     if val_counts is None or len(val_counts) == 0:
         return math.nan
-    reading = next(name for name, r in readings.READINGS.items() if r.history_keys[0] == key)
-    return floors(val_counts, val_counts)[reading]
+    counts = np.asarray(val_counts, dtype=np.int64)
+    return float(np.bincount(counts).max() / len(counts))
 
 
 def diagnose(
@@ -241,7 +240,7 @@ def diagnose(
     if over < rule.min_acc_over_chance:
         return Diagnosis(
             NOT_LEARNED,
-            f"{plateau}; best accuracy {100 * best_acc:.1f} % is {100 * over:+.1f} points from the step-only floor "
+            f"{plateau}; best accuracy {100 * best_acc:.1f} % is {100 * over:+.1f} points from the majority class "
             f"{100 * chance:.1f} %",
             **values,
         )
