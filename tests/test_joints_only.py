@@ -107,7 +107,7 @@ def test_features_given_to_a_joints_only_model_are_refused(batch) -> None:
         (lambda: EmbodiedCountingModel(visual_stream=False, modality_gate=True), "modality_gate=true"),
         (
             lambda: build_module(
-                "embodied", model=model_cfg(visual_stream=False, pretrained=True), optim=OPTIM, max_epochs=1
+                "embodied", model=model_cfg(visual_stream=False, pretrained=True), optim=OPTIM, **SIZES
             ),
             "pretrained=true",
         ),
@@ -129,7 +129,8 @@ def test_gradcam_is_refused_in_one_line(batch) -> None:
 
 # --------------------------------------------------------------------------------- through Lightning
 
-OPTIM = {"_target_": "torch.optim.Adam", "lr": 1e-3, "weight_decay": 1e-5, "scheduler": "none"}
+OPTIM = {"_target_": "torch.optim.Adam", "lr": 1e-3, "weight_decay": 1e-5}
+SIZES = {"scheduler": None, "max_count": 10, "joint_dim": 2}  # a constant rate; counts 0..10; joints 1 and 6
 
 
 from repro.training.bench import _Batches  # noqa: E402 - pre-collated batches, one per item
@@ -143,7 +144,7 @@ def _fit(visual_stream: bool, tmp_path: Path) -> tuple[Any, L.Trainer]:
         batches.append(b)
     loader = torch.utils.data.DataLoader(_Batches(batches), batch_size=None, shuffle=False)
     L.seed_everything(0, verbose=False)
-    module = build_module("embodied", model=model_cfg(visual_stream=visual_stream), optim=OPTIM, max_epochs=1)
+    module = build_module("embodied", model=model_cfg(visual_stream=visual_stream), optim=OPTIM, **SIZES)
     trainer = L.Trainer(
         max_epochs=1, accelerator="cpu", devices=1, logger=False, enable_checkpointing=False,
         enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0,

@@ -128,7 +128,9 @@ def _validate(kind: str, **model: object) -> tuple[dict[str, float], dict[str, n
         kind,
         model={**cfg, **model},
         optim={"_target_": "torch.optim.Adam", "lr": 1e-3},
-        max_epochs=1,
+        scheduler=None,
+        max_count=10,
+        joint_dim=2,
     ).eval()
     batch = synthetic_batch([1, 4, 10, 2, 7], image_size=64, seed=3)
     batch["sample_id"] = [f"s{i}" for i in range(5)]
