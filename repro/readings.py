@@ -59,6 +59,11 @@ SELECTIONS: dict[str, str] = {
 DEFAULT_READING = "last_real"
 DEFAULT_SELECTION = "best"
 LOSS_KEY = "val/loss"
+# Every validation metric a reading may be read from, and the loss that selects the best epoch.
+HISTORY_KEYS: tuple[str, ...] = (
+    LOSS_KEY,
+    *dict.fromkeys(k for r in READINGS.values() for k in r.history_keys),
+)
 
 
 def check(reading: str, selection: str = DEFAULT_SELECTION) -> None:
@@ -84,7 +89,10 @@ def _validations(history: pd.DataFrame) -> pd.DataFrame:
 def history_key(history: pd.DataFrame | Mapping[str, object], reading: str) -> str | None:
     """The validation metric of ``history`` that holds ``reading`` (None: the run logged none)."""
     check(reading)
-    columns = history.columns if isinstance(history, pd.DataFrame) else history.keys()
+    if isinstance(history, pd.DataFrame):  # a column the run never logged may come back all NaN
+        columns = [c for c in history.columns if history[c].notna().any()]
+    else:
+        columns = list(history.keys())
     return next((k for k in READINGS[reading].history_keys if k in columns), None)
 
 

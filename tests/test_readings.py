@@ -152,3 +152,27 @@ def test_the_single_image_baseline_on_every_frame_keeps_its_frame_predictions():
     assert cap["frame_pred"].shape == (5, 11)
     assert readings.sequence_scores(cap, "all_steps").mean() == pytest.approx(metrics["frame_accuracy"])
     assert readings.sequence_scores(cap, "last_real").mean() == pytest.approx(metrics["final_accuracy"])
+
+
+def test_a_finished_run_logs_every_reading_from_its_history():
+    from types import SimpleNamespace
+
+    from repro.training.callbacks import EpochMetricsLogger
+
+    logged: list[tuple[dict[str, float], int]] = []
+
+    class Store:
+        def history(self, run_id, keys):
+            assert set(readings.HISTORY_KEYS) <= set(keys)
+            frame = _history().reindex(columns=list(keys))  # keys the run never logged come back all NaN
+            return frame
+
+        def log_metrics(self, run_id, metrics, step):
+            logged.append((dict(metrics), step))
+
+    logger = EpochMetricsLogger(SimpleNamespace(tracker=Store(), run_id="r", checkpoint_dir="/nonexistent"))
+    out = logger.log_readings()
+    assert logged == [(out, 6)]
+    assert out[readings.metric_name("last_real", "last")] == 0.90
+    assert out[readings.metric_name("all_steps", "best")] == 0.80  # val/count_accuracy, not the NaN frame column
+    assert out[readings.metric_name("padded_final", "max")] == 0.40

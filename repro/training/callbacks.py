@@ -27,6 +27,7 @@ import numpy as np
 import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 
+from repro import readings
 from repro.training.tracking import Tracker
 
 
@@ -82,6 +83,18 @@ class EpochMetricsLogger(L.Callback):
         path = self.out_dir / "val_confusion.json"
         if path.is_file():
             self.tracker.log_artifact(self.run_id, path, "metrics")
+        if not trainer.interrupted:
+            self.log_readings()
+
+    def log_readings(self) -> dict[str, float]:
+        """Every reading at the best and the last validation and the maximum over validations
+        (`repro.readings`: `best/val/last_real_accuracy`, `last/val/padded_final_accuracy`, ...), from the run's
+        history in the store, so a resumed run logs the same as an uninterrupted one."""
+        history = self.tracker.history(self.run_id, readings.HISTORY_KEYS)
+        out = readings.history_readings(history) if len(history) else {}
+        if out:
+            self.tracker.log_metrics(self.run_id, out, step=int(history.index.max()))
+        return out
 
     def state_dict(self) -> dict[str, Any]:
         return {
