@@ -174,5 +174,7 @@ def test_a_finished_run_logs_every_reading_from_its_history():
     out = logger.log_readings()
     assert logged == [(out, 6)]
     assert out[readings.metric_name("last_real", "last")] == 0.90
-    assert out[readings.metric_name("all_steps", "best")] == 0.80  # val/count_accuracy, not the NaN frame column
+    assert (
+        out[readings.metric_name("all_steps", "best")] == 0.80
+    )  # val/count_accuracy, not the NaN frame column
     assert out[readings.metric_name("padded_final", "max")] == 0.40
