@@ -194,12 +194,23 @@ def register_configs(files: Iterable[str] = ()) -> None:
 
     store = ConfigStore.instance()
     skip = set(files)
-    stored = store.repo.get("experiment", {})
-    for r in _by_name().values():
+    stored = store.repo.setdefault("experiment", {})
+    declared = _by_name()
+    # a row this function stored earlier and that is no longer declared (a catalogue changed at run time, e.g.
+    # by a test) leaves the store too, so the options Hydra lists are the catalogue's
+    for name in _REGISTERED - set(declared):
+        stored.pop(f"{name}.yaml", None)
+        _REGISTERED.discard(name)
+    for r in declared.values():
         if r.name in skip:
             stored.pop(f"{r.name}.yaml", None)  # registered by an earlier call, before the file existed
+            _REGISTERED.discard(r.name)
         else:
             store.store(group="experiment", name=r.name, node=r.config(), package="_global_")
+            _REGISTERED.add(r.name)
+
+
+_REGISTERED: set[str] = set()  # the experiment nodes `register_configs` stored
 
 
 # (label, a, b): the paper's comparisons (Results sections A-C); differences are a - b.

@@ -209,3 +209,23 @@ def test_a_declaration_composes_what_its_former_file_did(name, tmp_path, monkeyp
     (tmp_path / "conf" / "experiment" / f"{name}.yaml").write_text(FORMER_FILES[name])
     monkeypatch.setenv("REPRO_CONF_DIR", str(tmp_path / "conf"))
     assert OmegaConf.to_yaml(compose("train", overrides)) == declared
+
+
+def test_a_row_declared_for_a_while_leaves_hydras_options_when_it_goes(monkeypatch):
+    """The ConfigStore is process-wide: a row that was declared and is gone again (a catalogue changed at run
+    time) is not an `experiment=` option any more, so Hydra's list of options is the catalogue's."""
+    from hydra.core.config_store import ConfigStore
+
+    from repro.config import register_experiments
+
+    def options() -> set[str]:
+        return {n.removesuffix(".yaml") for n in ConfigStore.instance().repo.get("experiment", {})}
+
+    with monkeypatch.context() as m:
+        m.setattr(experiments, "ROWS", (*ROWS, Row("E3-tmp", "embodied", False)))
+        register_experiments()
+        assert "E3-tmp" in options()
+    register_experiments()
+    assert "E3-tmp" not in options() and set(experiments.row_order()) <= options()
+    with pytest.raises(Exception, match="E3-tmp"):
+        compose("train", ["experiment=E3-tmp"])
