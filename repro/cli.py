@@ -16,6 +16,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
+from repro.experiments import MSE, READ_ACC
 from repro.overrides import OverrideError, compose_checked
 from repro.process import SignalInterrupt
 
@@ -146,7 +147,7 @@ def _mlflow_ui(cfg: DictConfig) -> int:
 # `?viewStateShareKey=<key>` (MLflow 3.18's UI, its "Share" button). `workflowType=machine_learning` switches
 # the sidebar to its "Model training" side (the UI's default is GenAI), and the experiment kind tag says the
 # experiment is model training, so that the UI neither asks nor guesses.
-TABLE1_METRICS = ("best/val/final_accuracy", "best/val/joint_mse_x100")
+TABLE1_METRICS = (READ_ACC, MSE)  # Table 1's columns: its default reading, and the joint MSE
 RUNS_TABLE_TAGS = ("row", "fraction", "seed", "condition")
 EXPERIMENT_KIND_TAG, MODEL_TRAINING_KIND = "mlflow.experimentKind", "custom_model_development"
 SHARED_VIEW_TAG = "mlflow.sharedViewState."

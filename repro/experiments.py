@@ -21,6 +21,8 @@ import dataclasses
 from collections.abc import Iterable, Mapping
 from typing import Any
 
+from repro import readings as _readings
+
 KIND_LABELS = {"embodied": "embodied", "single_image": "single image", "sequence_pooling": "sequence pooling"}
 CURRICULUM_LABELS = {"easy_to_hard": "easy→hard", "hard_to_easy": "hard→easy", "random": "random"}
 # How Table 1 spells the curricula (plain ASCII arrows, as in the paper's table).
@@ -28,6 +30,11 @@ CURRICULUM_TABLE_NAMES = {"easy_to_hard": "Easy->Hard", "hard_to_easy": "Hard->E
 
 # The metrics Table 1 reports, as logged at the best checkpoint (lowest validation loss).
 ACC = "best/val/final_accuracy"  # accuracy of the final padded step (fraction; the tables print %)
+# The figures' accuracy: Table 1's default reading (repro.readings, the last real frame), as every model logs it
+# per epoch (CURVE) and at its best checkpoint (READ_ACC); a model with one prediction per sequence logs the same
+# number under it as under `val/final_accuracy`.
+CURVE = _readings.READINGS[_readings.DEFAULT_READING].history_keys[0]
+READ_ACC = f"best/{CURVE}"
 MSE = "best/val/joint_mse_x100"  # joint-prediction MSE x10^2 (embodied rows only)
 
 # The tables and figures a row can appear in (`Row.views`, `rows_in`). Every row is in "table1".

@@ -30,7 +30,11 @@ def fake_run(
 ) -> RunRecord:
     """A RunRecord without a store: a constant per-epoch accuracy and per-number accuracies."""
     history = pd.DataFrame(
-        {"val/final_accuracy": [acc] * epochs, **{f"val/acc_number_{n}": [n / 10] * epochs for n in counts}},
+        {
+            "val/final_accuracy": [acc] * epochs,
+            "val/true_final_accuracy": [acc] * epochs,
+            **{f"val/acc_number_{n}": [n / 10] * epochs for n in counts},
+        },
         index=pd.Index(range(1, epochs + 1), name="epoch"),
     )
     return RunRecord(
@@ -41,7 +45,11 @@ def fake_run(
         model_kind=catalogue_row(row).model_kind,
         profile="smoke",
         params={"trainer.max_epochs": str(epochs), "data.image_size": "64", "profile_name": "smoke"},
-        best={"best/val/final_accuracy": acc, "best/val/joint_mse_x100": 2.0},
+        best={
+            "best/val/final_accuracy": acc,
+            "best/val/true_final_accuracy": acc,
+            "best/val/joint_mse_x100": 2.0,
+        },
         history=history,
         artifacts=[],
     )

@@ -285,7 +285,11 @@ def test_mlflow_ui_runs_page_lists_the_runs_in_a_real_browser(tmp_path, tiny_dat
     e3 = tracker.create_run(
         "e3-constructed", "E3-constructed", {"row": "E3", "fraction": "1.0", "seed": "1"}, {}
     )
-    tracker.log_metrics(e3, {"best/val/final_accuracy": 0.5, "best/val/joint_mse_x100": 1.5}, step=1)
+    tracker.log_metrics(
+        e3,
+        {"best/val/final_accuracy": 0.5, "best/val/true_final_accuracy": 0.6, "best/val/joint_mse_x100": 1.5},
+        step=1,
+    )
     tracker.terminate(e3, "FINISHED")
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -324,7 +328,7 @@ def test_mlflow_ui_runs_page_lists_the_runs_in_a_real_browser(tmp_path, tiny_dat
         # Table 1's metric columns shown and sorted by accuracy; a metric it does not select is not a column
         assert "viewing a shared view" in dom and "share key" not in dom, dom[-2000:]
         assert "Model registry" in dom and "Judges" not in dom  # the model-training sidebar, not GenAI's
-        assert "best/val/final_accuracy" in dom and "best/val/joint_mse_x100" in dom
+        assert "best/val/true_final_accuracy" in dom and "best/val/joint_mse_x100" in dom
         assert "train/loss" not in dom  # logged by the trained run, not selected
         artifacts = Path(os.environ.get("REPRO_TEST_ARTIFACTS", REPO / "runs" / "test-artifacts"))
         artifacts.mkdir(parents=True, exist_ok=True)

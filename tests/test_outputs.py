@@ -78,7 +78,7 @@ def test_learning_curve_titles_do_not_overlap_at_saved_size():
     for row in ("E1", "E2", "E3", "E4", "E5", "E6", "V1", "V2"):
         runs = [
             RunRecord(run_id=f"{row}{s}", row=row, fraction=0.1, seed=s, artifacts=[], tags={},
-                      history=pd.DataFrame({"val/final_accuracy": np.full(len(epochs), 0.33)}, index=epochs))
+                      history=pd.DataFrame({"val/true_final_accuracy": np.full(len(epochs), 0.33)}, index=epochs))
             for s in (2048, 4096)
         ]  # fmt: skip
         conditions.append((row, f"{row} 10%", runs))

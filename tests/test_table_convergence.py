@@ -144,9 +144,11 @@ def record(row: str, seed: int, status: str | None) -> RunRecord:
     tags = (
         {"convergence": status, "convergence_reason": "r", "convergence_rule": RULE_VERSION} if status else {}
     )
-    history = pd.DataFrame({"val/final_accuracy": [0.5, 0.9]}, index=pd.Index([1, 2], name="epoch"))
+    # every model logs both accuracies (a one-prediction model the same number under each)
+    history = pd.DataFrame({"val/final_accuracy": [0.5, 0.9], "val/true_final_accuracy": [0.5, 0.9]},
+                           index=pd.Index([1, 2], name="epoch"))  # fmt: skip
     return RunRecord(f"{row}{seed}", row, 0.1, seed, "embodied", tags=tags, history=history, artifacts=[],
-                     best={"best/val/final_accuracy": 0.9})  # fmt: skip
+                     best={"best/val/final_accuracy": 0.9, "best/val/true_final_accuracy": 0.9})  # fmt: skip
 
 
 def test_figures_mark_and_name_the_runs_that_have_not_converged():

@@ -62,7 +62,6 @@ def fit_jpca(
 
 
 # --- metrics over epochs and seeds (Fig. 2-4, supplementary) ---
-CURVE = "val/final_accuracy"
 
 
 def history_frame(runs: Sequence[RunRecord], metric: str, scale: float = 1.0) -> pd.DataFrame:

@@ -18,7 +18,8 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure, SubFigure
 
 from repro.analysis import VisualFeaturePCA
-from repro.experiments import ACC, MSE, is_embodied, rows_in  # noqa: F401 - Table 1's metric keys, one definition
+from repro.experiments import READ_ACC as ACC  # noqa: F401 - Table 1's metric keys, one definition
+from repro.experiments import is_embodied, rows_in
 from repro.figures.compute import GradCAMData, per_number_long
 from repro.figures.figure_map import SPECS
 from repro.figures.plots import accuracy_bars, coverage_status, learning_curves

@@ -12,7 +12,8 @@ from collections.abc import Mapping, Sequence
 
 from matplotlib.figure import Figure
 
-from repro.experiments import ACC, MSE, rows_in
+from repro.experiments import MSE, rows_in
+from repro.experiments import READ_ACC as ACC
 from repro.experiments import row as catalogue_row
 from repro.figures.plots import accuracy_bars, coverage_status, learning_curves
 from repro.figures.style import PanelStatus, footer, missing_panel, new_figure, pct, suptitle

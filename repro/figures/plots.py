@@ -16,8 +16,9 @@ import pandas as pd
 from matplotlib.axes import Axes
 
 from repro.aggregate import seed_stats, seed_values
-from repro.experiments import ACC
-from repro.figures.compute import COUNTS, CURVE, history_frame
+from repro.experiments import CURVE
+from repro.experiments import READ_ACC as ACC
+from repro.figures.compute import COUNTS, history_frame
 from repro.figures.style import (
     PAPER_MARKER,
     PanelStatus,

@@ -15,7 +15,8 @@ from typing import Any
 
 import pandas as pd
 
-from repro.experiments import ACC
+from repro.experiments import CURVE
+from repro.experiments import READ_ACC as ACC
 from repro.figures import compute, table2, untrained
 from repro.figures.analyses import Captures
 from repro.figures.figure_map import FIGURES, SPECS, family
@@ -142,7 +143,7 @@ def headline_numbers(
         rows, table, {"trained": per_run, **(baseline_runs or {})}, e3, capture_of, options.state_step, paper,
         compute.JPCA_VARIANTS,
     )  # fmt: skip
-    untrained.accuracy_rows(rows, runs, capture_of, paper_acc, ACC, compute.CURVE)
+    untrained.accuracy_rows(rows, runs, capture_of, paper_acc, ACC, CURVE)
     return rows.frame()
 
 

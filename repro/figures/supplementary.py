@@ -20,6 +20,7 @@ from matplotlib.figure import Figure
 
 from repro.aggregate import seed_stats
 from repro.analysis import JPCA
+from repro.experiments import CURVE, READ_ACC
 from repro.figures.compute import history_frame, per_number_matrix
 from repro.figures.fig5 import jpca_panel
 from repro.figures.plots import per_number_heatmap
@@ -153,7 +154,7 @@ def dataset_figure(
 def learning_curves_figure(
     conditions: Sequence[tuple[str, str, Sequence[RunRecord]]],
     footer_text: str,
-    metric: str = "val/final_accuracy",
+    metric: str = CURVE,
 ) -> Figure:
     """One small panel per condition (row, fraction), six per row: every seed (thin) and their mean (thick)."""
     n = max(1, len(conditions))
@@ -262,8 +263,8 @@ CONDITION_STYLES = ("-", "--", ":", "-.")  # the configured condition first (sol
 def conditions_figure(
     by_condition: Mapping[str, Sequence[RunRecord]],
     footer_text: str,
-    metric: str = "val/final_accuracy",
-    best_metric: str = "best/val/final_accuracy",
+    metric: str = CURVE,
+    best_metric: str = READ_ACC,
 ) -> Figure:
     """The dataset conditions side by side: one panel per (row, fraction) that has runs under any condition,
     each condition's mean validation accuracy over epochs (solid = the first condition given, the configured
