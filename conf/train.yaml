@@ -54,6 +54,10 @@ table:                          # `repro table`: Table 1 from the MLflow store
   reading: last_real            # last_real: the last real frame (paper, official ranking) | padded_final | all_steps
   selection: best               # best: lowest validation loss (the kept checkpoint) | last: last epoch | max
 
+arms:                           # `repro arms`: studies of single runs beside the grid (repro/grid/arms.py)
+  study: recipe                 # recipe (docs/discrepancies.md "The recipe") | gap ("The gap decomposed")
+  run: false                    # true: first train the study's arms that have no finished run
+
 grid:                           # what `repro grid` sweeps (each profile sets its own)
   rows: ${experiment_rows:}       # every Table 1 row, from the catalogue (repro/experiments.py)
   fractions: [0.1, 0.5, 1.0]

@@ -227,7 +227,13 @@ def _cell_overrides(overrides: Sequence[str]) -> list[str]:
 
 
 # Commands that read a grid's runs: they compose its cells with the command line's overrides.
-_GRID_READERS = ("table", "figures")
+_GRID_READERS = ("table", "figures", "arms")
+
+
+def _arms(cfg: DictConfig, overrides: Sequence[str] = ()) -> int:
+    from repro.grid.arms import main as arms_main
+
+    return arms_main(cfg, [o for o in overrides if not o.startswith("arms.")])
 
 
 def _grid(overrides: list[str]) -> int:
@@ -255,6 +261,11 @@ COMMANDS: dict[str, tuple[str | None, Callable[[Any], int], str]] = {
     ),
     "table": ("train", _table, "Table 1 and the paper's comparisons from MLflow -> paper_figures/"),
     "figures": ("train", _figures, "every figure and Table 2 from the tracked runs -> paper_figures/"),
+    "arms": (
+        "train",
+        _arms,
+        "the recipe and gap studies: single runs beside the grid, every reading (arms.study=recipe|gap)",
+    ),
     "grid": (
         None,
         _grid,

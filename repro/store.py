@@ -141,6 +141,21 @@ class RunRecord:
             self._readings = readings.history_readings(self.history) if len(self.history) else {}
         return self._readings
 
+    def sequence_scores(self, reading: str, capture: str = "best") -> tuple[np.ndarray, np.ndarray]:
+        """(sample ids, per-sequence scores) of one capture under ``reading`` (`repro.readings.sequence_scores`),
+        sorted by sample id so that runs scored on one validation set line up. LookupError: no such capture, or
+        one without sample ids."""
+        from repro import readings
+
+        if capture not in self.hidden_state_names():
+            raise LookupError(f"{self.label}: no {capture} capture")
+        cap = self.hidden_states(capture)
+        if "sample_id" not in cap:
+            raise LookupError(f"{self.label}: its {capture} capture has no sample_id to align sequences by")
+        ids = cap["sample_id"].astype(str)
+        order = np.argsort(ids, kind="stable")
+        return ids[order], readings.sequence_scores(cap, reading)[order]
+
     def hidden_state_names(self) -> list[str]:
         """Captured epochs: ["epoch_001", ..., "best"]."""
         return sorted(Path(a).stem for a in self.artifacts if a.startswith("hidden_states/"))

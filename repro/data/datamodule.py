@@ -26,7 +26,7 @@ from torch.utils.data import DataLoader, Dataset
 from repro.data.cache import FrameCache, build_cache
 from repro.data.curriculum import CurriculumSampler
 from repro.data.joint_shuffle import MODES, shuffle_joints
-from repro.data.reader import default_splits_dir, read_dataset
+from repro.data.reader import BallCountingDataset, default_splits_dir, read_dataset
 from repro.data.splits import SPLITS, VAL, split_csv_name, split_for_fraction
 
 
@@ -161,17 +161,18 @@ class CountingDataModule(L.LightningDataModule):
             data["splits_dir"] = None
         return cls(**{**data, "seed": int(cfg.seed), **settings})
 
+    def read(self) -> BallCountingDataset:
+        """The dataset as the cache holds it: every split present goes into one cache, so that all data
+        fractions share it and its rows (its `fingerprint` is the one a run key holds)."""
+        splits_dir = self.splits_dir or default_splits_dir(self.root)
+        splits = [
+            s for s in SPLITS if s in (self.train_split, VAL) or (splits_dir / split_csv_name(s)).is_file()
+        ]
+        return read_dataset(self.root, splits_dir, splits=splits)
+
     def load_cache(self) -> FrameCache:
         if self.cache is None:
-            # Every split present goes into one cache, so that all data fractions share it and its rows.
-            splits_dir = self.splits_dir or default_splits_dir(self.root)
-            splits = [
-                s
-                for s in SPLITS
-                if s in (self.train_split, VAL) or (splits_dir / split_csv_name(s)).is_file()
-            ]
-            dataset = read_dataset(self.root, splits_dir, splits=splits)
-            self.cache = build_cache(dataset, self.image_size, self.cache_dir)
+            self.cache = build_cache(self.read(), self.image_size, self.cache_dir)
         return self.cache
 
     def prepare_data(self) -> None:

@@ -153,6 +153,29 @@ def bootstrap_ci(a: np.ndarray, b: np.ndarray, n: int = 10000, seed: int = 0) ->
     return float(ci.low), float(ci.high)
 
 
+def sequence_interval(
+    runs: Sequence[Any], a: str, b: str, fraction: float, reading: str
+) -> tuple[float, float] | None:
+    """The 95 % interval of mean(a) - mean(b) from a bootstrap over validation sequences and seeds
+    (`repro.stats.paired_difference`: the sequences drawn once for both rows, the seeds of each row apart), from
+    the best-checkpoint captures of the finished runs; None when a run has no such capture or the rows were
+    scored on different validation sets."""
+    from repro import stats as repro_stats
+
+    sides = []
+    for row in (a, b):
+        side = [r for r in runs if r.row == row and math.isclose(r.fraction, fraction)]
+        try:
+            sides.append([r.sequence_scores(reading) for r in side])
+        except LookupError:
+            return None
+    ids = [i for side in sides for i, _ in side]
+    if not sides[0] or not sides[1] or any(not np.array_equal(i, ids[0]) for i in ids):
+        return None
+    iv = repro_stats.paired_difference([s for _, s in sides[0]], [s for _, s in sides[1]])
+    return iv.low, iv.high
+
+
 def comparisons(
     found: StoreRuns,
     paper: pd.DataFrame,
@@ -160,8 +183,9 @@ def comparisons(
     selection: str = readings.DEFAULT_SELECTION,
 ) -> pd.DataFrame:
     """The paper's pairwise comparisons per fraction and metric: difference of means over seeds, Welch's t
-    test, Hedges' g and a bootstrap 95% interval of the difference (seeds resampled within each arm); the
-    accuracy under ``reading`` at ``selection``."""
+    test, Hedges' g and a bootstrap 95% interval of the difference: for the accuracy at the best checkpoint
+    over validation sequences and seeds (`sequence_interval`), otherwise over seeds within each arm
+    (`bootstrap_ci`; ``ci_over`` says which); the accuracy under ``reading`` at ``selection``."""
     finished = found.frame(finished=True, reading=reading, selection=selection)
     out = []
     for label, a, b in COMPARISONS:
@@ -200,7 +224,11 @@ def comparisons(
                 else:
                     line["welch_t"], line["p_value"] = math.nan, math.nan
                 line["hedges_g"] = _hedges_g(xa, xb)
-                line["ci_low"], line["ci_high"] = bootstrap_ci(xa, xb)
+                per_sequence = None
+                if metric == "acc" and selection == "best":
+                    per_sequence = sequence_interval(found.runs, a, b, f, reading)
+                line["ci_over"] = "sequences x seeds" if per_sequence else "seeds"
+                line["ci_low"], line["ci_high"] = per_sequence or bootstrap_ci(xa, xb)
                 if len(xa) or len(xb):
                     out.append(line)
     return pd.DataFrame(out)
@@ -337,7 +365,7 @@ def render_comparisons(comp: pd.DataFrame, caption: str) -> str:
         "b",
         "diff a-b",
         "paper diff",
-        "95% CI (bootstrap)",
+        "95% CI (bootstrap over)",
         "Welch t",
         "p",
         "Hedges g",
@@ -359,7 +387,7 @@ def render_comparisons(comp: pd.DataFrame, caption: str) -> str:
                     _num(c["paper_diff"], digits),
                     "-"
                     if math.isnan(c["ci_low"])
-                    else f"[{c['ci_low']:.{digits}f}, {c['ci_high']:.{digits}f}]",
+                    else f"[{c['ci_low']:.{digits}f}, {c['ci_high']:.{digits}f}] ({c.get('ci_over', 'seeds')})",
                     _num(c["welch_t"], 2),
                     "-" if math.isnan(c["p_value"]) else f"{c['p_value']:.3g}",
                     _num(c["hedges_g"], 2),

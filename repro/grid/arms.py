@@ -1,0 +1,237 @@
+"""Studies: runs beside the grid that each answer one question, read side by side under every reading.
+
+An *arm* is one cell of the profile (a catalogue row, a data fraction, a seed) with a few overrides: the cpu
+profile's E3 with a constant learning rate, V1 at 224 px, and so on. A *study* is a list of arms; the first arm
+of each row and fraction is its reference, and every other arm of that row and fraction is set beside it, with a
+paired bootstrap interval over the validation sequences (`repro.stats`). Two studies are declared here:
+
+- ``recipe``: the recipe choices of the cpu profile (docs/discrepancies.md "The recipe");
+- ``gap``: where the distance to the paper's Table 1 comes from (docs/discrepancies.md "The gap decomposed").
+
+`repro arms study=recipe` prints the `repro train` command of every arm without a finished run (``arms.run=true``
+trains them, one after another, each in its own process) and writes ``arms_<study>_<condition>.md`` into
+``table.out_dir``. An arm is found in the store by its run key (`repro.training.tracking.run_key`), so an arm
+whose overrides are empty is the grid's own cell and is never trained twice.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import shlex
+import subprocess
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from repro import readings, stats
+from repro.overrides import compose_checked
+from repro.store import RunRecord, load_runs
+from repro.training.convergence import STATUS_TAG
+from repro.training.tracking import Tracker, dataset_condition, run_key
+
+VAL_EVERY_EPOCH = ("trainer.check_val_every_n_epoch=1", "tracking.checkpoint_every_n_epochs=50")
+
+
+@dataclasses.dataclass(frozen=True)
+class Arm:
+    name: str  # what differs from the reference, in words
+    row: str  # catalogue row (repro/experiments.py)
+    overrides: tuple[str, ...] = ()
+    fraction: float = 0.1
+    seed: int = 2048
+    every: int | None = None  # also read this arm's history as if validated only every n epochs
+
+    @property
+    def cell(self) -> str:
+        return f"{self.row}-{round(100 * self.fraction)}pct-s{self.seed}"
+
+
+# One question per arm; each row's and fraction's first arm is the reference (the profile as it is).
+STUDIES: dict[str, tuple[Arm, ...]] = {
+    "recipe": (
+        Arm("the profile (cosine, validated every 5, dropout 0.3, no gate)", "E3"),
+        Arm("validated every epoch", "E3", VAL_EVERY_EPOCH, every=5),
+        Arm("constant learning rate", "E3", ("scheduler=constant",)),
+        Arm("LSTM dropout 0.1 (official code)", "E3", ("model.lstm_dropout=0.1",)),
+        Arm("modality gate on (official code)", "E3", ("model.modality_gate=true",)),
+        Arm("the profile (cosine, validated every 5)", "V1"),
+        Arm("validated every epoch", "V1", VAL_EVERY_EPOCH, every=5),
+        Arm("constant learning rate", "V1", ("scheduler=constant",)),
+    ),
+    "gap": (
+        Arm("the profile (64 px, 750 optimizer steps)", "E3"),
+        Arm("joints only (E3-joints)", "E3-joints"),
+        Arm("three times the optimizer steps", "E3", ("trainer.max_epochs=750",)),
+        Arm("the profile (64 px, 750 optimizer steps)", "V1"),
+        Arm("every padded frame (V1-allframes, the official V1)", "V1-allframes"),
+        Arm("three times the optimizer steps", "V1", ("trainer.max_epochs=750",)),
+        Arm("the paper's image size (224 px)", "V1", ("data.image_size=224",)),
+        Arm("50 % data, the same 750 optimizer steps", "E3", ("trainer.max_epochs=50",), fraction=0.5),
+        Arm("joints only (E3-joints)", "E3-joints", ("trainer.max_epochs=50",), fraction=0.5),
+        Arm("50 % data, the same 750 optimizer steps", "V1", ("trainer.max_epochs=50",), fraction=0.5),
+    ),
+}
+
+# (reading, selection) columns of the report, the Table 1 default first.
+COLUMNS = [(r, s) for r in readings.READINGS for s in readings.SELECTIONS]
+
+
+def study(name: str) -> tuple[Arm, ...]:
+    if name not in STUDIES:
+        raise ValueError(f"arms.study={name!r}: not a study; the studies are {', '.join(STUDIES)}")
+    return STUDIES[name]
+
+
+def arm_overrides(arm: Arm, base: Sequence[str]) -> list[str]:
+    """The `repro train` overrides of ``arm`` on top of the command line's ``base`` (profile, condition, ...)."""
+    return [
+        *base,
+        f"experiment={arm.row}",
+        f"data.fraction={arm.fraction}",
+        f"seed={arm.seed}",
+        *arm.overrides,
+    ]
+
+
+def _fingerprint(cfg: DictConfig) -> str:
+    """The dataset's content hash as a run key holds it, without building a cache at the arm's image size."""
+    from repro.training.train import build_datamodule
+
+    return build_datamodule(cfg).read().fingerprint()
+
+
+@dataclasses.dataclass(frozen=True)
+class ArmCell:
+    """An arm as a store cell (`repro.store.CellLike`)."""
+
+    arm: Arm
+    key: str
+    overrides: tuple[str, ...]
+
+    row = property(lambda self: self.arm.row)
+    fraction = property(lambda self: self.arm.fraction)
+    seed = property(lambda self: self.arm.seed)
+
+
+def arm_cells(arms: Sequence[Arm], base: Sequence[str]) -> list[ArmCell]:
+    cells, fingerprints = [], {}
+    for arm in arms:
+        overrides = arm_overrides(arm, base)
+        cfg = compose_checked("train", overrides)
+        where = (str(cfg.data.root), str(cfg.data.get("splits_dir")), float(cfg.data.fraction))
+        if where not in fingerprints:
+            fingerprints[where] = _fingerprint(cfg)
+        key = run_key(OmegaConf.to_container(cfg, resolve=True), fingerprints[where])
+        cells.append(ArmCell(arm, key, tuple(overrides)))
+    return cells
+
+
+def subsampled(history: Any, every: int) -> dict[str, float]:
+    """Every reading of a history validated every epoch, as if it had been validated every ``every`` epochs
+    only: the selection interval's effect within one training trajectory."""
+    kept = history[history.index.to_series().mod(every) == 0]
+    return readings.history_readings(kept)
+
+
+def _scores(run: RunRecord, reading: str) -> tuple[np.ndarray, np.ndarray] | None:
+    try:
+        return run.sequence_scores(reading)
+    except LookupError:
+        return None
+
+
+def _pct(x: float) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{100 * x:.1f}"
+
+
+def report(arms: Sequence[ArmCell], found: dict[str, RunRecord], study_name: str, condition: str) -> str:
+    """The study's table: each arm's every reading, and beside each non-reference arm its difference from its
+    reference (last real frame at the best checkpoint) with a 95 % bootstrap interval over sequences."""
+    head = ["arm", "cell", "epochs", "best epoch"]
+    head += [f"{readings.READINGS[r].label}, {s}" for r, s in COLUMNS]
+    head += ["diff vs reference [95 % CI]", "converged", "wall s"]
+    lines = [
+        f"Study `{study_name}` ({condition}): accuracy (%) of one run per arm, under every reading "
+        f'(docs/discrepancies.md "The read-out"); `best` is the lowest validation loss, `last` the last '
+        f"epoch, `max` the highest over validations. The difference is the last real frame at the best "
+        f"checkpoint, against the first arm of the same row and data fraction, paired over the validation "
+        f"sequences (one seed: the interval is the sequences' sampling error only).",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    refs: dict[tuple[str, float], RunRecord] = {}
+    for cell in arms:
+        arm, run = cell.arm, found.get(cell.key)
+        base_row = arm.row.split("-")[0]
+        if run is None:
+            lines.append(f"| {arm.name} | {arm.cell} | (no finished run) |" + " |" * (len(head) - 3))
+            continue
+        ref = refs.setdefault((base_row, arm.fraction), run)
+        values = run.readings()
+        epochs = int(run.history.index.max()) if len(run.history) else 0
+        cols = [arm.name, arm.cell, str(epochs), str(int(values.get("best/epoch", 0)))]
+        cols += [_pct(values.get(readings.metric_name(r, s), math.nan)) for r, s in COLUMNS]
+        diff = "reference"
+        if ref is not run:
+            a, b = _scores(run, readings.DEFAULT_READING), _scores(ref, readings.DEFAULT_READING)
+            if a is not None and b is not None and np.array_equal(a[0], b[0]):
+                diff = stats.paired_difference([a[1]], [b[1]]).text()
+            else:
+                diff = "(no aligned capture)"
+        cols += [diff, run.tags.get(STATUS_TAG, "?"), run.tags.get("train_wall_s", "-").split(".")[0]]
+        lines.append("| " + " | ".join(cols) + " |")
+        if arm.every:
+            sub = subsampled(run.history, arm.every)
+            sel = [f"{arm.name}, selected as if validated every {arm.every}", arm.cell, str(epochs)]
+            sel.append(str(int(sub.get("best/epoch", 0))))
+            sel += [_pct(sub.get(readings.metric_name(r, s), math.nan)) for r, s in COLUMNS]
+            lines.append("| " + " | ".join([*sel, "(same run)", "", ""]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def train_command(cell: ArmCell) -> str:
+    return "repro train " + " ".join(shlex.quote(o) for o in cell.overrides)
+
+
+def main(cfg: DictConfig, base: Sequence[str]) -> int:
+    """`repro arms`: report the study (and with ``arms.run=true`` train its missing arms first)."""
+    options = cfg.get("arms") or {}
+    name = str(options.get("study", "recipe"))
+    cells = arm_cells(study(name), base)
+    tracker = Tracker(str(cfg.tracking.uri), str(cfg.tracking.artifact_root), str(cfg.experiment_name))
+
+    def finished() -> dict[str, RunRecord]:
+        # One cell at a time: the store reader counts one run per (row, fraction, seed), and arms of one
+        # cell differ only by their keys.
+        out = {}
+        for c in cells:
+            runs = load_runs(tracker, [c]).runs
+            if runs:
+                out[c.key] = runs[0]
+        return out
+
+    found = finished()
+    missing = [c for c in cells if c.key not in found]
+    failed = 0
+    for c in missing:
+        print(f"[arms] {c.arm.cell} {c.arm.name}: no finished run: {train_command(c)}", flush=True)
+        if options.get("run", False):
+            failed += subprocess.call([sys.executable, "-m", "repro.cli", "train", *c.overrides]) != 0
+    if options.get("run", False) and missing:
+        found = finished()
+    condition = dataset_condition(OmegaConf.to_container(cfg, resolve=True))
+    out = Path(str(cfg.table.out_dir)) / f"arms_{name}_{condition}.md"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(report(cells, found, name, condition))
+    print(out.read_text())
+    print(f"[arms] wrote {out}")
+    left = sum(c.key not in found for c in cells)
+    if left:
+        print(f"[arms] incomplete: {left} of {len(cells)} arms have no finished run", flush=True)
+    return 1 if left or failed else 0

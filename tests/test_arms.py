@@ -1,0 +1,109 @@
+"""Studies beside the grid (repro/grid/arms.py): each arm is its own run, found by its key, read every way."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from repro.grid import arms
+from repro.readings import history_readings
+from repro.training.tracking import Tracker
+from tests.conftest import write_fake_dataset
+
+
+@pytest.fixture
+def tiny(tmp_path: Path) -> Path:
+    return write_fake_dataset(tmp_path / "tiny", total=40)
+
+
+def _history(losses: dict[int, float], acc: dict[int, float]) -> pd.DataFrame:
+    h = pd.DataFrame({"val/loss": losses, "val/true_final_accuracy": acc, "val/final_accuracy": acc})
+    h["val/count_accuracy"] = h["val/final_accuracy"]
+    return h.sort_index()
+
+
+def test_a_history_validated_every_epoch_is_read_as_if_validated_every_fifth():
+    """The selection interval's effect within one run: the lowest loss at epoch 3 is not seen by a run that
+    validates every 5 epochs, which keeps epoch 10, its lowest among 5, 10 and 15."""
+    epochs = range(1, 16)
+    losses = {e: 1.0 for e in epochs} | {3: 0.2, 10: 0.5, 5: 0.7, 15: 0.6}
+    acc = {e: e / 100 for e in epochs}
+    h = _history(losses, acc)
+    assert history_readings(h)["best/epoch"] == 3
+    sub = arms.subsampled(h, 5)
+    assert sub["best/epoch"] == 10
+    assert sub["best/val/last_real_accuracy"] == pytest.approx(0.10)
+    assert sub["last/val/last_real_accuracy"] == pytest.approx(0.15)
+    assert sub["max/val/last_real_accuracy"] == pytest.approx(0.15)
+
+
+def test_every_declared_arm_composes_and_an_unknown_study_is_refused():
+    for name, declared in arms.STUDIES.items():
+        assert declared, name
+        for arm in declared:
+            arms.compose_checked("train", arms.arm_overrides(arm, ["profile=cpu"]))
+    with pytest.raises(ValueError, match="arms.study='nope'"):
+        arms.study("nope")
+
+
+def _base(tiny: Path) -> list[str]:
+    return ["profile=smoke", f"dataset.out_dir={tiny}", "tracking.system_metrics=false"]
+
+
+def test_the_reference_arm_is_the_grids_own_cell_and_an_override_is_another_run(tiny, tmp_path, monkeypatch):
+    from repro.config import compose
+    from repro.grid.sweep import grid_cells
+
+    monkeypatch.setenv("REPRO_RUNS_DIR", str(tmp_path / "runs"))
+    cfg = compose("train", _base(tiny))
+    (cell, *_) = grid_cells(cfg, _base(tiny)[1:])
+    ref = arms.Arm("the profile", cell.row, fraction=cell.fraction, seed=cell.seed)
+    other = arms.Arm("constant", cell.row, ("scheduler=constant",), fraction=cell.fraction, seed=cell.seed)
+    a, b = arms.arm_cells([ref, other], _base(tiny))
+    assert a.key == cell.key
+    assert b.key != cell.key
+
+
+def _finished(tracker: Tracker, cell: arms.ArmCell, h: pd.DataFrame) -> None:
+    tags = {"row": cell.row, "fraction": str(cell.fraction), "seed": str(cell.seed), "train_wall_s": "12.5"}
+    run = tracker.create_run(cell.key, cell.arm.cell, tags, {})
+    for epoch, values in h.iterrows():
+        tracker.log_metrics(run, {k: float(v) for k, v in values.items() if np.isfinite(v)}, step=int(epoch))
+    tracker.terminate(run, "FINISHED")
+
+
+def test_the_report_reads_each_arm_from_its_own_run_and_a_missing_arm_fails_the_command(
+    tiny, tmp_path, monkeypatch, capsys
+):
+    """Two arms of one cell (same row, fraction and seed) are two runs: each line of the report reads its own
+    run, and an arm without a finished run is listed with its `repro train` command and exits 1."""
+    from repro import cli
+    from repro.config import compose
+
+    monkeypatch.setenv("REPRO_RUNS_DIR", str(tmp_path / "runs"))
+    cfg = compose("train", _base(tiny))
+    row, fraction, seed = "E3", float(cfg.grid.fractions[0]), int(cfg.grid.seeds[0])
+    declared = (
+        arms.Arm("reference", row, fraction=fraction, seed=seed),
+        arms.Arm("constant", row, ("scheduler=constant",), fraction=fraction, seed=seed),
+        arms.Arm("gate", row, ("model.modality_gate=true",), fraction=fraction, seed=seed),
+    )
+    monkeypatch.setitem(arms.STUDIES, "test", declared)
+    cells = arms.arm_cells(declared, _base(tiny))
+    tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
+    _finished(tracker, cells[0], _history({5: 0.9, 10: 0.4}, {5: 0.30, 10: 0.60}))
+    _finished(tracker, cells[1], _history({5: 0.3, 10: 0.8}, {5: 0.70, 10: 0.20}))
+    out_dir = tmp_path / "out"
+    code = cli.main(["arms", *_base(tiny), "arms.study=test", f"table.out_dir={out_dir}"])
+    assert code == 1
+    text = (out_dir / "arms_test_as_recorded.md").read_text()
+    lines = {line.split(" | ")[0].lstrip("| "): line for line in text.splitlines() if line.startswith("| ")}
+    # reference: best (lowest loss) at epoch 10, 60.0 %; the constant-rate arm: best at epoch 5, 70.0 %
+    assert " 10 | 60.0 |" in lines["reference"] and lines["reference"].count("reference") == 2
+    assert " 5 | 70.0 |" in lines["constant"]
+    assert "(no finished run)" in lines["gate"]
+    printed = capsys.readouterr().out
+    assert "model.modality_gate=true" in printed and "incomplete: 1 of 3 arms" in printed
