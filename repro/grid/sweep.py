@@ -285,11 +285,16 @@ MODEL_COST = {"single_image": 1, "sequence_pooling": 2, "embodied": 3}  # ranks 
 
 
 def slowest_cell(cells: Sequence[Cell]) -> Cell:
-    """The cell expected to take longest: the largest data fraction, then the costliest model."""
-    return max(
-        cells,
-        key=lambda c: (c.fraction, MODEL_COST.get(str(c.cfg.model.kind) if c.cfg else "", 3), c.row, c.seed),
-    )
+    """The cell expected to take longest: the largest data fraction, then the costliest model. Among cells that
+    cost the same, a randomly initialised one: a pretrained row trains the same network at the same cost per
+    step, and timing it would need the ImageNet weight file on the driver's machine."""
+
+    def cost(c: Cell) -> tuple[Any, ...]:
+        kind = str(c.cfg.model.kind) if c.cfg else ""
+        random_init = not bool(OmegaConf.select(c.cfg, "model.pretrained", default=False)) if c.cfg else True
+        return (c.fraction, MODEL_COST.get(kind, 3), random_init, c.row, c.seed)
+
+    return max(cells, key=cost)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -306,6 +311,8 @@ class WallTimeEstimate:
     epochs: int
     val_epochs: int
     checkpoint_epochs: int | None = None  # epochs that write checkpoints (None: every epoch)
+    peak_host_mb: float | None = None  # the measuring process's peak resident memory and its data workers'
+    device: str = "cpu"  # where the steps were timed: cpu or cuda
 
     @property
     def saves(self) -> int:
@@ -418,6 +425,8 @@ def estimate_wall_time(cell: Cell, steps: int = 5) -> WallTimeEstimate:
         train_batches = len(dm.train_dataloader())
     finally:
         torch.set_num_threads(threads_before)
+    peak_host_mb = peak_host_memory_mb(int(cfg.data.get("num_workers", 0) or 0))
+    device = "cuda" if trainer.strategy.root_device.type == "cuda" else "cpu"
     epochs = int(cfg.trainer.max_epochs)
     every = int(cfg.trainer.get("check_val_every_n_epoch", 1))
     second = timer.epochs[-1]  # the first epoch pays for warm-up
@@ -433,7 +442,67 @@ def estimate_wall_time(cell: Cell, steps: int = 5) -> WallTimeEstimate:
         epochs=epochs,
         val_epochs=_epochs_every(epochs, every),  # the last epoch is always validated
         checkpoint_epochs=_epochs_every(epochs, checkpoint_interval(cfg.tracking)),  # and always checkpointed
+        peak_host_mb=peak_host_mb,
+        device=device,
     )
+
+
+def peak_host_memory_mb(workers: int = 0) -> float:
+    """This process's peak resident memory, plus `workers` times the largest of its finished children's (the
+    DataLoader workers of a fit run in this process), in MiB. Linux reports ru_maxrss in KiB. Pages the workers
+    share with this process are counted in each: an upper bound, which is what a memory request needs."""
+    import resource
+
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return (own + max(0, workers) * child) / 1024
+
+
+# --- the SLURM requests: from the estimate, not constants --------------------------------------------
+SLURM_TIME_SAFETY = (
+    1.5  # the request over the slowest cell's estimated run time: a slower node, a shared disk
+)
+SLURM_TIME_MARGIN_MIN = 10  # plus start-up the estimate does not time: environment, the cache's first read
+SLURM_MEM_SAFETY = 1.5  # the request over the measured peak host memory
+SLURM_MEM_MIN_GB = 4
+SLURM_REQUEST_KEYS = ("timeout_min", "mem_gb")
+
+
+@dataclasses.dataclass(frozen=True)
+class SlurmRequests:
+    """Each array task's time and memory request (hydra.launcher.timeout_min, mem_gb) and how it was reached."""
+
+    timeout_min: int
+    mem_gb: int | None  # None: no measurement; the launcher config's value stands
+    why: str
+
+    def overrides(self, given: Sequence[str] = ()) -> list[str]:
+        """`hydra.launcher.<key>=<value>` for the requests the command line did not set itself."""
+        values = {"timeout_min": self.timeout_min, "mem_gb": self.mem_gb}
+        return [
+            f"hydra.launcher.{k}={v}"
+            for k, v in values.items()
+            if v is not None and not any(o.startswith(f"hydra.launcher.{k}=") for o in given)
+        ]
+
+
+def slurm_requests(estimate: WallTimeEstimate) -> SlurmRequests:
+    """The SLURM requests of one grid job from the wall-time estimate of the slowest cell: time
+    `SLURM_TIME_SAFETY` x its run time + `SLURM_TIME_MARGIN_MIN`, memory `SLURM_MEM_SAFETY` x the measured peak
+    host memory (at least `SLURM_MEM_MIN_GB`), both rounded up. Every task of the array gets the slowest cell's."""
+    timeout = math.ceil(SLURM_TIME_SAFETY * estimate.run_s / 60) + SLURM_TIME_MARGIN_MIN
+    why = (
+        f"timeout_min={timeout} ({SLURM_TIME_SAFETY:g} x {estimate.run_s / 60:.1f} min of {estimate.cell.name}, the "
+        f"slowest cell, + {SLURM_TIME_MARGIN_MIN} min)"
+    )
+    mem = None
+    if estimate.peak_host_mb is not None:
+        mem = max(SLURM_MEM_MIN_GB, math.ceil(SLURM_MEM_SAFETY * estimate.peak_host_mb / 1024))
+        why += (
+            f", mem_gb={mem} ({SLURM_MEM_SAFETY:g} x {estimate.peak_host_mb / 1024:.1f} GB peak host memory"
+        )
+        why += f", at least {SLURM_MEM_MIN_GB})"
+    return SlurmRequests(timeout, mem, why + f"; measured on this machine's {estimate.device}")
 
 
 # --- the driver ------------------------------------------------------------------------------------
@@ -449,6 +518,94 @@ def launcher_overrides(launcher: str, parallel: int, parallel_given: bool) -> li
             *([f"hydra.launcher.array_parallelism={parallel}"] if parallel_given else []),
         ]
     return ["hydra/launcher=submitit_local"]
+
+
+@dataclasses.dataclass(frozen=True)
+class JobLayout:
+    """How `repro grid` places its jobs: the launcher, how many run at a time, each job's torch CPU threads and
+    the device it trains on."""
+
+    launcher: str
+    parallel: int  # jobs at a time as the driver counts them (the estimate, the progress line)
+    parallel_given: (
+        bool  # `parallel=N` on the command line (a SLURM array keeps its own array_parallelism else)
+    )
+    threads_per_job: int | None  # torch CPU threads per job; None: torch's default
+    accelerator: str  # what each job trains on: "gpu" or "cpu"
+    devices_per_job: int
+
+    def line(self) -> str:
+        n = self.threads_per_job
+        threads = f"{n} torch thread{'s' if n > 1 else ''}" if n else "torch's default threads"
+        if self.launcher == "slurm" and not self.parallel_given:
+            at_a_time = "array_parallelism of the launcher config"
+        else:
+            at_a_time = f"{self.parallel} at a time"
+        device = "CPU" if self.accelerator == "cpu" else f"{self.devices_per_job} GPU"
+        return f"launcher {self.launcher}, {at_a_time}, each job on {device} with {threads}"
+
+
+def job_layout(
+    cfg: DictConfig,
+    launcher: str = "local",
+    parallel: int | None = None,
+    cuda_devices: int | None = None,
+    cores: int | None = None,
+) -> JobLayout:
+    """The grid's job layout for a composed config. Jobs at a time: `parallel` (the command line), else
+    `grid.parallel`, else one per device on a GPU, else the cores over `grid.threads_per_job`. One per device:
+    the local launcher does not give a job a device of its own (every job's Trainer takes the first), so a GPU
+    machine runs one job at a time; a cluster's GPUs are SLURM's (`launcher=slurm`, one GPU per array task).
+    `cuda_devices` and `cores` default to this machine's."""
+    g = cfg.grid
+    accelerator = str(cfg.trainer.get("accelerator", "cpu"))
+    if cuda_devices is None:
+        import torch
+
+        cuda_devices = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    on_gpu = accelerator in ("gpu", "cuda") or (accelerator == "auto" and cuda_devices > 0)
+    threads = int(g.get("threads_per_job") or 0) or None
+    if parallel:
+        jobs = int(parallel)
+    elif g.get("parallel"):
+        jobs = int(g.parallel)
+    elif on_gpu:
+        jobs = 1
+    else:
+        jobs = max(1, (cores or os.cpu_count() or 1) // (threads or 1))
+    return JobLayout(
+        launcher=launcher,
+        parallel=jobs,
+        parallel_given=bool(parallel),
+        threads_per_job=threads,
+        accelerator="gpu" if on_gpu else "cpu",
+        devices_per_job=int(cfg.trainer.get("devices", 1)) if on_gpu else 0,
+    )
+
+
+def sweep_argv(
+    cfg: DictConfig, layout: JobLayout, rest: Sequence[str], extra: Sequence[str] = ()
+) -> list[str]:
+    """The Hydra multirun command line of the grid: every row, fraction and seed, the launcher's overrides,
+    `extra` (the SLURM requests), then the user's overrides."""
+    g = cfg.grid
+    quiet = (
+        []
+        if any(o.startswith("trainer.enable_progress_bar=") for o in rest)
+        else ["trainer.enable_progress_bar=false"]
+    )
+    return [
+        "repro-grid",
+        "--multirun",
+        f"experiment={','.join(str(r) for r in g.rows)}",
+        f"data.fraction={','.join(str(f) for f in g.fractions)}",
+        f"seed={','.join(str(s) for s in g.seeds)}",
+        *launcher_overrides(layout.launcher, layout.parallel, layout.parallel_given),
+        *extra,
+        "hydra/hydra_logging=none",  # the driver prints its own [grid] lines
+        *quiet,  # progress bars of parallel jobs interleave; the driver reports progress instead
+        *rest,
+    ]
 
 
 def run_grid(overrides: Sequence[str]) -> int:
@@ -488,48 +645,41 @@ def run_grid(overrides: Sequence[str]) -> int:
 
 def _run_grid(cfg: DictConfig, own: dict[str, Any], rest: list[str], log_path: Path) -> int:
     g = cfg.grid
-    parallel = int(
-        own["parallel"]
-        or g.get("parallel")
-        or max(1, (os.cpu_count() or 1) // int(g.get("threads_per_job") or 1))
-    )
+    layout = job_layout(cfg, own["launcher"], int(own["parallel"]) if own["parallel"] else None)
+    parallel = layout.parallel
     tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
     cells = grid_cells(cfg, [o for o in rest if not o.startswith("profile=")])
-    at_a_time = (
-        f"{parallel} at a time"
-        if own["launcher"] != "slurm" or own["parallel"]
-        else "array_parallelism of the launcher config"
-    )
     print(
         f"[grid] profile {cfg.profile_name}: {len(g.rows)} rows x {len(g.fractions)} fractions x {len(g.seeds)} seeds "
-        f"= {len(cells)} runs, {cfg.trainer.max_epochs} epochs at {cfg.data.image_size} px; launcher {own['launcher']}, "
-        f"{at_a_time}; MLflow {cfg.tracking.uri} experiment {cfg.experiment_name}; library log {log_path}",
+        f"= {len(cells)} runs, {cfg.trainer.max_epochs} epochs at {cfg.data.image_size} px; {layout.line()}; "
+        f"MLflow {cfg.tracking.uri} experiment {cfg.experiment_name}; library log {log_path}",
         flush=True,
     )
     reporter = ProgressReporter(tracker, cells, parallel, float(g.get("progress_every_s", 30)))
     status = grid_status(tracker, cells)
     todo = len(cells) - status["done"]
     steps = int(g.get("estimate_steps", 5) or 0)
-    if todo and steps and own["launcher"] != "slurm":
+    requests: list[str] = []
+    if todo and steps:
         estimate = estimate_wall_time(slowest_cell(_cells_left(tracker, cells)), steps)
         print(estimate.line(todo, parallel), flush=True)
+        if layout.launcher == "slurm":
+            slurm = slurm_requests(estimate)
+            requests = slurm.overrides(rest)
+            given = [k for k in SLURM_REQUEST_KEYS if any(o.startswith(f"hydra.launcher.{k}=") for o in rest)]
+            print(
+                f"[grid] SLURM requests per job: {slurm.why}"
+                + (f"; set on the command line, kept: {', '.join(given)}" if given else ""),
+                flush=True,
+            )
+    elif todo and layout.launcher == "slurm":
+        print(
+            "[grid] SLURM requests per job: no estimate (grid.estimate_steps=0), so timeout_min and mem_gb of "
+            "conf/hydra/launcher/slurm.yaml or the command line",
+            flush=True,
+        )
     reporter.report()
-    quiet = (
-        []
-        if any(o.startswith("trainer.enable_progress_bar=") for o in rest)
-        else ["trainer.enable_progress_bar=false"]
-    )
-    argv = [
-        "repro-grid",
-        "--multirun",
-        f"experiment={','.join(str(r) for r in g.rows)}",
-        f"data.fraction={','.join(str(f) for f in g.fractions)}",
-        f"seed={','.join(str(s) for s in g.seeds)}",
-        *launcher_overrides(own["launcher"], parallel, bool(own["parallel"])),
-        "hydra/hydra_logging=none",  # the driver prints its own [grid] lines
-        *quiet,  # progress bars of parallel jobs interleave; the driver reports progress instead
-        *rest,
-    ]
+    argv = sweep_argv(cfg, layout, rest, requests)
     reporter.start()
     saved = sys.argv
     locks = [Path(cfg.tracking.checkpoint_dir) / f"{c.key}.lock" for c in cells]
