@@ -20,7 +20,7 @@ export MUJOCO_GL ?= egl
 # The Panda model: MENAGERIE_ROOT, else the Menagerie copy beside the clone, else a download; the rule is
 # repro.config.menagerie_root, which every command applies itself.
 
-.PHONY: help setup venv-path data cache test lint smoke bench figures mlflow-ui reproduce-table1 lock clean-venv
+.PHONY: help setup venv-path data cache test lint smoke bench gpu-check figures mlflow-ui reproduce-table1 lock clean-venv
 
 PROFILE ?= auto  # auto: paper where CUDA is present, cpu otherwise
 
@@ -82,6 +82,13 @@ smoke: setup  ## CI smoke: the whole path on a tiny simulated set (grid of E3, V
 bench: setup  ## training throughput: package step vs reference-style step, one epoch (cpu profile)
 	$(REPRO) simulate
 	$(REPRO) bench experiment=E3 profile=cpu
+
+# The paper profile on a GPU before its grid: exits 2 at once (before simulating) where there is no CUDA.
+EPOCHS ?= 3
+gpu-check: setup  ## on a GPU: E3 and V1 of the paper profile for EPOCHS=3 epochs; step time, throughput, peak memory, precision, the 144-run estimate -> runs/gpu-check/
+	$(BIN)/python -m repro.training.gpu_check --probe
+	$(REPRO) simulate
+	$(BIN)/python -m repro.training.gpu_check --epochs $(EPOCHS)
 
 figures: setup  ## every figure and Table 2 of the paper, claims.md, from the tracked runs (PROFILE=auto|cpu|paper, CONDITIONS=...) -> paper_figures/
 	$(REPRO) figures profile=$(PROFILE) dataset.conditions=$(CONDITIONS)
