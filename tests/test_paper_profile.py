@@ -154,19 +154,26 @@ def test_slurm_requests_come_from_the_estimate():
     est = _estimate(1.2, 6000.0)  # 1200 s = 20 min per run, 5.9 GB peak
     req = slurm_requests(est)
     assert req.timeout_min == 1.5 * 20 + 10 and req.mem_gb == 9  # ceil(1.5 x 5.86)
-    assert "E6-100pct-s2048, the slowest cell" in req.why and "mem_gb=9" in req.why and "cuda" in req.why
+    assert req.line() == (
+        "[grid] SLURM requests per job: timeout_min=40 (1.5 x 20.0 min of E6-100pct-s2048, the slowest cell, "
+        "+ 10 min), mem_gb=9 (1.5 x 5.9 GB peak host memory, at least 4); estimated on this machine's cuda"
+    )
     assert req.overrides() == ["hydra.launcher.timeout_min=40", "hydra.launcher.mem_gb=9"]
-    # the user's own request wins
-    assert req.overrides(["hydra.launcher.timeout_min=600"]) == ["hydra.launcher.mem_gb=9"]
+    # the user's own request wins, and the line says which value stands
+    mine = ["hydra.launcher.timeout_min=600", "hydra.launcher.partition=gpu"]
+    assert req.overrides(mine) == ["hydra.launcher.mem_gb=9"]
+    assert "timeout_min=600 (the command line's; the estimate's: 40), mem_gb=9 (1.5 x" in req.line(mine)
     # a longer run asks for more; a small one never below the floor; no memory measured: the config's stands
     assert slurm_requests(_estimate(12.0, 6000.0)).timeout_min == 1.5 * 200 + 10
     assert slurm_requests(_estimate(1.2, 500.0)).mem_gb == 4
     unmeasured = slurm_requests(_estimate(1.2, None))
     assert unmeasured.mem_gb is None and unmeasured.overrides() == ["hydra.launcher.timeout_min=40"]
+    assert "mem_gb of conf/hydra/launcher/slurm.yaml (not measured)" in unmeasured.line()
 
 
 def test_slurm_requests_reach_the_launcher_config():
-    """The requests, as `repro grid` passes them, compose into the submitit launcher's config."""
+    """The requests, as `repro grid` passes them, compose into the submitit launcher's config; a request the
+    user gives on the command line stands instead of the estimate's."""
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
@@ -174,17 +181,42 @@ def test_slurm_requests_reach_the_launcher_config():
     from repro.config import conf_dir
 
     cfg = compose("train", ["profile=paper"])
-    argv = sweep_argv(
-        cfg, job_layout(cfg, "slurm", cuda_devices=0), [], slurm_requests(_estimate(1.2, 6000.0)).overrides()
-    )
-    launcher = [a for a in argv if a.startswith("hydra")]
-    GlobalHydra.instance().clear()
-    try:
-        with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
-            hydra_cfg = hydra_compose("train", ["profile=paper", *launcher], return_hydra_config=True)
-    finally:
+    requests = slurm_requests(_estimate(1.2, 6000.0))
+    layout = job_layout(cfg, "slurm", cuda_devices=0)
+
+    def launcher(rest: list[str]):
+        argv = sweep_argv(cfg, layout, rest, requests.overrides(rest))
         GlobalHydra.instance().clear()
-    assert hydra_cfg.hydra.launcher.timeout_min == 40 and hydra_cfg.hydra.launcher.mem_gb == 9
+        try:
+            with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+                over = ["profile=paper", *(a for a in argv if a.startswith("hydra"))]
+                return hydra_compose("train", over, return_hydra_config=True).hydra.launcher
+        finally:
+            GlobalHydra.instance().clear()
+
+    estimated = launcher([])
+    assert estimated._target_.endswith("SlurmLauncher") and (estimated.timeout_min, estimated.mem_gb) == (
+        40,
+        9,
+    )
+    mine = launcher(["hydra.launcher.timeout_min=600", "hydra.launcher.partition=gpu"])
+    assert (mine.timeout_min, mine.mem_gb, mine.partition) == (600, 9, "gpu")
+
+
+def test_grid_takes_hydra_launcher_settings_on_its_command_line(tmp_path, monkeypatch, capsys):
+    """`repro grid ... launcher=slurm hydra.launcher.timeout_min=600` composes: the run config is composed
+    without Hydra's own settings, which go to the sweep."""
+    from repro.grid.sweep import run_grid
+
+    monkeypatch.setenv("REPRO_RUNS_DIR", str(tmp_path / "runs"))
+    over = [
+        "profile=paper",
+        "launcher=slurm",
+        "hydra.launcher.timeout_min=600",
+        "hydra.launcher.partition=gpu",
+    ]
+    assert run_grid([*over, "--cfg"]) == 0
+    assert "profile_name: paper" in capsys.readouterr().out
 
 
 def test_slowest_cell_is_a_random_init_row_that_costs_the_same():

@@ -470,20 +470,44 @@ SLURM_REQUEST_KEYS = ("timeout_min", "mem_gb")
 
 @dataclasses.dataclass(frozen=True)
 class SlurmRequests:
-    """Each array task's time and memory request (hydra.launcher.timeout_min, mem_gb) and how it was reached."""
+    """Each array task's time and memory request (hydra.launcher.timeout_min, mem_gb) and how each was reached."""
 
     timeout_min: int
-    mem_gb: int | None  # None: no measurement; the launcher config's value stands
-    why: str
+    mem_gb: int | None  # None: no memory measured; the launcher config's value stands
+    reasons: dict[str, str]  # per key, how its value follows from the estimate
+    device: str = "cpu"  # where the estimate was measured
+
+    def _given(self, given: Sequence[str]) -> dict[str, str]:
+        """The requests the command line sets itself (`hydra.launcher.timeout_min=600`): key -> its value."""
+        out = {}
+        for o in given:
+            key, _, value = o.lstrip("+").partition("=")
+            if (
+                key.startswith("hydra.launcher.")
+                and key.removeprefix("hydra.launcher.") in SLURM_REQUEST_KEYS
+            ):
+                out[key.removeprefix("hydra.launcher.")] = value
+        return out
 
     def overrides(self, given: Sequence[str] = ()) -> list[str]:
         """`hydra.launcher.<key>=<value>` for the requests the command line did not set itself."""
         values = {"timeout_min": self.timeout_min, "mem_gb": self.mem_gb}
-        return [
-            f"hydra.launcher.{k}={v}"
-            for k, v in values.items()
-            if v is not None and not any(o.startswith(f"hydra.launcher.{k}=") for o in given)
-        ]
+        mine = self._given(given)
+        return [f"hydra.launcher.{k}={v}" for k, v in values.items() if v is not None and k not in mine]
+
+    def line(self, given: Sequence[str] = ()) -> str:
+        """What each job asks for and why, the command line's values first."""
+        values = {"timeout_min": self.timeout_min, "mem_gb": self.mem_gb}
+        mine = self._given(given)
+        parts = []
+        for key in SLURM_REQUEST_KEYS:
+            if key in mine:
+                parts.append(f"{key}={mine[key]} (the command line's; the estimate's: {values[key]})")
+            elif values[key] is None:
+                parts.append(f"{key} of conf/hydra/launcher/slurm.yaml (not measured)")
+            else:
+                parts.append(f"{key}={values[key]} ({self.reasons[key]})")
+        return f"[grid] SLURM requests per job: {', '.join(parts)}; estimated on this machine's {self.device}"
 
 
 def slurm_requests(estimate: WallTimeEstimate) -> SlurmRequests:
@@ -491,18 +515,18 @@ def slurm_requests(estimate: WallTimeEstimate) -> SlurmRequests:
     `SLURM_TIME_SAFETY` x its run time + `SLURM_TIME_MARGIN_MIN`, memory `SLURM_MEM_SAFETY` x the measured peak
     host memory (at least `SLURM_MEM_MIN_GB`), both rounded up. Every task of the array gets the slowest cell's."""
     timeout = math.ceil(SLURM_TIME_SAFETY * estimate.run_s / 60) + SLURM_TIME_MARGIN_MIN
-    why = (
-        f"timeout_min={timeout} ({SLURM_TIME_SAFETY:g} x {estimate.run_s / 60:.1f} min of {estimate.cell.name}, the "
-        f"slowest cell, + {SLURM_TIME_MARGIN_MIN} min)"
-    )
+    reasons = {
+        "timeout_min": f"{SLURM_TIME_SAFETY:g} x {estimate.run_s / 60:.1f} min of {estimate.cell.name}, the slowest "
+        f"cell, + {SLURM_TIME_MARGIN_MIN} min"
+    }
     mem = None
     if estimate.peak_host_mb is not None:
         mem = max(SLURM_MEM_MIN_GB, math.ceil(SLURM_MEM_SAFETY * estimate.peak_host_mb / 1024))
-        why += (
-            f", mem_gb={mem} ({SLURM_MEM_SAFETY:g} x {estimate.peak_host_mb / 1024:.1f} GB peak host memory"
+        reasons["mem_gb"] = (
+            f"{SLURM_MEM_SAFETY:g} x {estimate.peak_host_mb / 1024:.1f} GB peak host memory, at least "
+            f"{SLURM_MEM_MIN_GB}"
         )
-        why += f", at least {SLURM_MEM_MIN_GB})"
-    return SlurmRequests(timeout, mem, why + f"; measured on this machine's {estimate.device}")
+    return SlurmRequests(timeout, mem, reasons, estimate.device)
 
 
 # --- the driver ------------------------------------------------------------------------------------
@@ -628,7 +652,9 @@ def run_grid(overrides: Sequence[str]) -> int:
         )
     if own["parallel"] is not None and not (own["parallel"].isdigit() and int(own["parallel"]) > 0):
         raise OverrideError("parallel", f"must be a positive integer, not {own['parallel']!r}")
-    cfg = compose_checked("train", rest)
+    # Hydra's own settings (`hydra.launcher.partition=gpu`, `hydra.launcher.timeout_min=600`) are the sweep's, for
+    # the launcher it picks; the run config is composed without them (with the default launcher they would not fit)
+    cfg = compose_checked("train", [o for o in rest if not _is_hydra(o)])
     if show:
         print(OmegaConf.to_yaml(cfg, resolve=True))
         return 0
@@ -643,12 +669,16 @@ def run_grid(overrides: Sequence[str]) -> int:
         return EXIT_CODES[signal.SIGINT]
 
 
+def _is_hydra(override: str) -> bool:
+    return override.lstrip("+~").startswith(("hydra.", "hydra/"))
+
+
 def _run_grid(cfg: DictConfig, own: dict[str, Any], rest: list[str], log_path: Path) -> int:
     g = cfg.grid
     layout = job_layout(cfg, own["launcher"], int(own["parallel"]) if own["parallel"] else None)
     parallel = layout.parallel
     tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
-    cells = grid_cells(cfg, [o for o in rest if not o.startswith("profile=")])
+    cells = grid_cells(cfg, [o for o in rest if not o.startswith("profile=") and not _is_hydra(o)])
     print(
         f"[grid] profile {cfg.profile_name}: {len(g.rows)} rows x {len(g.fractions)} fractions x {len(g.seeds)} seeds "
         f"= {len(cells)} runs, {cfg.trainer.max_epochs} epochs at {cfg.data.image_size} px; {layout.line()}; "
@@ -666,12 +696,7 @@ def _run_grid(cfg: DictConfig, own: dict[str, Any], rest: list[str], log_path: P
         if layout.launcher == "slurm":
             slurm = slurm_requests(estimate)
             requests = slurm.overrides(rest)
-            given = [k for k in SLURM_REQUEST_KEYS if any(o.startswith(f"hydra.launcher.{k}=") for o in rest)]
-            print(
-                f"[grid] SLURM requests per job: {slurm.why}"
-                + (f"; set on the command line, kept: {', '.join(given)}" if given else ""),
-                flush=True,
-            )
+            print(slurm.line(rest), flush=True)
     elif todo and layout.launcher == "slurm":
         print(
             "[grid] SLURM requests per job: no estimate (grid.estimate_steps=0), so timeout_min and mem_gb of "

@@ -162,7 +162,7 @@ def grid_estimate(overrides: Sequence[str], steps: int) -> dict[str, Any]:
         "estimate_line": estimate.line(len(cells), layout.parallel),
         "slurm_timeout_min": slurm.timeout_min,
         "slurm_mem_gb": slurm.mem_gb,
-        "slurm_why": slurm.why,
+        "slurm_line": slurm.line(overrides),
     }
 
 
@@ -187,7 +187,7 @@ def markdown(models: Sequence[ModelCheck], grid: dict[str, Any], epochs: int) ->
             "",
             grid["estimate_line"],
             f"[grid] {grid['layout']}",
-            f"[grid] SLURM requests per job: {grid['slurm_why']}",
+            grid["slurm_line"],
             "",
         ]
     )
