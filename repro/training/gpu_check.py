@@ -105,12 +105,14 @@ def check_model(cfg: Any) -> ModelCheck:
     """Train one composed config for its `trainer.max_epochs` with the run's DataModule, module and Trainer
     (no checkpoints, no tracking) and measure its steps. The first step is left out of the timing (CUDA
     context, cuDNN's algorithm search) where there are more."""
+    import lightning as L
     import torch
 
     from repro.grid.sweep import peak_host_memory_mb
     from repro.training.build import datamodule_from_config, module_from_config, trainer_from_config
     from repro.training.speed import apply_options
 
+    L.seed_everything(int(cfg.seed), workers=True, verbose=False)  # as a run seeds itself
     dm = datamodule_from_config(cfg)
     dm.load_cache()  # built before the first step, as in a run (prepare_data), and not timed
     module = apply_options(module_from_config(cfg), cfg.speed)
