@@ -8,6 +8,7 @@ FINISHED run and resumes an unfinished one (run keys, see `repro.training.tracki
 starting it again completes the grid without duplicate runs. Before the sweep starts, the driver measures a few
 training steps of the slowest cell and prints an estimate of the grid's wall time on this machine; while it runs,
 it prints how many cells are done, running and left, and an estimate of the time left, from the MLflow store.
+With `launcher=slurm` the estimate also sets each job's time and memory requests (`slurm_requests`).
 
 Stopping (local launcher): SIGINT (Ctrl-C) or SIGTERM (`timeout`, `kill`, a service manager) to the driver, or
 to its whole process group, stops the running jobs gracefully: each marks its MLflow run KILLED, keeps its
@@ -459,9 +460,8 @@ def peak_host_memory_mb(workers: int = 0) -> float:
 
 
 # --- the SLURM requests: from the estimate, not constants --------------------------------------------
-SLURM_TIME_SAFETY = (
-    1.5  # the request over the slowest cell's estimated run time: a slower node, a shared disk
-)
+# The time request over the slowest cell's estimated run time: a slower node, a shared disk, a busy file system.
+SLURM_TIME_SAFETY = 1.5
 SLURM_TIME_MARGIN_MIN = 10  # plus start-up the estimate does not time: environment, the cache's first read
 SLURM_MEM_SAFETY = 1.5  # the request over the measured peak host memory
 SLURM_MEM_MIN_GB = 4
@@ -482,11 +482,9 @@ class SlurmRequests:
         out = {}
         for o in given:
             key, _, value = o.lstrip("+").partition("=")
-            if (
-                key.startswith("hydra.launcher.")
-                and key.removeprefix("hydra.launcher.") in SLURM_REQUEST_KEYS
-            ):
-                out[key.removeprefix("hydra.launcher.")] = value
+            name = key.removeprefix("hydra.launcher.")
+            if name != key and name in SLURM_REQUEST_KEYS:
+                out[name] = value
         return out
 
     def overrides(self, given: Sequence[str] = ()) -> list[str]:
@@ -551,9 +549,7 @@ class JobLayout:
 
     launcher: str
     parallel: int  # jobs at a time as the driver counts them (the estimate, the progress line)
-    parallel_given: (
-        bool  # `parallel=N` on the command line (a SLURM array keeps its own array_parallelism else)
-    )
+    parallel_given: bool  # `parallel=N` given (else a SLURM array keeps its own array_parallelism)
     threads_per_job: int | None  # torch CPU threads per job; None: torch's default
     accelerator: str  # what each job trains on: "gpu" or "cpu"
     devices_per_job: int
@@ -589,6 +585,7 @@ def job_layout(
         cuda_devices = torch.cuda.device_count() if torch.cuda.is_available() else 0
     on_gpu = accelerator in ("gpu", "cuda") or (accelerator == "auto" and cuda_devices > 0)
     threads = int(g.get("threads_per_job") or 0) or None
+    devices = cfg.trainer.get("devices", 1)  # Lightning's "auto" / -1: every visible device
     if parallel:
         jobs = int(parallel)
     elif g.get("parallel"):
@@ -603,7 +600,7 @@ def job_layout(
         parallel_given=bool(parallel),
         threads_per_job=threads,
         accelerator="gpu" if on_gpu else "cpu",
-        devices_per_job=int(cfg.trainer.get("devices", 1)) if on_gpu else 0,
+        devices_per_job=(int(devices) if str(devices).isdigit() else cuda_devices) if on_gpu else 0,
     )
 
 
