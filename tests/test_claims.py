@@ -346,26 +346,30 @@ def rotation(method: str, r: float, slope: float, omega: float) -> dict[str, tup
 
 
 def test_rotation_per_jpca_method_with_r_slope_and_omega(tmp_path):
-    head = headline(rotation("official", 0.85, 22.0, 0.7) | rotation("churchland", 0.85, 22.0, 0.44))
+    head = headline(rotation("official", 0.85, 22.0, 0.7) | rotation("churchland", 0.85, 16.0, 0.44))
     ev = C.Evidence("c", E3_RUNS, head)
-    claim = next(c for c in C.claims(PAPER) if c.number == 9)
+    claim = next(c for c in C.claims(PAPER) if c.number == 9 and c.variant == "10 % data")
     assert claim.labels(ev) == ["official", "churchland"]
     assert C.evaluate(claim, ev, "official").verdict == C.REPRODUCED
-    assert C.evaluate(claim, ev, "churchland").verdict == C.MIXED
+    out = C.evaluate(claim, ev, "churchland")  # slope 16.0 below 22.2 - 25 %
+    assert out.verdict == C.MIXED and "phase slope (10%, churchland) in [16.6, 27.8]" in out.reason
+    omega = next(c for c in C.claims(PAPER) if c.number == 9 and c.variant == "ω")
+    assert C.evaluate(omega, ev, "official").verdict == C.REPRODUCED
+    assert C.evaluate(omega, ev, "churchland").verdict == C.NOT_REPRODUCED  # 0.44 below [0.5, 0.9]
     low_r = headline(rotation("official", 0.79, 22.0, 0.7))  # below 0.873 - 0.075
-    assert verdict(9, C.Evidence("c", E3_RUNS, low_r)).verdict == C.MIXED
+    assert verdict(9, C.Evidence("c", E3_RUNS, low_r), variant="10 %").verdict == C.MIXED
     steep = headline(rotation("official", 0.9, 30.6, 0.7))  # the 100 % slope, not the 10 % one (22.2 +- 25 %)
-    out = verdict(9, C.Evidence("c", E3_RUNS, steep))
+    out = verdict(9, C.Evidence("c", E3_RUNS, steep), variant="10 %")
     assert out.verdict == C.MIXED and "phase slope (10%, official) in [16.6, 27.8]" in out.reason
     frame = pd.DataFrame([{"quantity": q.quantity, "ours": q.trained, "baseline": q.baseline,
                            "step_matched": q.step_matched} for q in head.values()])  # fmt: skip
     paths = C.write_claims(tmp_path, {"c": E3_RUNS}, frame, "c", PAPER)
-    block = paths["claims.md"].read_text().split("## Claim 9")[1].split("## Claim 10")[0]
+    block = paths["claims.md"].read_text().split("## Claim 9 (10 % data)")[1].split("## Claim 9 (ω)")[0]
     assert "The verdict depends on the jPCA method." in block and "churchland jPCA: **mixed**" in block
 
 
 def test_headline_claims_without_headline_numbers_say_how_to_get_them():
-    out = verdict(9, C.Evidence("shuffled", E3_RUNS, None))
+    out = verdict(9, C.Evidence("shuffled", E3_RUNS, None), variant="10 %")
     assert out.verdict == C.NOT_TESTABLE and "make figures CONDITIONS=shuffled" in out.reason
     assert verdict(10, C.Evidence("c", E3_RUNS)).verdict == C.NOT_TESTABLE
 

@@ -69,6 +69,16 @@ PHASE_R_BELOW = 0.075  # phase vs count r >= the paper's r - 0.075 (10 %: 0.873 
 SLOPE_BAND = 0.25  # phase slope within +-25 % of the paper's slope at that fraction
 OMEGA = (0.5, 0.9)  # the paper's 0.6-0.8 rad/step +- 0.1
 PAPER_PHASE = {1.0: (0.974, 30.6), 0.5: (0.975, 30.7), 0.1: (0.873, 22.2)}  # r, slope deg/count (Fig. 5k)
+# Claim 10: the share of Grad-CAM mass on the visited ball (`repro.figures.ball_attention`), per layer of Fig. 2c.
+# The paper gives no size ("focused" vs "broadly"): margin 0, the sign resolved by the 95 % interval.
+ATTENTION_LAYERS = ("conv1", "conv3", "conv5")
+ATTENTION_MARGIN_PTS = 0.0
+# Claim 11: the shape of the class-mean curve in the visual encoder's PCA plane (`repro.analysis.curve_descriptors`).
+LINEAR_INDEX = (
+    0.9  # "a clear linear trajectory": end-to-end / path >= 0.9 (a circular arc of at most ~90 degrees)
+)
+U_INDEX = 2 / math.pi  # "U-shaped": <= a half circle's end-to-end / path (2 / pi = 0.64)
+ORDINAL_RHO = 0.9  # "preserved ordinal structure [...] in a coherent sequence": |Spearman(count, PC1)| >= 0.9
 
 
 class NotTestable(Exception):
@@ -88,12 +98,16 @@ class Evidence:
     condition: str
     runs: Sequence[RunRecord]
     headline: Mapping[str, Any] | None = None  # quantity -> repro.figures.untrained.QuantityBaselines
+    # claim 10's visited-ball shares (`repro.figures.ball_attention.COLUMNS`), or why there are none (None: not
+    # computed for this condition)
+    attention: pd.DataFrame | str | None = None
     _scores: dict[tuple[str, str, str], tuple[np.ndarray, np.ndarray]] = dataclasses.field(
         default_factory=dict, repr=False
     )
     _captures: dict[tuple[str, str], dict[str, np.ndarray]] = dataclasses.field(
         default_factory=dict, repr=False
     )
+    _curves: dict[tuple[str, str], dict[str, float]] = dataclasses.field(default_factory=dict, repr=False)
 
     def capture(self, run: RunRecord, name: str) -> dict[str, np.ndarray]:
         """The arrays of a run's capture that score it (read once; the hidden states are left out)."""
@@ -300,11 +314,16 @@ def claim_embodied_beats_vision(
     ])  # fmt: skip
 
 
-def claim_pretraining(ev: Evidence, reading: str, paper_acc: Mapping[tuple[str, float], float]) -> Outcome:
+def pretrained_rows(ev: Evidence, rows: Sequence[str] = ("E9", "V3")) -> dict[str, list[RunRecord]]:
+    """The converged runs of the pretrained ``rows``; `NotTestable` saying what they need when there are none."""
     try:
-        converged_runs(ev.runs, "E9"), converged_runs(ev.runs, "V3")
+        return {row: converged_runs(ev.runs, row) for row in rows}
     except NotTestable as err:
         raise NotTestable(f"needs the pretrained rows (ImageNet AlexNet weights): {err}") from None
+
+
+def claim_pretraining(ev: Evidence, reading: str, paper_acc: Mapping[tuple[str, float], float]) -> Outcome:
+    pretrained_rows(ev)
     return _comparisons(ev, reading, ("E9", "E3", "V1", "V3"), [
         ("E9", "E3", lambda iv, lab: superiority(iv, lab)), ("V1", "V3", lambda iv, lab: superiority(iv, lab)),
     ])  # fmt: skip
@@ -500,9 +519,16 @@ def _hq(q: Any, kind: str = "trained") -> float:
 HeadlineTest = tuple[str, Callable[[Callable[[str], float]], tuple[float, bool]], str]
 
 
-def _headline_claim(ev: Evidence, tests: Sequence[HeadlineTest], need: str = "E3") -> Outcome:
-    """Threshold parts on headline quantities, applied to the trained values and to the baseline's."""
-    converged_runs(ev.runs, need, max((r.fraction for r in select(ev.runs, need)), default=FRACTION))
+def _headline_claim(
+    ev: Evidence, tests: Sequence[HeadlineTest], need: str = "E3", fraction: float | None = None
+) -> Outcome:
+    """Threshold parts on headline quantities, applied to the trained values and to the baseline's; ``need``'s
+    runs at ``fraction`` (None: the largest run) must have converged."""
+    if fraction is None:
+        fraction = max((r.fraction for r in select(ev.runs, need)), default=FRACTION)
+    elif not select(ev.runs, need, fraction):
+        raise NotTestable(f"{need} at {round(100 * fraction)} % data was not run")
+    converged_runs(ev.runs, need, fraction)
     parts, base_ok, base_txt, ours = [], [], [], []
     for label, test, show in tests:
         trained, ok = test(lambda q: _hq(_headline(ev, q), "trained"))
@@ -560,19 +586,172 @@ def jpca_methods(ev: Evidence) -> list[str]:
     return have or ["official"]
 
 
-def claim_rotation(ev: Evidence, method: str = "official") -> Outcome:
-    tests: list[HeadlineTest] = []
-    for f in sorted({r.fraction for r in select(ev.runs, "E3")} & set(PAPER_PHASE)):
-        pr, ps = PAPER_PHASE[f]
-        at = f"{round(100 * f)}%, {method}"
-        tests.append((f"phase vs count r ({at}) ≥ {pr - PHASE_R_BELOW:.2f} (paper {pr:g} - {PHASE_R_BELOW:g})",
-                      lambda v, at=at, pr=pr: (x := v(f"phase vs count r ({at})"), x >= pr - PHASE_R_BELOW), f"r {at}"))  # fmt: skip
-        lo, hi = ps * (1 - SLOPE_BAND), ps * (1 + SLOPE_BAND)
-        tests.append((f"phase slope ({at}) in [{lo:.1f}, {hi:.1f}] deg/count (paper {ps:g} ± {round(100 * SLOPE_BAND)} %)",
-                      lambda v, at=at, lo=lo, hi=hi: (x := v(f"phase slope deg/count ({at})"), lo <= x <= hi), f"slope {at}"))  # fmt: skip
-    tests.append((f"ω in [{OMEGA[0]:g}, {OMEGA[1]:g}] rad/step (paper 0.6-0.8 ± 0.1), {method}",
-                  lambda v: (x := v(f"rotation frequency ω rad/step (E3, top layer, {method})"), OMEGA[0] <= x <= OMEGA[1]), "ω"))  # fmt: skip
-    return _headline_claim(ev, tests)
+def claim_rotation(ev: Evidence, method: str = "official", fraction: float = FRACTION) -> Outcome:
+    """Terminal phase vs count at one data fraction: r and slope against the paper's at that fraction."""
+    pr, ps = PAPER_PHASE[fraction]
+    at = f"{round(100 * fraction)}%, {method}"
+    lo, hi = ps * (1 - SLOPE_BAND), ps * (1 + SLOPE_BAND)
+    return _headline_claim(ev, [
+        (f"phase vs count r ({at}) ≥ {pr - PHASE_R_BELOW:.2f} (paper {pr:g} - {PHASE_R_BELOW:g})",
+         lambda v: (x := v(f"phase vs count r ({at})"), x >= pr - PHASE_R_BELOW), f"r {at}"),
+        (f"phase slope ({at}) in [{lo:.1f}, {hi:.1f}] deg/count (paper {ps:g} ± {round(100 * SLOPE_BAND)} %)",
+         lambda v: (x := v(f"phase slope deg/count ({at})"), lo <= x <= hi), f"slope {at}"),
+    ], fraction=fraction)  # fmt: skip
+
+
+def claim_rotation_frequency(ev: Evidence, method: str = "official") -> Outcome:
+    """ω of the headline (E3, every fraction run) in the paper's band."""
+    return _headline_claim(ev, [
+        (f"ω in [{OMEGA[0]:g}, {OMEGA[1]:g}] rad/step (paper 0.6-0.8 ± 0.1), {method}",
+         lambda v: (x := v(f"rotation frequency ω rad/step (E3, top layer, {method})"), OMEGA[0] <= x <= OMEGA[1]), "ω"),
+    ])  # fmt: skip
+
+
+# --- Grad-CAM on the visited ball (claim 10) ------------------------------------------------------------
+def attention_scores(ev: Evidence, row: str, weights: str, layer: str) -> tuple[np.ndarray, list[np.ndarray]]:
+    """(sample ids, per converged seed of ``row`` at 10 %: [share, uniform] per sequence, sorted by sample id)
+    of ``weights`` ("trained" | "untrained") at ``layer``; `NotTestable` without them."""
+    table = ev.attention
+    if table is None:
+        raise NotTestable(
+            f"no Grad-CAM shares for condition {ev.condition} (`make figures CONDITIONS={ev.condition}` computes "
+            "them from the runs' networks and the validation frames)"
+        )
+    if isinstance(table, str):
+        raise NotTestable(table)
+    ids: np.ndarray | None = None
+    seeds = []
+    for run in converged_runs(ev.runs, row):
+        sub = table[
+            (table["run_id"] == run.run_id) & (table["weights"] == weights) & (table["layer"] == layer)
+        ]
+        if sub.empty:
+            raise NotTestable(f"{run.label}: no {weights} Grad-CAM shares at {layer}")
+        sub = sub.sort_values("sample_id", kind="stable")
+        got = sub["sample_id"].astype(str).to_numpy()
+        if ids is None:
+            ids = got
+        elif len(got) != len(ids) or not np.array_equal(got, ids):
+            raise NotTestable(f"{run.label}'s Grad-CAM shares are on other validation sequences")
+        seeds.append(sub[["share", "uniform"]].to_numpy(dtype=float).T)
+    assert ids is not None  # converged_runs returns at least 2 runs
+    return ids, seeds
+
+
+def _attention_parts(ev: Evidence, weights: str) -> tuple[list[Part], list[str]]:
+    parts, ours = [], []
+    for layer in ATTENTION_LAYERS:
+        e_ids, e = attention_scores(ev, "E3", weights, layer)
+        v_ids, v = attention_scores(ev, "V1", weights, layer)
+        if not np.array_equal(e_ids, v_ids):
+            raise NotTestable("E3's and V1's Grad-CAM shares are on different validation sequences")
+        focus = stats.mean_interval([s[0] - s[1] for s in e])
+        parts.append(superiority(focus, f"E3 share - uniform share at {layer}", ATTENTION_MARGIN_PTS))
+        diff = stats.paired_difference([s[0] for s in e], [s[0] for s in v])
+        parts.append(superiority(diff, f"E3 - V1 share at {layer}", ATTENTION_MARGIN_PTS))
+        share = {k: stats.mean_interval([s[0] for s in x]) for k, x in (("E3", e), ("V1", v))}
+        uniform = 100 * float(np.mean([s[1] for s in e]))
+        ours.append(f"{layer}: " + ", ".join(f"{k} {iv.estimate:.1f} [{iv.low:.1f}, {iv.high:.1f}] %"
+                                             for k, iv in share.items()) + f", uniform {uniform:.1f} %")  # fmt: skip
+    return parts, ours
+
+
+def claim_ball_attention(ev: Evidence) -> Outcome:
+    parts, ours = _attention_parts(ev, "trained")
+    verdict, reason = combine(parts)
+    try:
+        base, _ = _attention_parts(ev, "untrained")
+    except NotTestable:
+        return Outcome(verdict, reason, "; ".join(ours))
+    text = "; ".join(f"{p.text.split(' points')[0]} ({p.outcome})" for p in base)
+    return Outcome(
+        verdict, reason, "; ".join(ours), f"untrained networks: {text}", all(p.outcome == HOLDS for p in base)
+    )
+
+
+# --- the visual encoder's number line (claim 11) ---------------------------------------------------------
+def curve_shape(ev: Evidence, run: RunRecord, capture: str = "best") -> dict[str, float]:
+    """Ordinality ρ and linearity index of the class-mean curve in the PCA plane of ``run``'s encoder features
+    at the final real frames (`compute.visual_pca`, Fig. 2d) of its best or earliest ("first") capture."""
+    from repro.figures.compute import visual_pca
+
+    key = (run.run_id, capture)
+    if key not in ev._curves:
+        name = capture if capture == "best" else first_capture(run)
+        if name is None or f"hidden_states/{name}.npz" not in run.artifacts:
+            raise NotTestable(f"{run.label}: no {capture} capture")
+        try:
+            pca, _ = visual_pca(run.hidden_states(name), "final")
+        except (KeyError, ValueError) as err:
+            raise NotTestable(f"{run.label}: no visual PCA of its {name} capture ({err})") from None
+        ev._curves[key] = {"rho": float(pca.ordinality_rho_), "lin": float(pca.linearity_index_)}
+    return ev._curves[key]
+
+
+def _curve_parts(
+    ev: Evidence, runs: Mapping[str, Sequence[RunRecord]], capture: str
+) -> tuple[list[Part], str]:
+    """Claim 11's parts on whichever rows ``runs`` holds: E3 ordinal, E9 linear, V1 and V3 U-shaped, E - V
+    linearity (bootstrap over seeds only: one curve per run)."""
+    shape = {row: [curve_shape(ev, r, capture) for r in rs] for row, rs in runs.items()}
+    rho = {row: np.array([c["rho"] for c in cs]) for row, cs in shape.items()}
+    lin = {row: np.array([c["lin"] for c in cs]) for row, cs in shape.items()}
+    parts = []
+    for row in runs:
+        r, li = rho[row].mean(), lin[row].mean()
+        if row == "E3":
+            parts.append(
+                threshold(r, bool(r >= ORDINAL_RHO), f"E3 ordinality ρ {r:.2f} (≥ {ORDINAL_RHO:g} needed)")
+            )
+        elif row == "E9":
+            parts.append(
+                threshold(
+                    li, bool(li >= LINEAR_INDEX), f"E9 linearity index {li:.2f} (≥ {LINEAR_INDEX:g} needed)"
+                )
+            )
+        else:
+            parts.append(
+                threshold(
+                    li,
+                    bool(li <= U_INDEX),
+                    f"{row} linearity index {li:.2f} (≤ {U_INDEX:.2f} needed: U-shaped)",
+                )
+            )
+    e, v = [row for row in runs if row.startswith("E")], [row for row in runs if row.startswith("V")]
+    for a, b in zip(e, v, strict=True):
+        iv = stats.paired_difference([np.array([x]) for x in lin[a]], [np.array([x]) for x in lin[b]])
+        parts.append(superiority(iv, f"{a} - {b} linearity index", unit="x10^-2"))
+    ours = "; ".join(f"{row} ρ {_fmt(rho[row], 2)}, linearity {_fmt(lin[row], 2)}" for row in runs)
+    return parts, ours
+
+
+def pretrained_number_line_rows(ev: Evidence) -> dict[str, list[RunRecord]]:
+    """E9 and V3 (`pretrained_rows`), saying how to supply the weights when they are missing."""
+    try:
+        return pretrained_rows(ev)
+    except NotTestable as err:
+        from repro.models.encoders import ALEXNET_WEIGHTS
+
+        raise NotTestable(
+            f"{err}; to run them, copy torchvision's {ALEXNET_WEIGHTS.url} to the torch hub cache "
+            "($TORCH_HOME/hub/checkpoints) or set model.weights_path=<file> (docs/models.md), then train E9 and V3"
+        ) from None
+
+
+def _number_line(
+    rows: Callable[[Evidence], Mapping[str, Sequence[RunRecord]]],
+) -> Callable[[Evidence], Outcome]:
+    def test(ev: Evidence) -> Outcome:
+        runs = rows(ev)
+        parts, ours = _curve_parts(ev, runs, "best")
+        verdict, reason = combine(parts)
+        try:
+            base, base_ours = _curve_parts(ev, runs, "first")
+        except NotTestable:
+            return Outcome(verdict, reason, ours)
+        return Outcome(verdict, reason, ours, base_ours, all(p.outcome == HOLDS for p in base))
+
+    return test
 
 
 def _not_testable(reason: str) -> Callable[[Evidence], Outcome]:
@@ -632,6 +811,17 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
         "motor prediction performance",
         section=RESULTS_2, paper=f"E6 {p.get('E6')} vs E3 {p.get('E3')} %; MSE 2.08 vs 1.70 x10^-2", by="reading",
     )  # fmt: skip
+    rotation = "Rotational jPCA dynamics: terminal phase vs count, and ω"
+    phase_quote = ("we extracted the terminal phase angle for each numerosity and found a strong linear relationship "
+                   "between phase and count value [...] (r = 0.974), with a slope of 30.6° per count [...] at 10% "
+                   "data (r = 0.873, slope = 22.2°/count)")  # fmt: skip
+    number_line_rule = (
+        "the curve through the class means (numbers 1-10 in order) of the visual encoder's features at each "
+        "validation sequence's final real frame, in their PCA plane (Fig. 2d; `repro.analysis.curve_descriptors`): "
+        "ordinality ρ = |Spearman(count, PC1)|, linearity index = end-to-end distance / path length (1: a straight "
+        f"line; a half circle, a U, {U_INDEX:.2f}); seed means of each run's best capture; baseline: each run's "
+        "earliest capture"
+    )
     return [
         Claim(1, "Embodied beats vision-only at 10 % data (E3 vs V1, V2)",
               "The vision-only baseline performed considerably worse under the same conditions", RESULTS_1,
@@ -696,25 +886,51 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
               "around 0.85 and Weber R² around 0.84, adjacent log-fit R² around 0.45; adjacent log-fit R² > "
               "linear-fit R²",
               "ρ 0.66-0.76; ratio R² linear 0.85, Weber 0.84; adjacent log 0.45 > linear 0.25", claim_rsa_weber),
-        Claim(9, "Rotational jPCA dynamics: terminal phase vs count, and ω",
-              "we extracted the terminal phase angle for each numerosity and found a strong linear relationship "
-              "between phase and count value [...] (r = 0.974), with a slope of 30.6° per count [...] at 10% data "
-              "(r = 0.873, slope = 22.2°/count)", RESULTS_4,
-              f"at every fraction run: r ≥ the paper's r - {PHASE_R_BELOW:g} (10 %: ≥ 0.80), slope within ± "
-              f"{round(100 * SLOPE_BAND)} % of the paper's at that fraction; ω in [{OMEGA[0]:g}, {OMEGA[1]:g}] "
-              "rad/step (the paper's 0.6-0.8 ± 0.1); under each jPCA method in the headline",
-              "r 0.974 / 0.975 / 0.873, slope 30.6 / 30.7 / 22.2 deg/count (100 / 50 / 10 %); ω 0.6-0.8 rad/step",
-              claim_rotation, "method"),
+        *(Claim(9, rotation, phase_quote, RESULTS_4,
+                f"r ≥ the paper's r at {pct} data - {PHASE_R_BELOW:g} (≥ {pr - PHASE_R_BELOW:.2f}), slope within ± "
+                f"{round(100 * SLOPE_BAND)} % of the paper's at that fraction ([{ps * (1 - SLOPE_BAND):.1f}, "
+                f"{ps * (1 + SLOPE_BAND):.1f}] deg/count); E3's runs at {pct} data, converged; under each jPCA "
+                "method in the headline",
+                f"r {pr:g}, slope {ps:g} deg/count at {pct} data",
+                lambda ev, method, f=f: claim_rotation(ev, method, f), "method", f"{pct} data")
+          for f, (pr, ps) in PAPER_PHASE.items() for pct in [f"{round(100 * f)} %"]),
+        Claim(9, rotation, "trajectories for different numerosities followed similar rotational paths through neural "
+              "state space but terminated at different phases", RESULTS_4,
+              f"ω in [{OMEGA[0]:g}, {OMEGA[1]:g}] rad/step (the paper's 0.6-0.8 ± 0.1; E3, the headline's mean over "
+              "every fraction run); under each jPCA method in the headline",
+              "ω 0.6-0.8 rad/step (repro/reference/headline.json)", claim_rotation_frequency, "method", "ω"),
         Claim(10, "Grad-CAM on the balls for E, on the background for V",
               "Embodied models maintain focused attention on target objects across all conditions, while "
               "vision-only models, particularly with pretraining, allocate attention broadly to background regions",
-              "Fig. 2c caption", "none yet", "Fig. 2c",
-              _not_testable("no quantitative Grad-CAM measure (the share of attribution on the balls) is "
-                            "computed; fig2c_gradcam shows the maps")),
+              "Fig. 2c caption",
+              "at the final real frame of every validation sequence, the share of each Grad-CAM map's mass on the "
+              "ball the arm visits there (`compute.visited_ball_share`), at conv1, conv3 and conv5; per layer: "
+              f"focused: E3's share - the share a uniform map puts on the ball > {ATTENTION_MARGIN_PTS:g} points, "
+              f"and E3 - V1 share > {ATTENTION_MARGIN_PTS:g} points (lower 95 % bounds, bootstrap over sequences "
+              "and seeds; the paper gives no size). A measure the paper could not compute: it needs each frame's "
+              "ball position, which only the simulation records (the real data has none). Baseline: the same "
+              "rule on untrained networks of the same configurations",
+              "Fig. 2c shows the maps only: no share was measured", claim_ball_attention),
         Claim(11, "Number-line PCA for E, a U shape for V",
+              "The non-pretrained embodied model exhibited a radial organization that, while less strictly "
+              "linear, nonetheless preserved ordinal structure with numbers arranged in a coherent sequence; "
               "both vision-only models, regardless of pretraining, produced U-shaped representational geometries",
-              RESULTS_1, "none yet", "Fig. 2d",
-              _not_testable("no statistic of the PCA trajectory's shape is computed; fig2 panel d shows it")),
+              RESULTS_1, number_line_rule + "; E3: ordinality ρ ≥ "
+              f"{ORDINAL_RHO:g} (\"preserved ordinal structure\"; \"less strictly linear\": no bound on its "
+              f"linearity); V1: linearity index ≤ {U_INDEX:.2f}; E3 - V1 linearity index > 0 (lower 95 % bound, "
+              "bootstrap over seeds only: one curve per run)",
+              "Fig. 2d: E3 radial but ordinal, V1 U-shaped", _number_line(lambda ev: {
+                  "E3": converged_runs(ev.runs, "E3"), "V1": converged_runs(ev.runs, "V1")}),
+              variant="E3, V1: random init"),
+        Claim(11, "Number-line PCA for E, a U shape for V",
+              "The pretrained embodied model developed representations in which numerical magnitudes were "
+              "arranged along a clear linear trajectory; both vision-only models, regardless of pretraining, "
+              "produced U-shaped representational geometries", RESULTS_1,
+              number_line_rule + f"; E9: linearity index ≥ {LINEAR_INDEX:g} (\"a clear linear trajectory\": a "
+              f"circular arc of at most about 90°); V3: linearity index ≤ {U_INDEX:.2f}; E9 - V3 linearity index "
+              "> 0 (lower 95 % bound, bootstrap over seeds only)",
+              "Fig. 2d: E9 a linear number line, V3 U-shaped", _number_line(pretrained_number_line_rows),
+              variant="E9, V3: ImageNet pretrained"),
     ]  # fmt: skip
 
 
@@ -842,10 +1058,14 @@ def write_claims(
     headline: pd.DataFrame | None,
     configured: str,
     paper_acc: Mapping[tuple[str, float], float],
+    attention: pd.DataFrame | str | None = None,
 ) -> dict[str, Path]:
     """claims.md / claims.csv in ``out_dir``. ``headline``: the configured condition's headline numbers (also
     saved as `headline_<condition>.csv`, so that a later `make figures` of another condition finds them); the
-    other conditions' headline numbers are read from their `headline_<condition>.csv` where present."""
+    other conditions' headline numbers are read from their `headline_<condition>.csv` where present.
+    ``attention``: the configured condition's visited-ball shares of claim 10 (`ball_attention.attention_table`,
+    or why there are none), kept the same way as `gradcam_shares_<condition>.csv`."""
+    from repro.figures import ball_attention
     from repro.figures.untrained import baseline_values
 
     out_dir = Path(out_dir)
@@ -859,12 +1079,24 @@ def write_claims(
                 heads[c] = baseline_values(path)
             except ValueError:
                 heads[c] = None
+    shares: dict[str, pd.DataFrame | str] = {}
+    if attention is not None:
+        ball_attention.write_table(attention, out_dir / f"gradcam_shares_{configured}.csv")
+    for c in runs_by_condition:
+        path = out_dir / f"gradcam_shares_{c}.csv"
+        if path.is_file():
+            try:
+                shares[c] = ball_attention.read_table(path)
+            except ValueError as err:
+                shares[c] = str(err)
     order = [configured, *sorted(c for c in runs_by_condition if c != configured)]
-    evidence = [Evidence(c, runs_by_condition.get(c, []), heads.get(c)) for c in order]
+    evidence = [Evidence(c, runs_by_condition.get(c, []), heads.get(c), shares.get(c)) for c in order]
     table = claims_table(evidence, paper_acc)
     paths = {"claims.md": out_dir / "claims.md", "claims.csv": out_dir / "claims.csv"}
     table.to_csv(paths["claims.csv"], index=False)
     paths["claims.md"].write_text(render_claims(table, order))
     if headline is not None:
         paths[f"headline_{configured}.csv"] = out_dir / f"headline_{configured}.csv"
+    if attention is not None:
+        paths[f"gradcam_shares_{configured}.csv"] = out_dir / f"gradcam_shares_{configured}.csv"
     return paths

@@ -164,45 +164,116 @@ def gradcam_sequences(val_set: Any, counts: Sequence[int]) -> dict[int, int]:
     return {int(n): int(np.flatnonzero(ball_count == n)[0]) for n in counts if np.any(ball_count == n)}
 
 
-def compute_gradcam(
-    model: Any, kind: str, val_set: Any, picks: Mapping[int, int], layers: Sequence[str] = GRADCAM_LAYERS
-) -> tuple[dict[tuple[int, str], np.ndarray], dict[int, int], dict[int, np.ndarray], dict[int, str]]:
-    """Grad-CAM at the final real step of one validation sequence per count (Fig. 2c).
+def final_frame_gradcam(
+    model: Any, kind: str, val_set: Any, index: int, layers: Sequence[str] = GRADCAM_LAYERS
+) -> tuple[Any, np.ndarray, str]:
+    """Grad-CAM at the final real step of validation sequence ``index`` (Fig. 2c, claim 10): the
+    `repro.models.gradcam.GradCAMResult`, the frame (RGB uint8 [S, S, 3]) and the sample id.
 
     Embodied: the count logit at step ``ball_count`` (the last real frame), gradient w.r.t. that step's own
     conv activation, target = the model's prediction at the final step (``embodied_gradcam``). Single image /
-    sequence pooling: the final real frame. Returns overlays (count, layer), predictions, frames, sample ids.
-    """
+    sequence pooling: the final real frame."""
     from repro.data.datamodule import collate_sequences
-    from repro.models.gradcam import (
-        embodied_gradcam,
-        overlay_heatmap,
-        sequence_pooling_gradcam,
-        single_image_gradcam,
-    )
+    from repro.models.gradcam import embodied_gradcam, sequence_pooling_gradcam, single_image_gradcam
     from repro.models.reference import padded_images
+
+    batch = collate_sequences([val_set[index]], val_set.max_len)
+    images = padded_images(batch)[0]  # [L, 3, S, S] uint8
+    step = int(batch["sequence_length"][0]) - 1  # the final real frame
+    if kind == "embodied":
+        res = embodied_gradcam(model, images, batch["joints"][0], step=step, layers=layers)
+    elif kind == "sequence_pooling":
+        res = sequence_pooling_gradcam(
+            model, images, int(batch["sequence_length"][0]), step=step, layers=layers
+        )
+    else:
+        res = single_image_gradcam(model, images[step], layers=layers)
+    return res, images[step].permute(1, 2, 0).numpy(), str(batch["sample_id"][0])
+
+
+def compute_gradcam(
+    model: Any, kind: str, val_set: Any, picks: Mapping[int, int], layers: Sequence[str] = GRADCAM_LAYERS
+) -> tuple[dict[tuple[int, str], np.ndarray], dict[int, int], dict[int, np.ndarray], dict[int, str]]:
+    """Grad-CAM at the final real step of one validation sequence per count (Fig. 2c; `final_frame_gradcam`).
+    Returns overlays (count, layer), predictions, frames, sample ids."""
+    from repro.models.gradcam import overlay_heatmap
 
     overlays: dict[tuple[int, str], np.ndarray] = {}
     preds: dict[int, int] = {}
     frames: dict[int, np.ndarray] = {}
     ids: dict[int, str] = {}
     for n, index in picks.items():
-        batch = collate_sequences([val_set[index]], val_set.max_len)
-        images = padded_images(batch)[0]  # [L, 3, S, S] uint8
-        step = int(batch["sequence_length"][0]) - 1  # the final real frame
-        if kind == "embodied":
-            res = embodied_gradcam(model, images, batch["joints"][0], step=step, layers=layers)
-        elif kind == "sequence_pooling":
-            res = sequence_pooling_gradcam(
-                model, images, int(batch["sequence_length"][0]), step=step, layers=layers
-            )
-        else:
-            res = single_image_gradcam(model, images[step], layers=layers)
-        frame = images[step].permute(1, 2, 0).numpy()
-        frames[n], ids[n], preds[n] = frame, batch["sample_id"][0], res.target_class
+        res, frame, sample_id = final_frame_gradcam(model, kind, val_set, index, layers)
+        frames[n], ids[n], preds[n] = frame, sample_id, res.target_class
         for layer in layers:
             overlays[(n, layer)] = overlay_heatmap(frame, res.heatmaps[layer])
     return overlays, preds, frames, ids
+
+
+# --- Grad-CAM on the visited ball (claim 10) ---
+Ball = tuple[
+    tuple[float, float], tuple[float, float]
+]  # (centre (u, v), diameter (across, down)) in map pixels
+
+
+def ball_in_square(
+    centre_px: Sequence[float], diameter_px: float, recorded: tuple[int, int], size: int
+) -> Ball:
+    """A ball seen in a recorded frame of ``recorded`` = (width, height) px, as it lies in that frame resized to
+    ``size`` x ``size`` (the frame cache's square resize, aspect not kept: `repro.data.cache`). Pixel-index
+    coordinates (the centre of pixel (0, 0) is at u = v = 0, as `repro.sim.camera` projects), so a pixel edge
+    maps to a pixel edge: u' = (u + 0.5) size / width - 0.5. The diameter becomes (across, down)."""
+    width, height = recorded
+    sx, sy = size / width, size / height
+    u, v = float(centre_px[0]), float(centre_px[1])
+    return ((u + 0.5) * sx - 0.5, (v + 0.5) * sy - 0.5), (float(diameter_px) * sx, float(diameter_px) * sy)
+
+
+def ball_mask(
+    shape: tuple[int, int], centre_px: Sequence[float], diameter_px: float | Sequence[float]
+) -> np.ndarray:
+    """Pixels of an ``shape`` = (height, width) map whose centre lies inside the ball's disc (an ellipse where
+    the diameter is (across, down)); the part of the disc outside the map is not in it."""
+    across, down = (diameter_px, diameter_px) if np.isscalar(diameter_px) else diameter_px  # type: ignore[misc]
+    v, u = np.mgrid[0 : shape[0], 0 : shape[1]]
+    du, dv = (u - float(centre_px[0])) / (float(across) / 2), (v - float(centre_px[1])) / (float(down) / 2)
+    return du**2 + dv**2 <= 1.0
+
+
+def visited_ball_share(
+    cam: np.ndarray, centre_px: Sequence[float], diameter_px: float | Sequence[float]
+) -> float:
+    """The share of a Grad-CAM map's mass (its sum, the map being >= 0) on the visited ball's disc (`ball_mask`;
+    centre (u, v) and diameter in the map's pixels). A map without mass (Grad-CAM's min-max normalisation of a
+    constant map gives zeros) is flat: its share is the disc's share of the pixels, as for a uniform map."""
+    cam = np.asarray(cam, dtype=np.float64)
+    if cam.ndim != 2 or (cam < 0).any() or not np.isfinite(cam).all():
+        raise ValueError(f"a Grad-CAM map is a finite, non-negative 2-D array; got shape {cam.shape}")
+    mask = ball_mask(cam.shape, centre_px, diameter_px)  # type: ignore[arg-type]
+    total = cam.sum()
+    return float(mask.mean()) if total <= 0 else float(cam[mask].sum() / total)
+
+
+def visited_ball_shares(
+    model: Any,
+    kind: str,
+    val_set: Any,
+    balls: Mapping[int, Ball],
+    layers: Sequence[str] = GRADCAM_LAYERS,
+) -> pd.DataFrame:
+    """Per validation sequence (``balls``: index in ``val_set`` -> its visited ball at the final real frame, in
+    map pixels) and layer: the share of the Grad-CAM map's mass on that ball (`visited_ball_share`) and what a
+    uniform map puts there (``uniform``, the disc's share of the pixels). Columns: sample_id, layer, share,
+    uniform."""
+    lines = []
+    for index, (centre, diameter) in balls.items():
+        res, _, sample_id = final_frame_gradcam(model, kind, val_set, index, layers)
+        for layer in layers:
+            cam = res.heatmaps[layer]
+            uniform = float(ball_mask(cam.shape, centre, diameter).mean())
+            lines.append({"sample_id": sample_id, "layer": layer,
+                          "share": visited_ball_share(cam, centre, diameter), "uniform": uniform})  # fmt: skip
+    return pd.DataFrame(lines, columns=["sample_id", "layer", "share", "uniform"])
 
 
 # --- units and geometry (Fig. 5a-f, headline) ---
