@@ -98,9 +98,11 @@ def test_visited_balls_from_the_sidecars_and_the_real_data_has_none(tmp_path):
     from repro.data.datamodule import SequenceDataset
 
     cache = Cache(tmp_path, [2, 3])
-    val = SequenceDataset(
-        cache, np.array([1, 0]), (0, 5), 11
-    )  # the val rows in another order than the cache's
+    # the validation rows in another order than the cache's
+    val = SequenceDataset(cache, np.array([1, 0]), (0, 5), 11)
+    assert "ball_data_collection is not here" in ball_attention.visited_balls(
+        val
+    )  # a cache whose dataset moved away
     for i in (0, 1):
         write_recording(cache, i, sidecar=False)
     assert ball_attention.visited_balls(val) == ball_attention.NO_SIDECAR  # real data: not testable, says why

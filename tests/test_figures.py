@@ -337,6 +337,12 @@ def test_every_figure_and_table_is_written_from_smoke_runs(smoke_figures):
     shuffled = claims[(claims["claim"] == 3) & claims["variant"].isna()].iloc[0]  # claim 3: E3 vs E6
     assert "E3 10% not converged" in shuffled["reason_last_real"]
     assert "`claims.md`" in readme and (out / "claims.md").is_file()
+    # claim 10's Grad-CAM shares: every validation sequence of every E3 and V1 run, trained and untrained
+    shares = pd.read_csv(out / "gradcam_shares_as_recorded.csv")
+    assert shares.groupby(["row", "weights", "layer"])["seed"].nunique().to_dict() == {
+        (r, w, layer): 2 if r == "E3" else 1 for r in ("E3", "V1") for w in ("trained", "untrained")
+        for layer in ("conv1", "conv3", "conv5")}  # fmt: skip
+    assert shares["share"].between(0, 1).all() and (shares["uniform"] > 0).all()
 
 
 @pytest.mark.slow

@@ -44,6 +44,13 @@ def _sidecar(data_root: Path, ball_count: int, sample_id: str) -> Path:
     return data_root / sim_relpath(types.SimpleNamespace(ball_count=ball_count, sample_id=sample_id))
 
 
+def _shown(path: Path) -> str:
+    """A path as a committed claims.md may name it: never absolute (`sources.provenance_path`)."""
+    from repro.figures.sources import provenance_path
+
+    return provenance_path(path) or f".../{Path(path).name}"
+
+
 def visited_balls(val_set: Any) -> dict[int, compute.Ball] | str:
     """Index in ``val_set`` -> the ball visited at the sequence's final real frame, in the cache's square
     pixels (`compute.ball_in_square`), from the simulation sidecars of the frame cache's dataset; a reason
@@ -53,8 +60,12 @@ def visited_balls(val_set: Any) -> dict[int, compute.Ball] | str:
 
     cache = val_set.cache
     if "data_root" not in cache.meta:
-        return f"the frame cache {cache.path} does not name its dataset (meta.json has no data_root)"
+        return f"the frame cache {_shown(cache.path)} does not name its dataset (meta.json has no data_root)"
     data_root = Path(cache.meta["data_root"])
+    if not data_root.is_dir():
+        return (
+            f"the frame cache's dataset folder {_shown(data_root)} is not here (its sidecars hold the balls)"
+        )
     out: dict[int, compute.Ball] = {}
     for i, row in enumerate(np.asarray(val_set.rows)):
         n, sample_id = int(cache.ball_count[row]), str(cache.sample_ids[row])

@@ -12,7 +12,10 @@ hand (docs/figures.md "Claims"):
   mean meets its bound.
 - The accuracy claims (1-4) are judged under each reading (`repro.readings.READINGS`, the default first) at the
   best selection; the curve claims (5, 6) on the default reading's validation history; claim 9 under each jPCA
-  method the headline has.
+  method the headline has, one line per data fraction.
+- Claim 10 reads the per-sequence share of Grad-CAM mass on the visited ball (`repro.figures.ball_attention`,
+  simulated data only), claim 11 the visual encoder's number-line statistic of Fig. 2d (`compute.visual_pca`),
+  each with its untrained comparison (untrained networks; the earliest captures).
 - Verdict: `reproduced` (every part holds), `mixed` (some do), `not reproduced` (none does), `uninformative`
   (every part holds, and the near-untrained baseline, each run's earliest capture, meets every part too), `not
   testable here` (a part cannot be computed, fewer than 2 seeds, runs scored on different validation sets, or a
@@ -74,9 +77,8 @@ PAPER_PHASE = {1.0: (0.974, 30.6), 0.5: (0.975, 30.7), 0.1: (0.873, 22.2)}  # r,
 ATTENTION_LAYERS = ("conv1", "conv3", "conv5")
 ATTENTION_MARGIN_PTS = 0.0
 # Claim 11: the shape of the class-mean curve in the visual encoder's PCA plane (`repro.analysis.curve_descriptors`).
-LINEAR_INDEX = (
-    0.9  # "a clear linear trajectory": end-to-end / path >= 0.9 (a circular arc of at most ~90 degrees)
-)
+# "a clear linear trajectory": end-to-end / path >= 0.9 (a circular arc of at most ~90 degrees)
+LINEAR_INDEX = 0.9
 U_INDEX = 2 / math.pi  # "U-shaped": <= a half circle's end-to-end / path (2 / pi = 0.64)
 ORDINAL_RHO = 0.9  # "preserved ordinal structure [...] in a coherent sequence": |Spearman(count, PC1)| >= 0.9
 
@@ -754,13 +756,6 @@ def _number_line(
     return test
 
 
-def _not_testable(reason: str) -> Callable[[Evidence], Outcome]:
-    def test(ev: Evidence) -> Outcome:
-        raise NotTestable(reason)
-
-    return test
-
-
 # --- the claims --------------------------------------------------------------------------------------
 @dataclasses.dataclass(frozen=True)
 class Claim:
@@ -992,7 +987,7 @@ def render_claims(table: pd.DataFrame, conditions: Sequence[str], note: str = ""
         "and seeds (95 % intervals; the 90 % interval for an equivalence). Each carries a power note: the "
         f"smallest difference the design detects with {round(100 * POWER)} % power. Claims 1-4 are judged under "
         f"each reading at the best checkpoint ({default} first, the default); claims 5-6 on the default "
-        "reading's validation curve; claim 9 under each jPCA method.",
+        "reading's validation curve; claim 9 under each jPCA method, one line per data fraction.",
         "",
         "Verdicts: **reproduced** = every part holds; **mixed** = some do; **not reproduced** = none does; "
         "**uninformative** = every part holds and the near-untrained baseline (each run's earliest capture) "
