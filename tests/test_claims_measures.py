@@ -291,5 +291,5 @@ def test_claims_md_has_one_line_per_fraction_for_claim_9(tmp_path):
     md = C.write_claims(tmp_path, {"c": [run("E3", s, 0.9) for s in (1, 2)]}, head, "c", PAPER)["claims.md"]
     summary = md.read_text().split("\n## ")[0]
     for f, verdict in (("100 %", C.NOT_TESTABLE), ("50 %", C.NOT_TESTABLE), ("10 %", C.REPRODUCED)):
-        assert f"and ω [{f} data] | **{verdict}** |" in summary
+        assert f"terminal phase vs count [{f} data] | **{verdict}** |" in summary
     assert "E3 at 50 % data was not run" in md.read_text()

@@ -806,7 +806,7 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
         "motor prediction performance",
         section=RESULTS_2, paper=f"E6 {p.get('E6')} vs E3 {p.get('E3')} %; MSE 2.08 vs 1.70 x10^-2", by="reading",
     )  # fmt: skip
-    rotation = "Rotational jPCA dynamics: terminal phase vs count, and ω"
+    rotation = "Rotational jPCA dynamics: terminal phase vs count"
     phase_quote = ("we extracted the terminal phase angle for each numerosity and found a strong linear relationship "
                    "between phase and count value [...] (r = 0.974), with a slope of 30.6° per count [...] at 10% "
                    "data (r = 0.873, slope = 22.2°/count)")  # fmt: skip
@@ -889,7 +889,7 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
                 f"r {pr:g}, slope {ps:g} deg/count at {pct} data",
                 lambda ev, method, f=f: claim_rotation(ev, method, f), "method", f"{pct} data")
           for f, (pr, ps) in PAPER_PHASE.items() for pct in [f"{round(100 * f)} %"]),
-        Claim(9, rotation, "trajectories for different numerosities followed similar rotational paths through neural "
+        Claim(9, "Rotational jPCA dynamics: the rotation frequency ω", "trajectories for different numerosities followed similar rotational paths through neural "
               "state space but terminated at different phases", RESULTS_4,
               f"ω in [{OMEGA[0]:g}, {OMEGA[1]:g}] rad/step (the paper's 0.6-0.8 ± 0.1; E3, the headline's mean over "
               "every fraction run); under each jPCA method in the headline",
