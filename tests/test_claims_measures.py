@@ -293,3 +293,56 @@ def test_claims_md_has_one_line_per_fraction_for_claim_9(tmp_path):
     for f, verdict in (("100 %", C.NOT_TESTABLE), ("50 %", C.NOT_TESTABLE), ("10 %", C.REPRODUCED)):
         assert f"terminal phase vs count [{f} data] | **{verdict}** |" in summary
     assert "E3 at 50 % data was not run" in md.read_text()
+
+
+@dataclasses.dataclass
+class ExportedRun(CapturedRun):
+    """A run whose exported weights file is on disk (a store would download it)."""
+
+    weights: Path | None = None
+
+    def artifact_file(self, path: str) -> Path:
+        assert path == "checkpoints/best.pt" and self.weights is not None
+        return self.weights
+
+
+def test_attention_table_scores_every_sequence_with_the_trained_and_a_seeded_untrained_network(tmp_path):
+    import torch
+    from omegaconf import OmegaConf
+
+    from repro.config import compose
+    from repro.data.datamodule import SequenceDataset
+    from repro.training.modules import build_network
+    from repro.training.weights import load_network
+
+    model = OmegaConf.to_container(compose("train", ["profile=smoke", "experiment=V1"]).model, resolve=True)
+    torch.manual_seed(123)  # the "trained" weights: another initialisation than the run's seed gives
+    net = build_network(model, 11, 2)
+    weights = tmp_path / "best.pt"
+    torch.save({"kind": model["kind"], "model": model, "max_count": 10, "joint_dim": 2, "epoch": 1,
+                "state_dict": net.state_dict()}, weights)  # fmt: skip
+    cache = Cache(tmp_path, [1, 2, 3])
+    val = SequenceDataset(cache, np.arange(3), (0, 5), 11)
+    for i in range(3):
+        write_recording(cache, i)
+    base = run("V1", 7, 0.5)
+    runs = [
+        ExportedRun(**{f.name: getattr(base, f.name) for f in dataclasses.fields(base)}, weights=weights),
+        run("E3", 1, 0.9),  # no best.pt artifact: left out
+    ]
+    runs[0] = dataclasses.replace(
+        runs[0], params={"data.image_size": "64"}, artifacts=["checkpoints/best.pt"]
+    )
+    runs[0].network = lambda which: load_network(weights)  # noqa: ARG005 - as RunRecord.network reads best.pt
+    table = ball_attention.attention_table(runs, lambda size: val)
+    assert set(table["run_id"]) == {"V17"} and len(table) == 3 * 2 * len(C.ATTENTION_LAYERS)
+    assert set(table["weights"]) == set(ball_attention.WEIGHTS)
+    again = ball_attention.attention_table(runs, lambda size: val)
+    untrained = table[table["weights"] == "untrained"]["share"].to_numpy()
+    assert np.array_equal(untrained, again[again["weights"] == "untrained"]["share"].to_numpy())  # seeded
+    torch.manual_seed(7)
+    seeded = build_network(model, 11, 2).state_dict()
+    first = ball_attention._untrained(runs[0]).state_dict()
+    assert all(torch.equal(seeded[k], first[k]) for k in seeded)  # the run's seed, no weights loaded
+    assert not torch.equal(first[next(iter(first))], net.state_dict()[next(iter(first))])
+    assert ball_attention.attention_table(runs, None).startswith("no validation frames")

@@ -97,9 +97,10 @@ def _untrained(run: RunRecord) -> Any:
     from repro.training.modules import build_network
 
     payload = torch.load(run.artifact_file("checkpoints/best.pt"), map_location="cpu", weights_only=True)
-    torch.manual_seed(int(run.seed))
-    net = build_network({"kind": payload["kind"], **dict(payload["model"])}, int(payload["max_count"]) + 1,
-                        int(payload["joint_dim"]))  # fmt: skip
+    with torch.random.fork_rng():  # the stage's own random state is left as it was
+        torch.manual_seed(int(run.seed))
+        net = build_network({"kind": payload["kind"], **dict(payload["model"])}, int(payload["max_count"]) + 1,
+                            int(payload["joint_dim"]))  # fmt: skip
     return net.eval()
 
 
