@@ -1,13 +1,16 @@
 # @package _global_
-# What 2 CPU cores can do in under an hour per dataset condition, from nothing: the 10 % data comparison without
-# pretraining, three seeds (as the paper), rows E3 (random order), E6 (shuffled joints), V1 (single image) and V2
+# The 10 % data comparison on a 2-core CPU, from nothing: without pretraining, three seeds (as the paper), rows E3 (random order), E6 (shuffled joints), V1 (single image) and V2
 # (sequence pooling), and beside them three catalogue variants: the official code's baselines V1-allframes and
 # E6-within, and the joints-only E3-joints (repro/experiments.py). The recipe is the paper's where the paper says
-# it (250 epochs, LSTM dropout 0.3, Adam 1e-4, batch 32) and the official trainer's where the paper is silent
-# (cosine annealing over the epochs, the modality gate off as in half of its grid); the one departure is
-# validation (and best-checkpoint selection) every 5 epochs instead of every epoch, measured to leave the selected
-# checkpoint's accuracy within noise at a fifth of the cost. Each choice, with the runs that decided it, is in
-# docs/discrepancies.md "The recipe". 64 px frames (the paper: 224; its effect is in "The gap decomposed").
+# it (250 epochs, LSTM dropout 0.3, Adam 1e-4, batch 32, no gate) and the official trainer's where the paper is
+# silent (cosine annealing over the epochs); the one departure is validation (and best-checkpoint selection)
+# every 5 epochs instead of every epoch: within one run validated every epoch, selecting among every fifth
+# validation changed the reported accuracy by 0.0 points, at 1.6x less wall time. The runs that decided each
+# choice are in docs/discrepancies.md "The recipe" (`repro arms study=recipe`). 64 px frames (the paper: 224).
+# Wall time: two runs at a time, each with one thread; an embodied run took 23-24 minutes on a 2-core AVX2
+# machine in fp32 (2026-12-17) and 7 minutes for 300 epochs on one with AMX in bf16 (2026-12-16), so the whole
+# grid (21 runs) takes about 3 hours per condition on the first and under an hour on the second; the grid prints its own estimate before it starts
+# (docs/grid.md).
 # The sorted curricula (E1, E2, and E4, E5 with shuffled joints) are left out: E1 leaves its latent period late
 # and needs more epochs than the hour holds; run them with
 # `repro grid profile=cpu 'grid.rows=[E1,E2]' trainer.max_epochs=...` (docs/grid.md). bf16 autocast on CPUs with

@@ -66,6 +66,7 @@ STUDIES: dict[str, tuple[Arm, ...]] = {
     "gap": (
         Arm("the profile (64 px, 750 optimizer steps)", "E3"),
         Arm("joints only (E3-joints)", "E3-joints"),
+        Arm("joints only, three times the optimizer steps", "E3-joints", ("trainer.max_epochs=750",)),
         Arm("three times the optimizer steps", "E3", ("trainer.max_epochs=750",)),
         Arm("the profile (64 px, 750 optimizer steps)", "V1"),
         Arm("every padded frame (V1-allframes, the official V1)", "V1-allframes"),
