@@ -137,9 +137,15 @@ def test_uninformative_when_the_near_untrained_baseline_meets_it_too():
 
 def test_not_converged_unknown_convergence_few_seeds_or_other_sequences_are_not_testable(monkeypatch):
     runs = rows({"E3": 0.90, "V1": 0.50, "V2": 0.55})
+    runs[1] = run("E3", 2, 0.92, status="not learned")
+    out = verdict(1, C.Evidence("c", runs))
+    assert out.verdict == C.NOT_TESTABLE and "E3 10% not converged (s2 not learned)" in out.reason
+    # still learning when training ended: the verdict stands, marked provisional, as Table 1 marks the number
     runs[1] = run("E3", 2, 0.92, status="still learning")
     out = verdict(1, C.Evidence("c", runs))
-    assert out.verdict == C.NOT_TESTABLE and "E3 10% not converged (s2 still learning)" in out.reason
+    assert out.verdict != C.NOT_TESTABLE and out.provisional == "E3 10% s2"
+    assert out.reason.startswith("† provisional: E3 10% s2 still learning when training ended")
+    assert verdict(1, C.Evidence("c", rows({"E3": 0.90, "V1": 0.50, "V2": 0.55}))).provisional == ""
     out = verdict(1, C.Evidence("c", [r for r in runs if r.seed == 1]))
     assert out.verdict == C.NOT_TESTABLE and "1 finished seed(s), 2 needed" in out.reason
     other = rows({"E3": 0.90, "V2": 0.55}) + [run("V1", s, 0.5, ids="t") for s in (1, 2)]

@@ -279,10 +279,13 @@ def test_rotation_has_one_verdict_per_fraction_run_and_says_which_were_not():
     )
     out = judge(9, ev, "100 %")
     assert out.verdict == C.NOT_TESTABLE and out.reason == "E3 at 100 % data was not run"
-    # a fraction run but not converged is not testable at that fraction only
+    # a fraction run but not learned is not testable at that fraction only; still learning: provisional there
+    unlearned = [dataclasses.replace(r, tags=r.tags | {"convergence": "not learned"}) for r in at(0.5, e3)]
+    ev = C.Evidence("c", e3 + unlearned, headline(head))
+    assert judge(9, ev, "50 %").verdict == C.NOT_TESTABLE and judge(9, ev, "10 %").verdict == C.REPRODUCED
     learning = [dataclasses.replace(r, tags=r.tags | {"convergence": "still learning"}) for r in at(0.5, e3)]
     ev = C.Evidence("c", e3 + learning, headline(head))
-    assert judge(9, ev, "50 %").verdict == C.NOT_TESTABLE and judge(9, ev, "10 %").verdict == C.REPRODUCED
+    assert judge(9, ev, "50 %").provisional and not judge(9, ev, "10 %").provisional
 
 
 def test_claims_md_has_one_line_per_fraction_for_claim_9(tmp_path):

@@ -24,6 +24,7 @@ hand (docs/figures.md "Claims"):
 
 from __future__ import annotations
 
+import contextvars
 import dataclasses
 import math
 from collections.abc import Callable, Mapping, Sequence
@@ -38,7 +39,7 @@ from repro import readings, stats
 from repro.aggregate import seed_stats, seed_values
 from repro.experiments import MSE
 from repro.store import RunRecord, select
-from repro.training.convergence import run_convergence
+from repro.training.convergence import STILL_LEARNING, run_convergence
 
 REPRODUCED, NOT_REPRODUCED, MIXED = "reproduced", "not reproduced", "mixed"
 UNINFORMATIVE, NOT_TESTABLE = "uninformative", "not testable here"
@@ -130,6 +131,7 @@ class Outcome:
     ours: str
     baseline: str = "-"
     baseline_meets: bool | None = None
+    provisional: str = ""  # runs it used that were still learning when training ended (`converged_runs`)
 
 
 # --- runs, seeds and sequences -----------------------------------------------------------------------
@@ -137,19 +139,33 @@ def _fmt(values: np.ndarray, digits: int = 1) -> str:
     return seed_stats(values).text(digits)
 
 
+# The runs that a claim's test used while they were still learning (`converged_runs`), collected per evaluation
+# (`evaluate`): their verdict stands, marked provisional, as Table 1 marks their numbers.
+_STILL_LEARNING: contextvars.ContextVar[list[str] | None] = contextvars.ContextVar(
+    "still_learning", default=None
+)
+PROVISIONAL_MARK = "†"
+
+
 def converged_runs(runs: Sequence[RunRecord], row: str, fraction: float = FRACTION) -> list[RunRecord]:
-    """The runs of (row, fraction); raises `NotTestable` when there are fewer than 2 or one has not converged
-    (a run whose convergence cannot be told counts as not converged: it is not a result)."""
+    """The runs of (row, fraction); raises `NotTestable` when there are fewer than 2 or one has not learned or
+    cannot be diagnosed (a run whose convergence cannot be told is not a result). A run that is still learning
+    when its training ended counts, as in Table 1, and makes the verdict provisional (`evaluate`)."""
     at = select(runs, row, fraction)
     if len(at) < 2:
         raise NotTestable(f"{row} {round(100 * fraction)}%: {len(at)} finished seed(s), 2 needed")
-    bad = []
+    bad, learning = [], []
     for r in at:
         d = run_convergence(r)  # a diagnosis that failed is not converged (`run_converged`), and says why
-        if not d.converged:
+        if d.status == STILL_LEARNING and not d.failed:
+            learning.append(f"{r.row} {round(100 * r.fraction)}% s{r.seed}")
+        elif not d.converged:
             bad.append(f"s{r.seed} {d.status}" + (f": {d.reason}" if d.failed else ""))
     if bad:
         raise NotTestable(f"{row} {round(100 * fraction)}% not converged ({', '.join(bad)})")
+    collected = _STILL_LEARNING.get()
+    if collected is not None:
+        collected.extend(x for x in learning if x not in collected)
     return at
 
 
@@ -931,10 +947,21 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
 
 def evaluate(claim: Claim, ev: Evidence, label: str = "") -> Outcome:
     """One claim on one condition under ``label`` (a reading, a jPCA method, or "")."""
+    token = _STILL_LEARNING.set([])
     try:
         out = claim.test(ev, label) if claim.by else claim.test(ev)
     except NotTestable as err:
         return Outcome(NOT_TESTABLE, str(err), "-")
+    finally:
+        learning = _STILL_LEARNING.get() or []
+        _STILL_LEARNING.reset(token)
+    if learning:
+        out = dataclasses.replace(
+            out,
+            provisional=", ".join(learning),
+            reason=f"{PROVISIONAL_MARK} provisional: {', '.join(learning)} still learning when training ended "
+            f'(docs/training.md "Convergence"); {out.reason}',
+        )
     if out.baseline_meets and out.verdict == REPRODUCED:
         return dataclasses.replace(
             out,
@@ -959,7 +986,7 @@ def claims_table(evidence: Sequence[Evidence], paper_acc: Mapping[tuple[str, flo
             outs = {label: evaluate(claim, ev, label) for label in claim.labels(ev)}
             first = next(iter(outs.values()))
             verdicts = {o.verdict for o in outs.values()}
-            line |= {"verdict": first.verdict, "depends": {"reading": "reading", "method": "jPCA method"}.get(claim.by, "")
+            line |= {"provisional": first.provisional, "verdict": first.verdict, "depends": {"reading": "reading", "method": "jPCA method"}.get(claim.by, "")
                      if len(verdicts) > 1 else ""}  # fmt: skip
             for label, out in outs.items():
                 s = f"_{label}" if label else ""
@@ -992,7 +1019,9 @@ def render_claims(table: pd.DataFrame, conditions: Sequence[str], note: str = ""
         "Verdicts: **reproduced** = every part holds; **mixed** = some do; **not reproduced** = none does; "
         "**uninformative** = every part holds and the near-untrained baseline (each run's earliest capture) "
         "meets every part too; **not testable here** = a part cannot be computed, fewer than 2 seeds, or a run "
-        "it needs has not converged (a diagnosis that could not be made counts as not converged)."
+        "it needs has not learned (a diagnosis that could not be made counts as not converged). "
+        f"{PROVISIONAL_MARK} = provisional: a run it used was still learning when its training ended (the "
+        "convergence rule, as Table 1's †); the verdict is about numbers that were still rising."
         + (f" {note}" if note else ""),
         "",
     ]
@@ -1010,7 +1039,9 @@ def render_claims(table: pd.DataFrame, conditions: Sequence[str], note: str = ""
             cells.append(
                 "-"
                 if r is None
-                else f"**{r['verdict']}**" + (f" (depends on the {r['depends']})" if r["depends"] else "")
+                else f"**{r['verdict']}**"
+                + (f" {PROVISIONAL_MARK}" if r.get("provisional") else "")
+                + (f" (depends on the {r['depends']})" if r["depends"] else "")
             )
         lines.append("| " + " | ".join(cells).replace("\n", " ") + " |")
     for number, variant in keys:
