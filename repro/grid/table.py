@@ -498,9 +498,11 @@ def write_tables(
     n_seeds = int(runs["seed"].nunique()) if "seed" in runs.columns and len(runs) else 0
     comp_caption = (
         f"The paper's comparisons on the runs of profile `{profile}`: difference of seed means (a - b), the "
-        "paper's difference, a bootstrap 95% interval (seeds resampled within each arm), Welch's t test and "
-        f"Hedges' g. With {n_seeds} seed(s) per arm these tests have little power and the bootstrap takes few "
-        "distinct values; read the intervals as rough."
+        "paper's difference, a bootstrap 95% interval, Welch's t test over seeds and Hedges' g. The interval "
+        "says what it resamples: for the accuracy at the best checkpoint, the validation sequences (drawn once "
+        "for both rows, from each run's best capture) and the seeds of each row (`sequences x seeds`, "
+        "`repro.stats.paired_difference`); otherwise the seeds within each arm only (`seeds`), which with "
+        f"{n_seeds} seed(s) per arm takes few distinct values: read those as rough."
     )
     paths["comparisons_md"].write_text(render_comparisons(comp, comp_caption))
     comp.to_csv(paths["comparisons_csv"], index=False)
