@@ -124,8 +124,11 @@ def test_grid_rows_tables_and_figures_derive_from_the_catalogue():
     assert list(compose("train", ["profile=paper"]).grid.rows) == list(PAPER_ROWS)
     assert {r.name: figure_colour(r.name) for r in ROWS} == {r.name: r.colour for r in ROWS}
     assert len({r.colour for r in ROWS if r.in_paper}) == 12  # E1/E4, E2/E5, E7/E10, E8/E11 share theirs
-    for profile in ("smoke", "cpu"):
-        assert set(compose("train", [f"profile={profile}"]).grid.rows) <= set(PAPER_ROWS)
+    from repro.experiments import row
+
+    for profile in ("smoke", "cpu"):  # the paper's rows, and catalogue variants of them
+        for name in compose("train", [f"profile={profile}"]).grid.rows:
+            assert name in PAPER_ROWS or row(name).variant_of in PAPER_ROWS, name
     assert {name for _, a, b in COMPARISONS for name in (a, b)} <= set(PAPER_ROWS)
     assert rows_in("table1") == ROW_ORDER
     assert rows_in("table2") == table2.TABLE2_ROWS == ("E3", "E6", "E9", "E12")
