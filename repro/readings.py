@@ -66,6 +66,12 @@ HISTORY_KEYS: tuple[str, ...] = (
 )
 
 
+def metric_label(metric: str) -> str:
+    """How a figure names the validation metric ``metric``: the label of the reading it holds first (e.g.
+    `val/true_final_accuracy` -> "last real frame"), else the metric's own name."""
+    return next((r.label for r in READINGS.values() if r.history_keys[0] == metric), metric)
+
+
 def check(reading: str, selection: str = DEFAULT_SELECTION) -> None:
     """A clear error for a reading or selection that does not exist."""
     if reading not in READINGS:

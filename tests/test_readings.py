@@ -178,3 +178,12 @@ def test_a_finished_run_logs_every_reading_from_its_history():
         out[readings.metric_name("all_steps", "best")] == 0.80
     )  # val/count_accuracy, not the NaN frame column
     assert out[readings.metric_name("padded_final", "max")] == 0.40
+
+
+def test_a_figure_names_the_metric_by_the_reading_it_holds():
+    from repro.experiments import CURVE
+    from repro.readings import metric_label
+
+    assert metric_label(CURVE) == "last real frame"
+    assert metric_label("val/final_accuracy") == "padded step 10"
+    assert metric_label("val/loss") == "val/loss"

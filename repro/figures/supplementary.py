@@ -34,6 +34,7 @@ from repro.figures.style import (
     row_label,
     suptitle,
 )
+from repro.readings import metric_label
 from repro.store import RunRecord
 from repro.training.convergence import cell_convergence
 
@@ -161,8 +162,8 @@ def learning_curves_figure(
     fig = new_figure(grid_width(n, 2.5), grid_height(n, 2.1), footer_lines=2)
     suptitle(
         fig,
-        "Learning trajectories of all trained configurations: validation accuracy (final padded step) per epoch "
-        "(blue = embodied, red = vision-only; thin = seeds, thick = mean)",
+        f"Learning trajectories of all trained configurations: validation accuracy ({metric_label(metric)}) per "
+        "epoch (blue = embodied, red = vision-only; thin = seeds, thick = mean)",
         fontsize=10,
     )
     axes = grid_axes(fig, n, sharey=True)
@@ -281,7 +282,7 @@ def conditions_figure(
     fig = new_figure(grid_width(n, 3.0, ncols=4), grid_height(n, 2.6, ncols=4), footer_lines=2)
     suptitle(
         fig,
-        "The dataset conditions side by side: validation accuracy (final padded step) per epoch, mean over seeds "
+        f"The dataset conditions side by side: validation accuracy ({metric_label(metric)}) per epoch, mean over seeds "
         "(range shaded); " + ", ".join(f"{c} {s}" for c, s in zip(conditions, ("solid", "dashed", "dotted", "dash-dot"), strict=False)),
         fontsize=10,
     )  # fmt: skip

@@ -31,6 +31,7 @@ import pandas as pd
 from repro.aggregate import seed_stats
 from repro.figures import compute
 from repro.figures.style import pct
+from repro.readings import metric_label
 
 KINDS = ("trained", "baseline", "step_matched")
 Capture = Mapping[str, np.ndarray]
@@ -218,7 +219,7 @@ def accuracy_rows(rows: HeadlineRows, runs: Sequence[Any], capture_of: Mapping[s
             ],
         }
         rows.add(f"accuracy at 10 % data, {row} (%)", paper_acc.get((row, 0.1)), values,
-                 "best checkpoint, final padded step; baseline: the epoch of the earliest capture", 1)  # fmt: skip
+                 f"best checkpoint, {metric_label(curve_metric)}; baseline: the epoch of the earliest capture", 1)  # fmt: skip
 
 
 def first_capture_accuracy(run: Any, capture: Capture | None, metric: str) -> float:
