@@ -23,6 +23,10 @@ optim:                          # Methods "Training" and the official trainer (d
   weight_decay: 1.0e-5          # L2 inside Adam (not AdamW)
   betas: [0.9, 0.999]
 
+budget:                         # a run's length in optimizer steps instead of epochs (docs/training.md "Budget")
+  steps: null                   # null: trainer.max_epochs; N: ceil(N / steps per epoch) epochs at the run's fraction
+  val_every_steps: null         # null: trainer.check_val_every_n_epoch; N: every max(1, floor(N / steps per epoch)) epochs
+
 speed:                          # speed options of the module, not Trainer arguments (repro.training.speed); measured
   channels_last: false          # in `make bench` (docs/training.md, "Benchmark"); not part of the run key
   compile: false                # torch.compile of the visual encoder

@@ -62,6 +62,7 @@ def grid_cells(cfg: DictConfig, overrides: Sequence[str] = ()) -> list[Cell]:
     """The grid of a composed config (`cfg.grid`), with each cell's run key. Every cell is composed (and its
     values checked) before the dataset's cache is read: an override that does not apply to a row is an
     `OverrideError` naming the key and the row, raised before anything is built."""
+    from repro.training.build import apply_budget
     from repro.training.train import build_datamodule
 
     profile = str(cfg.profile_name)
@@ -79,6 +80,7 @@ def grid_cells(cfg: DictConfig, overrides: Sequence[str] = ()) -> list[Cell]:
                     cell_cfg = compose_checked("train", [*base, *overrides])
                 except OverrideError as err:
                     raise _row_error(err, str(row), base) from err
+                apply_budget(cell_cfg)  # a step budget's epochs at this fraction, as the job's `train` does
                 composed.append((str(row), float(fraction), int(seed), cell_cfg))
     fingerprint = build_datamodule(cfg).load_cache().meta["fingerprint"]
     return [
@@ -324,9 +326,7 @@ class WallTimeEstimate:
         return self.run_s * math.ceil(runs / max(1, parallel))
 
     def line(self, runs: int, parallel: int) -> str:
-        def minutes(seconds: float) -> str:
-            return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.1f} min"
-
+        minutes = _minutes
         return (
             f"[grid] estimate on this machine: {self.cell.name} (the slowest cell) takes {self.train_step_s:.2f} s per "
             f"training step (median of {self.steps_measured}) x {self.train_batches} steps per epoch x {self.epochs} "
@@ -335,6 +335,80 @@ class WallTimeEstimate:
             f"{self.val_epochs} validations of {self.val_pass_s:.1f} s = about {minutes(self.run_s)} per run; {runs} runs left, "
             f"{parallel} at a time: about {minutes(self.total_s(runs, parallel))}"
         )
+
+
+@dataclasses.dataclass(frozen=True)
+class FractionEstimate:
+    """The estimate's timing at one data fraction's length: the cells left at that fraction, the longest of their
+    `repro.training.build.EpochPlan`s (steps per epoch, epochs) and the run it makes with the measured step,
+    validation and checkpoint times (`WallTimeEstimate` at that plan's batches and epochs)."""
+
+    fraction: float
+    runs: int
+    plan: Any  # repro.training.build.EpochPlan (imported lazily: torch and Lightning come with it)
+    estimate: WallTimeEstimate
+
+    def line(self, parallel: int) -> str:
+        p = self.plan
+        budget = f" (budget {p.budget_steps} steps)" if p.budget_steps is not None else ""
+        return (
+            f"[grid]   {round(100 * self.fraction):>3} % data: {p.steps_per_epoch} steps per epoch "
+            f"({p.train_sequences} sequences, batch {p.batch_size}) x {p.epochs} epochs{budget} = {p.steps} steps, "
+            f"{self.estimate.val_epochs} validations: about {_minutes(self.estimate.run_s)} per run; {self.runs} runs, "
+            f"{parallel} at a time: about {_minutes(self.estimate.total_s(self.runs, parallel))}"
+        )
+
+
+def _minutes(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.1f} min"
+
+
+def fraction_estimates(estimate: WallTimeEstimate, cells: Sequence[Cell]) -> list[FractionEstimate]:
+    """Per data fraction of ``cells`` (those left), smallest first: ``estimate``'s measured times scaled to that
+    fraction's steps per epoch and epochs (its cells' plans: the split CSV's sequences, the batch size, the
+    epochs or the step budget's), with no more training. The step time is the slowest cell's, so each line is the
+    costliest model's run at that fraction."""
+    from repro.training.build import epoch_plan
+    from repro.training.callbacks import checkpoint_interval
+
+    out = []
+    for fraction in sorted({c.fraction for c in cells}):
+        group = [c for c in cells if c.fraction == fraction and c.cfg is not None]
+        if not group:
+            continue
+        timed = []
+        for cell in group:
+            cfg = cell.cfg
+            plan = epoch_plan(cfg)
+            every = int(cfg.trainer.get("check_val_every_n_epoch", 1))
+            at = dataclasses.replace(
+                estimate,
+                train_batches=plan.batches_per_epoch,
+                epochs=plan.epochs,
+                val_epochs=_epochs_every(plan.epochs, every),  # the last epoch is always validated
+                checkpoint_epochs=_epochs_every(plan.epochs, checkpoint_interval(cfg.tracking)),
+            )
+            timed.append((at.run_s, plan, at))
+        _, plan, at = max(timed, key=lambda t: t[0])
+        out.append(FractionEstimate(fraction, len(group), plan, at))
+    return out
+
+
+def fraction_lines(estimate: WallTimeEstimate, cells: Sequence[Cell], parallel: int) -> list[str]:
+    """The estimate's lines per data fraction (`fraction_estimates`), printed after `WallTimeEstimate.line`,
+    and their sum, a closer total than the slowest cell's run times every run when the fractions differ."""
+    parts = fraction_estimates(estimate, cells)
+    if not parts:
+        return []
+    total = sum(p.estimate.total_s(p.runs, parallel) for p in parts)
+    stop = any(c.cfg is not None and c.cfg.callbacks.get("early_stop") for c in cells)
+    return [
+        f"[grid] per data fraction, at the step time ({estimate.train_step_s:.2f} s) and validation "
+        f"({estimate.val_pass_s:.1f} s) of {estimate.cell.name}:",
+        *(p.line(parallel) for p in parts),
+        f"[grid]   all fractions: about {_minutes(total)}"
+        + (" at most (an early stop on plateau ends runs sooner)" if stop else ""),
+    ]
 
 
 def _epochs_every(epochs: int, every: int) -> int:
@@ -511,8 +585,10 @@ def _run_grid(cfg: DictConfig, own: dict[str, Any], rest: list[str], log_path: P
     todo = len(cells) - status["done"]
     steps = int(g.get("estimate_steps", 5) or 0)
     if todo and steps and own["launcher"] != "slurm":
-        estimate = estimate_wall_time(slowest_cell(_cells_left(tracker, cells)), steps)
+        left = _cells_left(tracker, cells)
+        estimate = estimate_wall_time(slowest_cell(left), steps)
         print(estimate.line(todo, parallel), flush=True)
+        print("\n".join(fraction_lines(estimate, left, parallel)), flush=True)
     reporter.report()
     quiet = (
         []

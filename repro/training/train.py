@@ -27,7 +27,7 @@ from repro.config import repo_root
 from repro.data.format import DATA_DIR_NAME
 from repro.data.reader import dataset_label
 from repro.data.splits import split_for_fraction
-from repro.training.build import callbacks_from_config, module_from_config, trainer_from_config
+from repro.training.build import apply_budget, callbacks_from_config, module_from_config, trainer_from_config
 from repro.training.build import datamodule_from_config as build_datamodule  # the name the CLI imports
 from repro.training.callbacks import AtomicModelCheckpoint, EpochMetricsLogger
 from repro.training.runlog import route_to_file
@@ -67,7 +67,9 @@ def run_log_path(cfg: DictConfig, key: str) -> Path:
     return Path(cfg.tracking.checkpoint_dir) / "logs" / key / "train.log"
 
 
-def _describe(cfg: DictConfig, container: dict[str, Any], fingerprint: str) -> RunDescription:
+def _describe(
+    cfg: DictConfig, container: dict[str, Any], fingerprint: str, extra_tags: dict[str, str]
+) -> RunDescription:
     """What a new run is created with: its tags, its flattened config as params, its config and identity."""
     tags = {
         **run_tags(container, fingerprint),
@@ -79,6 +81,7 @@ def _describe(cfg: DictConfig, container: dict[str, Any], fingerprint: str) -> R
         "split": split_for_fraction(float(cfg.data.fraction)),
         **git_state(repo_root()),
         **{f"pkg.{k}": v for k, v in package_versions().items()},
+        **extra_tags,  # a step budget's conversion (`repro.training.build.EpochPlan.tags`)
     }
     dicts = {"config.json": container, "identity.json": run_identity(container, fingerprint)}
     return RunDescription(tags, flatten(container), dicts)
@@ -86,6 +89,9 @@ def _describe(cfg: DictConfig, container: dict[str, Any], fingerprint: str) -> R
 
 def train(cfg: DictConfig) -> TrainResult:
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
+    budget = apply_budget(cfg)  # `budget.*` in steps -> epochs at this fraction, before the key
+    if budget is not None:
+        print(budget.line(), flush=True)
     container: dict[str, Any] = OmegaConf.to_container(cfg, resolve=True)  # type: ignore[assignment]
     dm = build_datamodule(cfg)
     fingerprint = str(dm.load_cache().meta["fingerprint"])
@@ -101,7 +107,7 @@ def train(cfg: DictConfig) -> TrainResult:
             run_name(cfg),
             Path(t.checkpoint_dir) / key,
             run_log_path(cfg, key),
-            lambda: _describe(cfg, container, fingerprint),
+            lambda: _describe(cfg, container, fingerprint, budget.tags() if budget else {}),
             skip_finished=bool(t.skip_finished),
             resume=bool(t.resume),
             keep_checkpoints=bool(t.keep_checkpoints),
