@@ -5,6 +5,8 @@
 metrics:                        # every epoch's metrics, the best epoch's as best/*, the confusion matrices
   _target_: repro.training.callbacks.EpochMetricsLogger
   run: ???
+early_stop: null                # off; `callbacks=early_stop` (conf/callbacks/early_stop.yaml) stops a plateaued run.
+                                # Here, before hidden_states and checkpoint: they see the stop at its epoch
 hidden_states:                  # LSTM hidden states and visual features at these validation epochs
   _target_: repro.training.callbacks.HiddenStateCapture
   run: ???

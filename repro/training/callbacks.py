@@ -12,10 +12,14 @@
   dropout masks as an uninterrupted one.
 - `ValidateLastEpoch`: the last epoch is always validated (and so captured as `epoch_<max>.npz`, the epoch of
   `last.pt`), also when `max_epochs` is not a multiple of `check_val_every_n_epoch`.
+- `PlateauStop` (opt-in: `callbacks=early_stop`): ends the run at the validation where the convergence rule's
+  patience says it has plateaued, and records the stop; a stopped run's last epoch is checkpointed and
+  captured as the last one.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import random
@@ -24,10 +28,12 @@ from typing import Any, Protocol
 
 import lightning as L
 import numpy as np
+import pandas as pd
 import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 
 from repro import readings
+from repro.training import convergence
 from repro.training.tracking import Tracker
 
 
@@ -142,7 +148,8 @@ class HiddenStateCapture(L.Callback):
             return
         epoch = _epoch(trainer)
         arrays = capture_arrays(pl_module.capture)
-        if epoch in self.epochs or (self.last and epoch == trainer.max_epochs):
+        # the last epoch: the budget's, or the one a `PlateauStop` (earlier in the callbacks) just stopped at
+        if epoch in self.epochs or (self.last and (epoch == trainer.max_epochs or trainer.should_stop)):
             self._write(arrays, f"epoch_{epoch:03d}", epoch, log=True)
         loss = pl_module.epoch_metrics.get("val/loss", float("inf"))
         if self.best and loss < self.best_loss:
@@ -189,14 +196,27 @@ def checkpoint_interval(tracking: Any) -> int:
 
 class AtomicModelCheckpoint(ModelCheckpoint):
     """Lightning's checkpoint written through a temporary file (a kill mid-write leaves the previous one), at
-    every n-th training epoch's end (`every_n_epochs`) and always at the last epoch's."""
+    every n-th training epoch's end (`every_n_epochs`) and always at the last epoch's (`max_epochs`, or the
+    epoch a callback stopped the run at)."""
 
     def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         every = self._every_n_epochs
-        if trainer.max_epochs is not None and trainer.current_epoch + 1 >= trainer.max_epochs and every >= 1:
+        last = trainer.max_epochs is not None and trainer.current_epoch + 1 >= trainer.max_epochs
+        if (last or trainer.should_stop) and every >= 1:  # should_stop: an early stop's epoch is the last
             self._every_n_epochs = 1
         try:
             super().on_train_epoch_end(trainer, pl_module)
+            # Lightning writes `last` only at a step that wrote a top-k checkpoint: on epochs where the validation
+            # loss did not improve, `last.ckpt` (the resume point, exported as `last.pt`) stayed at the best
+            # epoch. Write it at every checkpoint epoch (a second write at the same step is skipped).
+            n = self._every_n_epochs
+            if (
+                n >= 1
+                and (trainer.current_epoch + 1) % n == 0
+                and self._should_save_on_train_epoch_end(trainer)
+                and not self._should_skip_saving_checkpoint(trainer)
+            ):
+                self._save_last_checkpoint(trainer, self._monitor_candidates(trainer))
         finally:
             self._every_n_epochs = every
 
@@ -227,3 +247,115 @@ class ValidateLastEpoch(L.Callback):
             return
         last = trainer.current_epoch + 1 == trainer.max_epochs
         trainer.check_val_every_n_epoch = 1 if last else self.every
+
+
+EARLY_STOP_TAG = "early_stop"  # plateau | none (trained its whole budget)
+EARLY_STOP_EPOCH_TAG = "early_stop_epoch"
+EARLY_STOP_REASON_TAG = "early_stop_reason"
+
+
+class PlateauStop(L.Callback):
+    """Stop a run once it has plateaued by the convergence rule's patience (docs/training.md "Early stop").
+
+    At each validation from `min_epochs` on, the validation history so far goes through the rule itself
+    (`repro.training.convergence.diagnose`, its `patience_fraction` set to this one's): the run stops when the
+    best validation loss is older than the last `patience_fraction` of the epochs so far and that window holds
+    the rule's `min_window_points` validations, i.e. when the rule, read at this epoch, decides by patience. A
+    plateau at chance ("not learned": a network still in its latent period, as the sorted curricula for their
+    first 150 epochs) stops the run only with `stop_unlearned`. So a run stopped with the rule's own fraction is
+    one the end-of-run diagnosis calls a plateau. The stop is written to the run as tags (`early_stop`,
+    `early_stop_epoch`, `early_stop_reason`); a run that trains its whole budget gets `early_stop: none`.
+    ``patience_fraction`` / ``min_epochs`` None: the rule's fraction, and no minimum but the rule's own."""
+
+    def __init__(
+        self,
+        run: TrainingRun,
+        patience_fraction: float | None = None,
+        min_epochs: int | None = None,
+        stop_unlearned: bool = False,
+    ) -> None:
+        settings = self.settings(patience_fraction, min_epochs, stop_unlearned)
+        self.tracker = run.tracker
+        self.run_id = str(run.run_id)
+        self.patience_fraction = float(settings["patience_fraction"])
+        self.min_epochs = int(settings["min_epochs"])
+        self.stop_unlearned = bool(settings["stop_unlearned"])
+        self.rule = dataclasses.replace(
+            convergence.ConvergenceRule(), patience_fraction=self.patience_fraction
+        )
+        self.history: dict[
+            int, dict[str, float]
+        ] = {}  # epoch -> the validation's loss and reported accuracies
+        self.stopped_epoch = 0
+        self.reason = ""
+
+    @staticmethod
+    def settings(
+        patience_fraction: float | None = None, min_epochs: int | None = None, stop_unlearned: bool = False
+    ) -> dict[str, Any]:
+        """The settings in effect (None: the convergence rule's), checked: what the run key holds
+        (`repro.training.tracking.run_identity`), so a run keyed with them trained with them."""
+        fraction = (
+            convergence.ConvergenceRule().patience_fraction
+            if patience_fraction is None
+            else patience_fraction
+        )
+        if not 0 < float(fraction) < 1:
+            raise ValueError(f"callbacks.early_stop.patience_fraction must lie in (0, 1), not {fraction!r}")
+        minimum = 0 if min_epochs is None else int(min_epochs)
+        if minimum < 0:
+            raise ValueError(f"callbacks.early_stop.min_epochs must be >= 0 or null, not {min_epochs!r}")
+        return {
+            "patience_fraction": float(fraction),
+            "min_epochs": minimum,
+            "stop_unlearned": bool(stop_unlearned),
+        }
+
+    def plateau(self, history: pd.DataFrame, counts: np.ndarray | None) -> str | None:
+        """Why the run has plateaued at the last epoch of ``history`` (index: validated epochs), or None."""
+        epoch = int(history.index.max())
+        if epoch < self.min_epochs:
+            return None
+        d = convergence.diagnose(history, counts, self.rule)
+        if d.status == convergence.STILL_LEARNING or epoch - d.best_epoch < self.patience_fraction * epoch:
+            return None  # too few validations in the window, or the best epoch lies in it (the trend test's case)
+        if d.status == convergence.NOT_LEARNED and not self.stop_unlearned:
+            return None
+        return f"{d.status}: {d.reason}"
+
+    def on_validation_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if trainer.sanity_checking or not pl_module.epoch_metrics:
+            return
+        epoch = _epoch(trainer)
+        metrics = pl_module.epoch_metrics
+        self.history[epoch] = {k: float(metrics[k]) for k in convergence.HISTORY_KEYS if k in metrics}
+        if trainer.max_epochs is not None and epoch >= trainer.max_epochs:
+            return  # the budget ends here anyway
+        counts = convergence.confusion_counts(pl_module.metrics["val"].confusion)
+        reason = self.plateau(pd.DataFrame.from_dict(self.history, orient="index"), counts)
+        if reason is None:
+            return
+        trainer.should_stop = True  # Lightning ends the fit after this epoch (its checkpoint is written)
+        self.stopped_epoch, self.reason = epoch, reason
+        self.tracker.set_tags(
+            self.run_id,
+            {
+                EARLY_STOP_TAG: "plateau",
+                EARLY_STOP_EPOCH_TAG: str(epoch),
+                EARLY_STOP_REASON_TAG: reason[:500],
+            },
+        )
+        print(f"[train] early stop at epoch {epoch} of {trainer.max_epochs}: {reason}", flush=True)
+
+    def on_fit_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if not trainer.interrupted and not self.stopped_epoch:
+            self.tracker.set_tags(self.run_id, {EARLY_STOP_TAG: "none"})
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"history": {str(k): v for k, v in self.history.items()}, "stopped_epoch": self.stopped_epoch,
+                "reason": self.reason}  # fmt: skip
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.history = {int(k): dict(v) for k, v in state["history"].items()}
+        self.stopped_epoch = int(state["stopped_epoch"])
+        self.reason = str(state["reason"])

@@ -126,7 +126,7 @@ def run_identity(cfg: Mapping[str, Any], dataset_fingerprint: str) -> dict[str, 
     docs/training.md "Run identity" lists (the cell, the data, model, optim, scheduler and trainer sections less
     `NOT_IDENTITY`, the dataset's content hash, the code's version)."""
     data = _settings(cfg.get("data"), NOT_IDENTITY["data"])
-    return {
+    identity = {
         "row": str(cfg.get("row")),
         "fraction": float(data.pop("fraction")),
         "seed": int(cfg["seed"]),
@@ -142,6 +142,21 @@ def run_identity(cfg: Mapping[str, Any], dataset_fingerprint: str) -> dict[str, 
         "trainer": _trainer_identity(cfg.get("trainer")),
         "code": {"training": TRAINING_CODE_VERSION, "cache": CACHE_VERSION},
     }
+    early_stop = _early_stop_identity((cfg.get("callbacks") or {}).get("early_stop"))
+    if early_stop is not None:  # off (null): absent, so the keys of runs without it stay what they were
+        identity["early_stop"] = early_stop
+    return identity
+
+
+def _early_stop_identity(spec: Mapping[str, Any] | None) -> dict[str, Any] | None:
+    """An enabled early stop (`callbacks.early_stop`, conf/callbacks/early_stop.yaml) ends runs at other epochs:
+    its class and the settings in effect (the convergence rule's where the config says null) enter the key."""
+    if not spec:
+        return None
+    from repro.training.callbacks import PlateauStop
+
+    given = {k: spec[k] for k in ("patience_fraction", "min_epochs", "stop_unlearned") if k in spec}
+    return {"_target_": str(spec.get("_target_")), **PlateauStop.settings(**given)}
 
 
 def _trainer_identity(section: Mapping[str, Any] | None) -> dict[str, Any]:
