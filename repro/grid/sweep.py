@@ -576,7 +576,7 @@ def _run_grid(cfg: DictConfig, own: dict[str, Any], rest: list[str], log_path: P
     )
     print(
         f"[grid] profile {cfg.profile_name}: {len(g.rows)} rows x {len(g.fractions)} fractions x {len(g.seeds)} seeds "
-        f"= {len(cells)} runs, {cfg.trainer.max_epochs} epochs at {cfg.data.image_size} px; launcher {own['launcher']}, "
+        f"= {len(cells)} runs, {_length(cfg)} at {cfg.data.image_size} px; launcher {own['launcher']}, "
         f"{at_a_time}; MLflow {cfg.tracking.uri} experiment {cfg.experiment_name}; library log {log_path}",
         flush=True,
     )
@@ -638,6 +638,12 @@ def _run_grid(cfg: DictConfig, own: dict[str, Any], rest: list[str], log_path: P
     status = grid_status(tracker, cells)
     print(progress_line(status, len(cells), parallel, time.time() - reporter.t0), flush=True)
     return grid_exit_status(status, len(cells))
+
+
+def _length(cfg: DictConfig) -> str:
+    """A grid's run length in its first line: its epochs, or its step budget (converted per fraction below)."""
+    steps = OmegaConf.select(cfg, "budget.steps", default=None)
+    return f"{steps} optimizer steps" if steps is not None else f"{cfg.trainer.max_epochs} epochs"
 
 
 def grid_exit_status(status: dict[str, Any], total: int) -> int:
