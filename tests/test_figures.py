@@ -330,12 +330,17 @@ def test_every_figure_and_table_is_written_from_smoke_runs(smoke_figures):
     for name in FIGURES:
         assert f"`{name}.png`" in readme
     assert "Headline numbers" in readme and "phase vs count r" in readme
-    # the claims as verdicts: 3-epoch runs have not converged, so no claim is testable, and each says why
+    # the claims as verdicts: 3-epoch runs are still learning, so every verdict that can be reached is marked
+    # provisional and names them; a claim whose rows were not run says so
     claims = pd.read_csv(out / "claims.csv")
     assert sorted(set(claims["claim"])) == list(range(1, 12)) and set(claims["condition"]) == {"as_recorded"}
-    assert set(claims["verdict"]) == {"not testable here"}
+    reached = claims[claims["verdict"] != "not testable here"]
+    assert len(reached) and reached["provisional"].fillna("").str.contains("E3 10% s").all()
     shuffled = claims[(claims["claim"] == 3) & claims["variant"].isna()].iloc[0]  # claim 3: E3 vs E6
-    assert "E3 10% not converged" in shuffled["reason_last_real"]
+    assert (
+        shuffled["verdict"] == "not testable here"
+        and "E6 10%: 1 finished seed(s), 2 needed" in shuffled["reason_last_real"]
+    )
     assert "`claims.md`" in readme and (out / "claims.md").is_file()
     # claim 10's Grad-CAM shares: every validation sequence of every E3 and V1 run, trained and untrained
     shares = pd.read_csv(out / "gradcam_shares_as_recorded.csv")
