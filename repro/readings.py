@@ -174,3 +174,11 @@ def sequence_scores(capture: Mapping[str, np.ndarray], reading: str) -> np.ndarr
         return (steps[np.arange(len(truth)), last] == truth).astype(np.float64)
     labels = running_counts(truth, steps.shape[1]) if "step_pred" in capture else truth[:, None]
     return (steps == labels).mean(axis=1)
+
+
+def aligned_scores(capture: Mapping[str, np.ndarray], reading: str) -> tuple[np.ndarray, np.ndarray]:
+    """(sample ids, `sequence_scores`) of one capture, sorted by sample id, so that runs scored on one
+    validation set line up; KeyError ``sample_id`` when the capture has none."""
+    ids = np.asarray(capture["sample_id"]).astype(str)
+    order = np.argsort(ids, kind="stable")
+    return ids[order], sequence_scores(capture, reading)[order]

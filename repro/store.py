@@ -152,9 +152,7 @@ class RunRecord:
         cap = self.hidden_states(capture)
         if "sample_id" not in cap:
             raise LookupError(f"{self.label}: its {capture} capture has no sample_id to align sequences by")
-        ids = cap["sample_id"].astype(str)
-        order = np.argsort(ids, kind="stable")
-        return ids[order], readings.sequence_scores(cap, reading)[order]
+        return readings.aligned_scores(cap, reading)
 
     def hidden_state_names(self) -> list[str]:
         """Captured epochs: ["epoch_001", ..., "best"]."""

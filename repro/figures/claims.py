@@ -198,12 +198,9 @@ def run_scores(
         if "sample_id" not in cap:
             raise NotTestable(f"{run.label}: its {name} capture has no sample_id to align sequences by")
         try:
-            scores = readings.sequence_scores(cap, reading)
+            ev._scores[key] = readings.aligned_scores(cap, reading)
         except KeyError as err:
             raise NotTestable(f"{run.label}: its {name} capture lacks {err}") from None
-        ids = cap["sample_id"].astype(str)
-        order = np.argsort(ids, kind="stable")
-        ev._scores[key] = (ids[order], scores[order])
     return ev._scores[key]  # type: ignore[return-value]
 
 
