@@ -33,6 +33,7 @@ from repro.experiments import row_index
 from repro.training.tracking import (
     CONDITION_TAG,
     DEFAULT_CONDITION,
+    PRECISION_TAG,
     RUN_KEY_TAG,
     Tracker,
     counted_run,
@@ -115,6 +116,15 @@ class RunRecord:
     @property
     def label(self) -> str:
         return f"{self.row} {round(100 * self.fraction)}% s{self.seed}"
+
+    @property
+    def precision(self) -> str:
+        """The precision it trained in: the run's `precision` tag (resolved when it started), else its
+        `trainer.precision` setting, which for `auto-bf16` does not say which (runs before the tag)."""
+        setting = self.params.get("trainer.precision", "")
+        return self.tags.get(PRECISION_TAG) or (
+            f"{setting} (unresolved)" if setting.startswith("auto") else setting
+        )
 
     @property
     def error(self) -> str:
@@ -242,7 +252,8 @@ class StoreRuns:
         self, finished: bool = False, reading: str | None = None, selection: str = "best", every: bool = False
     ) -> pd.DataFrame:
         """One line per attempt (per counted run with ``finished``): row, fraction, seed, condition, status,
-        run id, best metrics (accuracy in %), epochs, image size and error. ``acc`` is the accuracy under
+        run id, best metrics (accuracy in %), epochs, image size, precision, training wall time (the tag
+        `train_wall_s`: the fit's seconds, its last segment for a resumed run) and error. ``acc`` is the accuracy under
         ``reading`` at ``selection`` (`repro.readings`; None: the padded final step at the best checkpoint, the
         logged `best/val/final_accuracy`); with ``every``, one column ``acc_<reading>_<selection>`` for each."""
         from repro import readings
@@ -268,13 +279,24 @@ class StoreRuns:
                 "best_epoch": r.best.get("best/epoch", math.nan),
                 "epochs": int(r.params.get("trainer.max_epochs", -1)),
                 "image_size": int(r.params.get("data.image_size", -1)),
+                "precision": r.precision,
+                "train_wall_s": _float(r.tags.get("train_wall_s")),
                 "error": r.error,
             }
             for r in (self.runs if finished else self.attempts)
         ]
         columns = ["row", "fraction", "seed", "condition", "status", "run_id", "acc", "mse", "best_epoch"]
         columns += [f"acc_{n}_{s}" for n, s in extra]
-        return pd.DataFrame(lines, columns=[*columns, "epochs", "image_size", "error"])
+        return pd.DataFrame(
+            lines, columns=[*columns, "epochs", "image_size", "precision", "train_wall_s", "error"]
+        )
+
+
+def _float(value: str | None) -> float:
+    try:
+        return float(value) if value is not None else math.nan
+    except ValueError:
+        return math.nan
 
 
 def _record(run: Any, tracker: Tracker, cache_dir: Path | None) -> RunRecord:

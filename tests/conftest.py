@@ -81,3 +81,31 @@ def write_fake_dataset(out_dir: Path, total: int = 24, seed: int = 0) -> Path:
 def fake_dataset(tmp_path: Path) -> Path:
     """A fresh writable copy per test (tests corrupt it)."""
     return write_fake_dataset(tmp_path / "fake")
+
+
+def tiny_lightning_fit(callbacks: list, val_loss=None, **trainer_kwargs) -> None:
+    """Fit a 2-in / 1-out linear LightningModule on 8 random samples (batch 4) with ``callbacks``, for the
+    checkpoint and stop tests. ``val_loss(module, batch)`` is what it logs as `val/loss` (default: its training
+    loss on the batch); ``trainer_kwargs`` (max_epochs, ...) go to the quiet CPU `lightning.Trainer`."""
+    import lightning as L
+
+    class Tiny(L.LightningModule):
+        def __init__(self) -> None:
+            super().__init__()
+            self.layer = torch.nn.Linear(2, 1)
+
+        def training_step(self, batch, _):
+            return self.layer(batch[0]).pow(2).mean()
+
+        def validation_step(self, batch, _):
+            self.log("val/loss", val_loss(self, batch) if val_loss else self.layer(batch[0]).pow(2).mean())
+
+        def configure_optimizers(self):
+            return torch.optim.SGD(self.parameters(), lr=0.01)
+
+    data = torch.utils.data.DataLoader(torch.utils.data.TensorDataset(torch.randn(8, 2)), batch_size=4)
+    trainer = L.Trainer(
+        callbacks=callbacks, logger=False, enable_progress_bar=False, enable_model_summary=False,
+        num_sanity_val_steps=0, accelerator="cpu", **trainer_kwargs,
+    )  # fmt: skip
+    trainer.fit(Tiny(), train_dataloaders=data, val_dataloaders=data)

@@ -75,16 +75,13 @@ def _finished(tracker: Tracker, cell: arms.ArmCell, h: pd.DataFrame) -> None:
     tracker.terminate(run, "FINISHED")
 
 
-def test_the_report_reads_each_arm_from_its_own_run_and_a_missing_arm_fails_the_command(
-    tiny, tmp_path, monkeypatch, capsys
-):
-    """Two arms of one cell (same row, fraction and seed) are two runs: each line of the report reads its own
-    run, and an arm without a finished run is listed with its `repro train` command and exits 1."""
-    from repro import cli
+def _study(base: list[str], tmp_path: Path, monkeypatch) -> tuple[list[arms.ArmCell], Tracker]:
+    """Declare study `test`: three arms of one cell (reference, constant rate, gate), with a finished run of
+    the reference only; its cells under the command line ``base``, and the store's tracker."""
     from repro.config import compose
 
     monkeypatch.setenv("REPRO_RUNS_DIR", str(tmp_path / "runs"))
-    cfg = compose("train", _base(tiny))
+    cfg = compose("train", base)
     row, fraction, seed = "E3", float(cfg.grid.fractions[0]), int(cfg.grid.seeds[0])
     declared = (
         arms.Arm("reference", row, fraction=fraction, seed=seed),
@@ -92,12 +89,24 @@ def test_the_report_reads_each_arm_from_its_own_run_and_a_missing_arm_fails_the_
         arms.Arm("gate", row, ("model.modality_gate=true",), fraction=fraction, seed=seed),
     )
     monkeypatch.setitem(arms.STUDIES, "test", declared)
-    cells = arms.arm_cells(declared, _base(tiny))
+    cells = arms.arm_cells(declared, base)
     tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
     _finished(tracker, cells[0], _history({5: 0.9, 10: 0.4}, {5: 0.30, 10: 0.60}))
-    _finished(tracker, cells[1], _history({5: 0.3, 10: 0.8}, {5: 0.70, 10: 0.20}))
+    return cells, tracker
+
+
+def test_the_report_reads_each_arm_from_its_own_run_and_a_missing_arm_fails_the_command(
+    tiny, tmp_path, monkeypatch, capsys
+):
+    """Two arms of one cell (same row, fraction and seed) are two runs: each line of the report reads its own
+    run, and an arm without a finished run is listed with its `repro train` command and exits 1."""
+    from repro import cli
+
     out_dir = tmp_path / "out"
-    code = cli.main(["arms", *_base(tiny), "arms.study=test", f"table.out_dir={out_dir}"])
+    base = [*_base(tiny), f"table.out_dir={out_dir}"]
+    cells, tracker = _study(base, tmp_path, monkeypatch)
+    _finished(tracker, cells[1], _history({5: 0.3, 10: 0.8}, {5: 0.70, 10: 0.20}))
+    code = cli.main(["arms", *base, "arms.study=test"])
     assert code == 1
     text = (out_dir / "arms_test_as_recorded.md").read_text()
     lines = {line.split(" | ")[0].lstrip("| "): line for line in text.splitlines() if line.startswith("| ")}
@@ -107,3 +116,37 @@ def test_the_report_reads_each_arm_from_its_own_run_and_a_missing_arm_fails_the_
     assert "(no finished run)" in lines["gate"]
     printed = capsys.readouterr().out
     assert "model.modality_gate=true" in printed and "incomplete: 1 of 3 arms" in printed
+
+
+def test_arms_run_trains_only_the_missing_arms_and_a_failed_training_fails_the_command(
+    tiny, tmp_path, monkeypatch, capsys
+):
+    """`arms.run=true` trains each arm without a finished run, in its own `repro train` process with that arm's
+    overrides, reads the store again, and reports it; an arm whose training exits non-zero fails the command."""
+    from repro import cli
+
+    out_dir = tmp_path / "out"
+    base = [*_base(tiny), f"table.out_dir={out_dir}"]  # what the command passes on to each `repro train`
+    cells, tracker = _study(base, tmp_path, monkeypatch)
+    trained: list[list[str]] = []
+
+    def train(argv: list[str]) -> int:  # stands in for the `repro train` process: the constant arm trains
+        assert argv[1:4] == ["-m", "repro.cli", "train"]
+        overrides = tuple(argv[4:])
+        trained.append(overrides)
+        if overrides == cells[1].overrides:
+            _finished(tracker, cells[1], _history({5: 0.3, 10: 0.8}, {5: 0.70, 10: 0.20}))
+            return 0
+        return 1  # the gate arm's training fails
+
+    monkeypatch.setattr(arms.subprocess, "call", train)
+    code = cli.main(["arms", *base, "arms.study=test", "arms.run=true"])
+    assert code == 1
+    assert trained == [
+        tuple(cells[1].overrides),
+        tuple(cells[2].overrides),
+    ]  # the reference had a finished run
+    lines = (out_dir / "arms_test_as_recorded.md").read_text()
+    assert "| constant | " in lines and " 5 | 70.0 |" in lines
+    assert "| gate | E3-" in lines and "(no finished run)" in lines
+    assert "incomplete: 1 of 3 arms" in capsys.readouterr().out

@@ -14,7 +14,7 @@ from repro.config import compose, repo_root
 from repro.grid.sweep import Cell, WallTimeEstimate, fraction_lines
 from repro.overrides import OverrideError
 from repro.training.build import apply_budget, epoch_plan
-from repro.training.tracking import run_key
+from repro.training.tracking import Tracker, run_key
 from tests.conftest import write_fake_dataset
 
 FINGERPRINT = "manifest:" + "ab" * 32
@@ -179,3 +179,94 @@ def test_the_grid_keys_a_budgeted_cell_as_its_job_does(tmp_path):
         fingerprint = str(datamodule_from_config(alone).load_cache().meta["fingerprint"])
         assert cell.key == run_key(OmegaConf.to_container(alone, resolve=True), fingerprint)
     assert len({c.cfg.trainer.max_epochs for c in cells}) == 2  # the fractions train different epochs
+
+
+def _cell_cfg(profile: str, row: str, fraction: float, *overrides: str):
+    cfg = compose(
+        "train",
+        [
+            f"profile={profile}",
+            f"experiment={row}",
+            f"data.fraction={fraction}",
+            "seed=2048",
+            f"data.splits_dir={OFFICIAL}",
+            *overrides,
+        ],
+    )
+    apply_budget(cfg)
+    return cfg
+
+
+@pytest.mark.parametrize("row", ["E3", "E6", "V1", "V2"])
+def test_profile_cpu_curve_holds_the_cpu_profiles_cells_as_the_same_runs(row):
+    """cpu-curve's budget (750 steps) is the cpu profile's 10 % cell: one run key and one MLflow experiment, so
+    `repro grid profile=cpu-curve` trains only the 50 % and 100 % cells; there the same 750 steps are 50 and 25
+    epochs validated every epoch (every 15 steps), the keys of the gap study's equal-step arms (`repro arms`)."""
+    curve, cpu = _cell_cfg("cpu-curve", row, 0.1), _cell_cfg("cpu", row, 0.1)
+    assert (curve.trainer.max_epochs, curve.trainer.check_val_every_n_epoch) == (250, 5)
+    assert _key(curve) == _key(cpu)
+    assert curve.experiment_name == cpu.experiment_name
+    for fraction, epochs in ((0.5, 50), (1.0, 25)):
+        big = _cell_cfg("cpu-curve", row, fraction)
+        assert big.trainer.max_epochs == epochs
+        assert big.trainer.check_val_every_n_epoch == 1  # every 15 steps: every epoch there
+        same = _cell_cfg(
+            "cpu", row, fraction, f"trainer.max_epochs={epochs}", "trainer.check_val_every_n_epoch=1"
+        )
+        assert _key(big) == _key(same)
+        assert _key(big) != _key(curve)
+
+
+def test_grid_by_row_and_by_fraction_give_cells_their_own_fractions_and_seeds(tmp_path):
+    """`grid.by_row` gives a row its own fractions and seeds, `grid.by_fraction` a fraction its own seeds (a row's
+    own seeds win); the multirun sweeps the product of rows and every fraction and seed, and a job outside the
+    grid returns without a run."""
+    from repro.grid import sweep
+    from repro.grid.sweep import grid_cells, in_grid, run_cell, sweep_argv
+
+    data = write_fake_dataset(tmp_path / "fake", total=60)
+    over = [
+        f"dataset.out_dir={data}",
+        "grid.rows=[E3,V1]",
+        "grid.fractions=[0.1,1.0]",
+        "grid.seeds=[2048,4096]",
+        "grid.by_fraction={1.0: {seeds: [2048]}}",
+        "grid.by_row={V1: {fractions: [0.1], seeds: [8192]}}",
+    ]
+    cfg = compose("train", ["profile=smoke", *over])
+    cells = grid_cells(cfg, over)
+    assert [(c.row, c.fraction, c.seed) for c in cells] == [
+        ("E3", 0.1, 2048),
+        ("E3", 0.1, 4096),
+        ("E3", 1.0, 2048),
+        ("V1", 0.1, 8192),
+    ]
+    argv = sweep_argv(cfg, sweep.job_layout(cfg, "local", 1), over)
+    assert {"experiment=E3,V1", "data.fraction=0.1,1.0", "seed=2048,4096,8192"} <= set(argv)
+    assert sweep._shape(cfg.grid).startswith("2 rows at 2 fractions with 3 seeds")
+
+    def cell(row: str, fraction: float, seed: int):
+        return compose(
+            "train",
+            ["profile=smoke", f"experiment={row}", f"data.fraction={fraction}", f"seed={seed}", *over],
+        )
+
+    assert all(in_grid(cell(c.row, c.fraction, c.seed)) for c in cells)
+    outside = [cell("V1", 1.0, 8192), cell("V1", 0.1, 2048), cell("E3", 1.0, 4096), cell("E3", 0.1, 8192)]
+    assert not any(in_grid(c) for c in outside)
+    assert [run_cell(c) for c in outside] == ["not in grid"] * 4
+    tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
+    assert tracker.runs() == []  # nothing was trained or recorded for them
+
+
+def test_profile_cpu_curve_cells():
+    """cpu-curve: the four rows at 10 % with the cpu profile's three seeds, at 50 and 100 % with one; the
+    curricula at 10 % with two: 4 x 3 + 4 x 2 + 2 x 2 = 24 cells."""
+    from repro.grid.sweep import grid_triples
+
+    g = compose("train", ["profile=cpu-curve"]).grid
+    triples = grid_triples(g)
+    assert len(triples) == 24
+    assert {s for r, f, s in triples if r == "E3" and f == 0.1} == {2048, 4096, 8192}
+    assert {s for r, f, s in triples if r == "V2" and f == 1.0} == {2048}
+    assert {(f, s) for r, f, s in triples if r == "E1"} == {(0.1, 2048), (0.1, 4096)}

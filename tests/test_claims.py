@@ -204,11 +204,14 @@ def test_a_verdict_that_depends_on_the_reading_says_so(tmp_path):
 
 # --- claim 3: equivalence of accuracy, MSE by seeds -------------------------------------------------------
 def test_shuffled_joints_equivalence_and_mse_and_the_within_sequence_variant():
-    e3 = [run("E3", s, a, m) for s, a, m in ((1, 0.90, 0.017), (2, 0.91, 0.018))]
-    e6 = [run("E6", s, a, m) for s, a, m in ((1, 0.88, 0.021), (2, 0.90, 0.022))]
+    # the joint MSE as logged (`best/val/joint_mse_x100`): already in the paper's x10^-2 (E3 1.70, E6 2.08)
+    e3 = [run("E3", s, a, m) for s, a, m in ((1, 0.90, 1.70), (2, 0.91, 1.80))]
+    e6 = [run("E6", s, a, m) for s, a, m in ((1, 0.88, 2.10), (2, 0.90, 2.20))]
     out = verdict(3, C.Evidence("c", e3 + e6))
     assert out.verdict == C.REPRODUCED, out.reason
     assert "TOST at 0.05" in out.reason and "joint MSE" in out.reason and "seeds only" in out.reason
+    assert "E6 - E3 joint MSE: +0.4 [" in out.reason  # in x10^-2, as the paper's 2.08 - 1.70
+    assert "MSE x10^-2 E3 1.75" in out.ours and "E6 2.15" in out.ours
     # the equivalence is judged on the 90 % interval (two one-sided tests at 0.05), not the 95 % one
     from repro import stats
 
@@ -219,10 +222,10 @@ def test_shuffled_joints_equivalence_and_mse_and_the_within_sequence_variant():
     assert (
         out.baseline_meets is False
     )  # the earliest capture has no MSE: it never makes claim 3 uninformative
-    low = [run("E6", s, a, m) for s, a, m in ((1, 0.70, 0.021), (2, 0.71, 0.022))]
+    low = [run("E6", s, a, m) for s, a, m in ((1, 0.70, 2.10), (2, 0.71, 2.20))]
     out = verdict(3, C.Evidence("c", e3 + low))
     assert out.verdict == C.MIXED and "E6 - E3: -20.0" in out.reason.split("(contradicted)")[0]
-    same_mse = [run("E6", s, a, m) for s, a, m in ((1, 0.90, 0.016), (2, 0.91, 0.017))]
+    same_mse = [run("E6", s, a, m) for s, a, m in ((1, 0.90, 1.60), (2, 0.91, 1.70))]
     out = verdict(3, C.Evidence("c", e3 + same_mse))
     assert out.verdict == C.MIXED and "joint MSE" in out.reason.split("(holds)")[1]
     # the official code's shuffle is its own labelled line, not testable without its runs

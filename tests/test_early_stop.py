@@ -19,7 +19,7 @@ from repro.config import compose
 from repro.training import convergence
 from repro.training.callbacks import PlateauStop
 from repro.training.tracking import run_key
-from tests.conftest import write_fake_dataset
+from tests.conftest import tiny_lightning_fit, write_fake_dataset
 
 VAL_COUNTS = np.repeat(
     np.arange(1, 11), [40, 20, 14, 10, 8, 7, 6, 5, 4, 3]
@@ -131,20 +131,6 @@ def test_the_last_checkpoint_holds_the_stop_epoch_and_follows_a_plateau(tmp_path
 
     from repro.training.callbacks import AtomicModelCheckpoint
 
-    class Worse(L.LightningModule):  # the validation loss rises every epoch: the best stays epoch 1
-        def __init__(self) -> None:
-            super().__init__()
-            self.layer = torch.nn.Linear(2, 1)
-
-        def training_step(self, batch, _):
-            return self.layer(batch[0]).pow(2).mean()
-
-        def validation_step(self, batch, _):
-            self.log("val/loss", float(self.current_epoch))
-
-        def configure_optimizers(self):
-            return torch.optim.SGD(self.parameters(), lr=0.01)
-
     class StopAt5(L.Callback):
         def on_validation_end(self, trainer, pl_module):
             trainer.should_stop = trainer.current_epoch + 1 == 5
@@ -156,16 +142,14 @@ def test_the_last_checkpoint_holds_the_stop_epoch_and_follows_a_plateau(tmp_path
             saved.append((trainer.current_epoch + 1, Path(filepath).name))
             super()._save_checkpoint(trainer, filepath)
 
-    data = torch.utils.data.DataLoader(torch.utils.data.TensorDataset(torch.randn(8, 2)), batch_size=4)
     ckpt = Recording(
         dirpath=tmp_path, filename="best", monitor="val/loss", mode="min", save_top_k=1, save_last=True,
         save_on_train_epoch_end=True, every_n_epochs=2, auto_insert_metric_name=False, enable_version_counter=False,
     )  # fmt: skip
-    trainer = L.Trainer(
-        max_epochs=9, callbacks=[StopAt5(), ckpt], logger=False, enable_progress_bar=False,
-        enable_model_summary=False, num_sanity_val_steps=0, accelerator="cpu",
-    )  # fmt: skip
-    trainer.fit(Worse(), train_dataloaders=data, val_dataloaders=data)
+    # the validation loss rises every epoch: the best stays epoch 1
+    tiny_lightning_fit(
+        [StopAt5(), ckpt], val_loss=lambda module, _: float(module.current_epoch), max_epochs=9
+    )
     assert [e for e, name in saved if name == "last.ckpt"] == [2, 4, 5]  # every 2nd epoch, and the stop's
     assert [e for e, name in saved if name == "best.ckpt"] == [2]  # the first checkpoint epoch; never better
     assert torch.load(tmp_path / "last.ckpt", weights_only=False)["epoch"] == 4  # 0-based: the 5th

@@ -156,10 +156,10 @@ def test_profile_auto_picks_paper_only_with_cuda(monkeypatch, capsys):
 
 
 def _fake_run(tracker: Tracker, row: str, fraction: float, seed: int, acc: float, mse: float | None) -> None:
-    tags = {"row": row, "fraction": str(fraction), "seed": str(seed), "train_wall_s": "1.0"}
-    run_id = tracker.create_run(
-        f"{row}{fraction}{seed}", f"{row}-{seed}", tags, {"trainer.max_epochs": "40", "data.image_size": "64"}
-    )
+    wall = "1800" if row.startswith("E") else "360"  # seconds of training
+    tags = {"row": row, "fraction": str(fraction), "seed": str(seed), "train_wall_s": wall}
+    params = {"trainer.max_epochs": "40", "data.image_size": "64", "trainer.precision": "32-true"}
+    run_id = tracker.create_run(f"{row}{fraction}{seed}", f"{row}-{seed}", tags, params)
     metrics = {"best/val/final_accuracy": acc, "best/epoch": 7.0}
     if mse is not None:
         metrics["best/val/joint_mse_x100"] = mse
@@ -192,6 +192,10 @@ def test_table_is_built_from_the_store_with_paper_values_and_reasons(tmp_path: P
     # these runs have no history to tell convergence from: never a plain number (tests/test_table_convergence.py)
     assert "90.0 (5.0)? | 90.1 (2.7) | -0.1" in md and "(ImageNet weights missing)" in md
     assert "Seeds 2048, 4096, 8192; 40 epochs; 64 px" in md
+    # the training time under the table: 3 x 1800 s + 3 x 360 s, the failed E9 not counted
+    assert "1.8 h summed over runs (10 %: 6 runs, 1.8 h)" in md and "Precision: 32-true (6)." in md
+    runs = pd.read_csv(paths["runs_csv"])
+    assert sorted(runs.loc[runs["status"] == "FINISHED", "train_wall_s"]) == [360.0] * 3 + [1800.0] * 3
     assert r"\begin{tabular}" in paths["tex"].read_text()
     comp = pd.read_csv(paths["comparisons_csv"])
     line = comp[(comp["a"] == "E3") & (comp["b"] == "V1") & (comp["metric"] == "accuracy %")].iloc[0]

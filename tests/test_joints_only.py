@@ -136,7 +136,7 @@ SIZES = {"scheduler": None, "max_count": 10, "joint_dim": 2}  # a constant rate;
 from repro.training.bench import _Batches  # noqa: E402 - pre-collated batches, one per item
 
 
-def _fit(visual_stream: bool, tmp_path: Path) -> tuple[Any, L.Trainer]:
+def _fit(visual_stream: bool, tmp_path: Path, **model: Any) -> tuple[Any, L.Trainer]:
     batches = []
     for seed in range(2):
         b = synthetic_batch(BALL_COUNTS, image_size=64, seed=seed)
@@ -144,7 +144,9 @@ def _fit(visual_stream: bool, tmp_path: Path) -> tuple[Any, L.Trainer]:
         batches.append(b)
     loader = torch.utils.data.DataLoader(_Batches(batches), batch_size=None, shuffle=False)
     L.seed_everything(0, verbose=False)
-    module = build_module("embodied", model=model_cfg(visual_stream=visual_stream), optim=OPTIM, **SIZES)
+    module = build_module(
+        "embodied", model=model_cfg(visual_stream=visual_stream, **model), optim=OPTIM, **SIZES
+    )
     trainer = L.Trainer(
         max_epochs=1, accelerator="cpu", devices=1, logger=False, enable_checkpointing=False,
         enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0,
@@ -245,3 +247,25 @@ def test_the_encoder_pca_of_a_joints_only_capture_is_refused_in_one_line() -> No
     }
     with pytest.raises(ValueError, match="model.visual_stream=false"):
         visual_pca(capture)
+
+
+def test_the_gates_weights_are_logged_per_stream_over_the_real_steps(tmp_path) -> None:
+    """With the modality gate on, each epoch logs each stream's mean gate weight over the real (unpadded)
+    steps; they sum to 1, and they are the mean of what the network's gate put out on those steps."""
+    from repro.training.modules import gate_means
+
+    b = synthetic_batch(BALL_COUNTS, image_size=64, seed=0)
+    torch.manual_seed(0)
+    net = EmbodiedCountingModel(modality_gate=True).eval()
+    with torch.no_grad():
+        w = net(b["frames"], b["frame_index"], b["joints"]).gate_weights
+    means = gate_means(w, b["sequence_length"])
+    for i, n in enumerate(b["sequence_length"].tolist()):
+        torch.testing.assert_close(means["gate_visual"][i], w[i, :n, 0].mean())
+    torch.testing.assert_close(means["gate_visual"] + means["gate_motor"], torch.ones(len(BALL_COUNTS)))
+    assert gate_means(None, b["sequence_length"]) == {}
+
+    m = _fit(True, tmp_path / "gate", modality_gate=True)[0].epoch_metrics
+    assert 0.0 < m["val/gate_visual"] < 1.0
+    assert m["val/gate_visual"] + m["val/gate_motor"] == pytest.approx(1.0)
+    assert "val/gate_visual" not in _fit(True, tmp_path / "nogate")[0].epoch_metrics

@@ -207,3 +207,24 @@ def test_a_run_of_key_scheme_2_with_another_meaning_is_not_found_under_todays_ke
     upgrade_run_keys(tracker)
     assert tracker.find_runs(key_of(["scheduler=cosine", "trainer.max_epochs=300"])) == []
     assert [r.info.run_id for r in tracker.find_runs(key_of(OLD_CPU_RECIPE))] == [run]
+
+
+@pytest.mark.parametrize("resolved", ["bf16-mixed", "32-true"])
+def test_a_run_is_tagged_with_the_precision_it_trains_in(monkeypatch, resolved):
+    """`auto-bf16` becomes bf16-mixed or 32-true by the machine's CPU: the tag records which, so a table can say
+    which precision each number used (the setting alone does not)."""
+    import repro.training.speed as speed
+    from repro.store import RunRecord
+    from repro.training.tracking import PRECISION_TAG
+
+    monkeypatch.setattr(speed, "trainer_precision", lambda settings: resolved)
+    cfg = OmegaConf.to_container(compose("train", [*CELL, "trainer.precision=auto-bf16"]), resolve=True)
+    tags = run_tags(cfg, FINGERPRINT)
+    assert tags[PRECISION_TAG] == resolved
+    assert (
+        run_tags({**cfg, "trainer": {**cfg["trainer"], "precision": "32-true"}}, FINGERPRINT)[PRECISION_TAG]
+        == "32-true"
+    )
+    params = {"trainer.precision": "auto-bf16"}
+    assert RunRecord("r", "E3", 0.1, 2048, params=params, tags=tags).precision == resolved
+    assert RunRecord("r", "E3", 0.1, 2048, params=params).precision == "auto-bf16 (unresolved)"

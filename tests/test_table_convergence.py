@@ -162,6 +162,9 @@ def test_figures_mark_and_name_the_runs_that_have_not_converged():
     assert f"{NOT_CONVERGED_MARK} not converged, not a result: E3 10% s2 (still learning)" in footer
     assert "V1 10% s1" not in footer.split("not a result")[1]
     assert "not converged" not in describe_runs(runs[:1], None)
+    assert "(as_recorded) |" in footer  # the lab condition of the runs, untagged runs being as recorded
+    runs[0].tags["condition"] = "shuffled"
+    assert "(as_recorded/shuffled) |" in describe_runs(runs, None)
     fig, ax = plt.subplots()
     accuracy_bars(ax, {"E3": runs[:2], "V1": runs[2:]}, ["E3", "V1"], fractions=[0.1], legend=False)
     assert [t.get_text() for t in ax.texts] == [NOT_CONVERGED_MARK]  # over E3's bar only

@@ -20,7 +20,7 @@ from repro.config import compose
 from repro.training.tracking import RUN_KEY_TAG
 from repro.training.train import train
 from repro.training.weights import load_network
-from tests.conftest import write_fake_dataset
+from tests.conftest import tiny_lightning_fit, write_fake_dataset
 
 pytestmark = pytest.mark.slow
 
@@ -285,23 +285,7 @@ def test_mlflow_ui_serves_the_runs_on_localhost(smoke_runs):
 def test_checkpoints_are_written_every_n_epochs_and_at_the_last(tmp_path):
     """`tracking.checkpoint_every_n_epochs`: the checkpoint callback of a run writes `last` (and `best`) at
     the end of every n-th epoch and of the last one, whatever n divides, and the last one holds the last epoch."""
-    import lightning as L
-
     from repro.training.callbacks import AtomicModelCheckpoint, ValidateLastEpoch
-
-    class Tiny(L.LightningModule):
-        def __init__(self) -> None:
-            super().__init__()
-            self.layer = torch.nn.Linear(2, 1)
-
-        def training_step(self, batch, _):
-            return self.layer(batch[0]).pow(2).mean()
-
-        def validation_step(self, batch, _):
-            self.log("val/loss", self.layer(batch[0]).pow(2).mean())
-
-        def configure_optimizers(self):
-            return torch.optim.SGD(self.parameters(), lr=0.01)
 
     saved: list[int] = []
 
@@ -310,16 +294,11 @@ def test_checkpoints_are_written_every_n_epochs_and_at_the_last(tmp_path):
             saved.append(trainer.current_epoch + 1)
             super()._save_checkpoint(trainer, filepath)
 
-    data = torch.utils.data.DataLoader(torch.utils.data.TensorDataset(torch.randn(8, 2)), batch_size=4)
     ckpt = Recording(
         dirpath=tmp_path, filename="best", monitor="val/loss", mode="min", save_top_k=1, save_last=True,
         save_on_train_epoch_end=True, every_n_epochs=3, auto_insert_metric_name=False,
         enable_version_counter=False,
     )  # fmt: skip
-    trainer = L.Trainer(
-        max_epochs=7, check_val_every_n_epoch=3, callbacks=[ValidateLastEpoch(), ckpt], logger=False,
-        enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0, accelerator="cpu",
-    )  # fmt: skip
-    trainer.fit(Tiny(), train_dataloaders=data, val_dataloaders=data)
+    tiny_lightning_fit([ValidateLastEpoch(), ckpt], max_epochs=7, check_val_every_n_epoch=3)
     assert sorted(set(saved)) == [3, 6, 7]  # not the epochs in between
     assert torch.load(tmp_path / "last.ckpt", weights_only=False)["epoch"] == 6  # 0-based: the 7th, the last

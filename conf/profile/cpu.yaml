@@ -6,14 +6,14 @@
 # silent (cosine annealing over the epochs); the one departure is validation (and best-checkpoint selection)
 # every 5 epochs instead of every epoch: within one run validated every epoch, selecting among every fifth
 # validation changed the reported accuracy by 0.0 points, at 1.6x less wall time. The runs that decided each
-# choice are in docs/discrepancies.md "The recipe" (`repro arms study=recipe`). 64 px frames (the paper: 224).
-# Wall time: two runs at a time, each with one thread; an embodied run took 23-24 minutes on a 2-core AVX2
-# machine in fp32 (2026-12-17) and 7 minutes for 300 epochs on one with AMX in bf16 (2026-12-16), so the whole
-# grid (21 runs) takes about 3 hours per condition on the first and under an hour on the second; the grid prints its own estimate before it starts
-# (docs/grid.md).
-# The sorted curricula (E1, E2, and E4, E5 with shuffled joints) are left out: E1 leaves its latent period late
-# and needs more epochs than the hour holds; run them with
-# `repro grid profile=cpu 'grid.rows=[E1,E2]' trainer.max_epochs=...` (docs/grid.md). bf16 autocast on CPUs with
+# choice are in docs/discrepancies.md "The recipe" (`repro arms arms.study=recipe`). 64 px frames (the paper: 224).
+# Wall time: two runs at a time, each with one thread. An embodied run took 10-11 minutes on a 2-core AMD EPYC
+# with AVX2 only (fp32), 17-24 on a slower AVX2 machine, and 7 minutes for 300 epochs on one with AMX (bf16), so
+# the whole grid (21 runs) takes about 80 minutes, 3 hours and under an hour per condition on these: over the
+# hour on AVX2, where 'grid.rows=[E3,E6,V1,V2]' (the paper's rows, no variants) takes about 50 minutes. The grid
+# prints its own estimate before it starts (docs/grid.md).
+# The sorted curricula (E1, E2, and E4, E5 with shuffled joints) are left out: the hour does not hold them;
+# profile cpu-curve runs E1 and E2 at 10 % beside the 50 and 100 % columns (conf/profile/cpu-curve.yaml). bf16 autocast on CPUs with
 # native bf16 (AMX / AVX512-BF16), fp32 elsewhere, except for the sequence-pooling model (V2), which stays in fp32:
 # over full runs against fp32, bf16 kept E3 and V1 (mean paired differences -0.3 and +1.3 points) but put V2
 # 2.1 points lower in 4 of 4 paired runs, enough to move the E3 - V2 comparison (docs/training.md "Benchmark").

@@ -349,7 +349,9 @@ def _shuffled(row: str) -> Callable[[Evidence, str], Outcome]:
         parts, ours, base = _comparison_parts(
             ev, reading, ("E3", row), [(row, "E3", equivalence, EQUIVALENCE_LEVEL)]
         )
-        m3, m6 = converged_values(ev.runs, "E3"), converged_values(ev.runs, row)
+        # The joint MSE as a fraction of 1 (`best/val/joint_mse_x100` / 100), as the interval takes accuracies:
+        # it reports 100x, i.e. the paper's x10^-2.
+        m3, m6 = (converged_values(ev.runs, r, scale=0.01) for r in ("E3", row))
         # The joint MSE is one number per run (no per-sequence values): the bootstrap is over seeds only.
         iv = stats.paired_difference([np.array([x]) for x in m6], [np.array([x]) for x in m3])
         parts.append(superiority(iv, f"{row} - E3 joint MSE", unit="x10^-2"))

@@ -138,7 +138,8 @@ def missing_reasons(found: StoreRuns) -> tuple[dict[str, str], dict[tuple[str, f
 
 
 def describe_runs(runs: Iterable[RunRecord], captures: Any | None, extra: str = "") -> str:
-    """Footer text: which runs (row, fraction, seeds), profile, dataset, epochs, image size, capture."""
+    """Footer text: which runs (row, fraction, seeds), profile, dataset and its lab condition, epochs, image
+    size, capture."""
     runs = sorted(runs, key=sort_key)
     if not runs:
         return "No finished runs in the store for this figure." + (f" {extra}" if extra else "")
@@ -153,7 +154,8 @@ def describe_runs(runs: Iterable[RunRecord], captures: Any | None, extra: str = 
 
     text = (
         f"Runs: {', '.join(parts)} (seeds {', '.join(map(str, seeds))}) | profile {values('profile_name')} | "
-        f"dataset {values('dataset.name')} | {values('trainer.max_epochs')} epochs | {values('data.image_size')} px"
+        f"dataset {values('dataset.name')} ({'/'.join(sorted({r.condition for r in runs}))}) | "
+        f"{values('trainer.max_epochs')} epochs | {values('data.image_size')} px"
     )
     if captures is not None:
         names = sorted({captures.name(r) or "none" for r in runs})

@@ -8,7 +8,7 @@ paired bootstrap interval over the validation sequences (`repro.stats`). Two stu
 - ``recipe``: the recipe choices of the cpu profile (docs/discrepancies.md "The recipe");
 - ``gap``: where the distance to the paper's Table 1 comes from (docs/discrepancies.md "The gap decomposed").
 
-`repro arms study=recipe` prints the `repro train` command of every arm without a finished run (``arms.run=true``
+`repro arms arms.study=recipe` prints the `repro train` command of every arm without a finished run (``arms.run=true``
 trains them, one after another, each in its own process) and writes ``arms_<study>_<condition>.md`` into
 ``table.out_dir``. An arm is found in the store by its run key (`repro.training.tracking.run_key`), so an arm
 whose overrides are empty is the grid's own cell and is never trained twice.
@@ -35,6 +35,9 @@ from repro.training.convergence import STATUS_TAG
 from repro.training.tracking import Tracker, dataset_condition, run_key
 
 VAL_EVERY_EPOCH = ("trainer.check_val_every_n_epoch=1", "tracking.checkpoint_every_n_epochs=50")
+# Profile cpu-curve's budget (750 steps, validated every 15) at 50 and 100 % data, in the cpu profile's terms
+CURVE_50 = ("trainer.max_epochs=50", "trainer.check_val_every_n_epoch=1")
+CURVE_100 = ("trainer.max_epochs=25", "trainer.check_val_every_n_epoch=1")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -67,14 +70,29 @@ STUDIES: dict[str, tuple[Arm, ...]] = {
         Arm("the profile (64 px, 750 optimizer steps)", "E3"),
         Arm("joints only (E3-joints)", "E3-joints"),
         Arm("joints only, three times the optimizer steps", "E3-joints", ("trainer.max_epochs=750",)),
-        Arm("three times the optimizer steps", "E3", ("trainer.max_epochs=750",)),
+        # validated every 15 epochs (50 validations, as many as the profile's run): every 5 would add 100
+        # validations, about 15 minutes on two AVX2 cores, to a run of about 35
+        Arm(
+            "three times the optimizer steps (validated every 15 epochs)",
+            "E3",
+            ("trainer.max_epochs=750", "trainer.check_val_every_n_epoch=15"),
+        ),
         Arm("the profile (64 px, 750 optimizer steps)", "V1"),
         Arm("every padded frame (V1-allframes, the official V1)", "V1-allframes"),
         Arm("three times the optimizer steps", "V1", ("trainer.max_epochs=750",)),
         Arm("the paper's image size (224 px)", "V1", ("data.image_size=224",)),
-        Arm("50 % data, the same 750 optimizer steps", "E3", ("trainer.max_epochs=50",), fraction=0.5),
+        # the cells of profile cpu-curve at 50 and 100 % (its 750 steps validated every 15: one run key each)
+        Arm("50 % data, the same 750 optimizer steps", "E3", CURVE_50, fraction=0.5),
         Arm("joints only (E3-joints)", "E3-joints", ("trainer.max_epochs=50",), fraction=0.5),
-        Arm("50 % data, the same 750 optimizer steps", "V1", ("trainer.max_epochs=50",), fraction=0.5),
+        Arm("50 % data, the same 750 optimizer steps", "V1", CURVE_50, fraction=0.5),
+        Arm("100 % data, the same 750 optimizer steps", "E3", CURVE_100, fraction=1.0),
+        Arm("100 % data, the same 750 optimizer steps", "V1", CURVE_100, fraction=1.0),
+        Arm(
+            "100 % data, three times the optimizer steps",
+            "E3",
+            ("trainer.max_epochs=75", "trainer.check_val_every_n_epoch=1"),
+            fraction=1.0,
+        ),
     ),
 }
 

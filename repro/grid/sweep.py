@@ -68,26 +68,66 @@ def grid_cells(cfg: DictConfig, overrides: Sequence[str] = ()) -> list[Cell]:
 
     profile = str(cfg.profile_name)
     composed = []
-    for row in cfg.grid.rows:
-        for fraction in cfg.grid.fractions:
-            for seed in cfg.grid.seeds:
-                base = [
-                    f"profile={profile}",
-                    f"experiment={row}",
-                    f"data.fraction={fraction}",
-                    f"seed={seed}",
-                ]
-                try:
-                    cell_cfg = compose_checked("train", [*base, *overrides])
-                except OverrideError as err:
-                    raise _row_error(err, str(row), base) from err
-                apply_budget(cell_cfg)  # a step budget's epochs at this fraction, as the job's `train` does
-                composed.append((str(row), float(fraction), int(seed), cell_cfg))
+    for row, fraction, seed in grid_triples(cfg.grid):
+        base = [
+            f"profile={profile}",
+            f"experiment={row}",
+            f"data.fraction={fraction}",
+            f"seed={seed}",
+        ]
+        try:
+            cell_cfg = compose_checked("train", [*base, *overrides])
+        except OverrideError as err:
+            raise _row_error(err, str(row), base) from err
+        apply_budget(cell_cfg)  # a step budget's epochs at this fraction, as the job's `train` does
+        composed.append((str(row), float(fraction), int(seed), cell_cfg))
     fingerprint = build_datamodule(cfg).load_cache().meta["fingerprint"]
     return [
         Cell(row, fraction, seed, run_key(OmegaConf.to_container(c, resolve=True), fingerprint), c)
         for row, fraction, seed, c in composed
     ]
+
+
+def row_fractions(grid: DictConfig, row: str) -> list[float]:
+    """The data fractions the grid runs ``row`` at: `grid.by_row.<row>.fractions` where the profile gives the
+    row its own (profile cpu-curve runs its curricula at 10 % only), else `grid.fractions`."""
+    own = (grid.get("by_row") or {}).get(row) or {}
+    return [float(f) for f in (own["fractions"] if "fractions" in own else grid.fractions)]
+
+
+def cell_seeds(grid: DictConfig, row: str, fraction: float) -> list[int]:
+    """The seeds of ``row`` at ``fraction``: `grid.by_row.<row>.seeds`, else `grid.by_fraction.<fraction>.seeds`
+    (profile cpu-curve: one seed at 50 and 100 %, the cpu profile's three at 10 %), else `grid.seeds`."""
+    own = (grid.get("by_row") or {}).get(row) or {}
+    if "seeds" in own:
+        return [int(x) for x in own["seeds"]]
+    for at, spec in (grid.get("by_fraction") or {}).items():
+        if math.isclose(float(at), float(fraction)) and spec and "seeds" in spec:
+            return [int(x) for x in spec["seeds"]]
+    return [int(x) for x in grid.seeds]
+
+
+def grid_triples(grid: DictConfig) -> list[tuple[str, float, int]]:
+    """Every (row, fraction, seed) of the grid, in the order rows, fractions, seeds."""
+    return [
+        (str(row), f, seed)
+        for row in grid.rows
+        for f in row_fractions(grid, str(row))
+        for seed in cell_seeds(grid, str(row), f)
+    ]
+
+
+def sweep_axis(grid: DictConfig, axis: str) -> list:
+    """Every fraction (``axis="fractions"``) or seed (``"seeds"``) of some cell, in order: Hydra's multirun
+    sweeps rows x these fractions x these seeds, and a job outside the grid (`in_grid`) returns at once."""
+    index = {"fractions": 1, "seeds": 2}[axis]
+    return sorted({t[index] for t in grid_triples(grid)})
+
+
+def in_grid(cfg: DictConfig) -> bool:
+    """Whether a composed cell (row, data fraction, seed) is one of the grid's cells (`grid_triples`)."""
+    row, fraction, seed = str(cfg.get("row")), float(cfg.data.fraction), int(cfg.seed)
+    return any(r == row and math.isclose(f, fraction) and s == seed for r, f, s in grid_triples(cfg.grid))
 
 
 def _row_error(err: OverrideError, row: str, base: list[str]) -> OverrideError:
@@ -257,6 +297,8 @@ def run_cell(cfg: DictConfig) -> str:
     _install_job_handlers()
     if _STOP.is_set():
         return "killed"
+    if not in_grid(cfg):  # in the multirun's product, left out by grid.by_row / grid.by_fraction
+        return "not in grid"
     import torch
 
     threads = cfg.grid.get("threads_per_job")
@@ -334,14 +376,13 @@ class WallTimeEstimate:
         return self.run_s * math.ceil(runs / max(1, parallel))
 
     def line(self, runs: int, parallel: int) -> str:
-        minutes = _minutes
         return (
             f"[grid] estimate on this machine: {self.cell.name} (the slowest cell) takes {self.train_step_s:.2f} s per "
             f"training step (median of {self.steps_measured}) x {self.train_batches} steps per epoch x {self.epochs} "
             f"epochs, {self.epoch_overhead_s:.1f} s (checkpoints) x "
             f"{self.saves} checkpointed epochs, plus "
-            f"{self.val_epochs} validations of {self.val_pass_s:.1f} s = about {minutes(self.run_s)} per run; {runs} runs left, "
-            f"{parallel} at a time: about {minutes(self.total_s(runs, parallel))}"
+            f"{self.val_epochs} validations of {self.val_pass_s:.1f} s = about {_minutes(self.run_s)} per run; {runs} runs left, "
+            f"{parallel} at a time: about {_minutes(self.total_s(runs, parallel))}"
         )
 
 
@@ -693,8 +734,8 @@ def sweep_argv(
         "repro-grid",
         "--multirun",
         f"experiment={','.join(str(r) for r in g.rows)}",
-        f"data.fraction={','.join(str(f) for f in g.fractions)}",
-        f"seed={','.join(str(s) for s in g.seeds)}",
+        f"data.fraction={','.join(str(f) for f in sweep_axis(g, 'fractions'))}",
+        f"seed={','.join(str(s) for s in sweep_axis(g, 'seeds'))}",
         *launcher_overrides(layout.launcher, layout.parallel, layout.parallel_given),
         *extra,
         "hydra/hydra_logging=none",  # the driver prints its own [grid] lines
@@ -740,6 +781,17 @@ def run_grid(overrides: Sequence[str]) -> int:
         return EXIT_CODES[signal.SIGINT]
 
 
+def _shape(g: DictConfig) -> str:
+    """The grid's shape in words: 16 rows x 3 fractions x 3 seeds, or where `grid.by_row` / `grid.by_fraction`
+    give some cells their own fractions or seeds, how many rows, fractions and seeds there are in all."""
+    if not (g.get("by_row") or g.get("by_fraction")):
+        return f"{len(g.rows)} rows x {len(g.fractions)} fractions x {len(g.seeds)} seeds"
+    return (
+        f"{len(g.rows)} rows at {len(sweep_axis(g, 'fractions'))} fractions with {len(sweep_axis(g, 'seeds'))} "
+        "seeds (per row and fraction as grid.by_row and grid.by_fraction say)"
+    )
+
+
 def _is_hydra(override: str) -> bool:
     return override.lstrip("+~").startswith(("hydra.", "hydra/"))
 
@@ -751,8 +803,7 @@ def _run_grid(cfg: DictConfig, own: dict[str, Any], rest: list[str], log_path: P
     tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
     cells = grid_cells(cfg, [o for o in rest if not o.startswith("profile=") and not _is_hydra(o)])
     print(
-        f"[grid] profile {cfg.profile_name}: {len(g.rows)} rows x {len(g.fractions)} fractions x {len(g.seeds)} seeds "
-        f"= {len(cells)} runs, {_length(cfg)} at {cfg.data.image_size} px; {layout.line()}; "
+        f"[grid] profile {cfg.profile_name}: {_shape(g)} = {len(cells)} runs, {_length(cfg)} at {cfg.data.image_size} px; {layout.line()}; "
         f"MLflow {cfg.tracking.uri} experiment {cfg.experiment_name}; library log {log_path}",
         flush=True,
     )

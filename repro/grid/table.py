@@ -311,6 +311,26 @@ def convergence_footnotes(table: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
+def wall_time_note(runs: pd.DataFrame) -> str:
+    """A paragraph under Table 1: the finished runs' training time (their `train_wall_s` tags, measured on the
+    machine that trained each) in all and per data fraction, and the precisions they trained in; empty when no
+    finished run has the tag."""
+    done = runs[(runs["status"] == "FINISHED") & runs["train_wall_s"].notna()] if len(runs) else runs
+    if not len(done):
+        return ""
+    parts = [
+        f"{round(100 * f)} %: {len(g)} runs, {g['train_wall_s'].sum() / 3600:.1f} h"
+        for f, g in done.groupby("fraction", sort=True)
+    ]
+    precisions = ", ".join(f"{p} ({n})" for p, n in done["precision"].fillna("").value_counts().items())
+    return (
+        f"\nTraining time of these runs (`train_wall_s`, each measured where it trained; `table1_runs.csv` per "
+        f"run): {done['train_wall_s'].sum() / 3600:.1f} h summed over runs ({'; '.join(parts)}); a grid "
+        f"running `grid.parallel` of them at a time takes about this sum over that number. Precision: "
+        f"{precisions}.\n"
+    )
+
+
 def render_latex(table: pd.DataFrame, caption: str) -> str:
     cols = "llll" + "rr" * len(FRACTIONS)
     lines = [
@@ -491,7 +511,7 @@ def write_tables(
         "runs_csv": out_dir / "table1_runs.csv",
         "readings_md": out_dir / "table1_readings.md",
     }
-    paths["md"].write_text(render_markdown(table, caption))
+    paths["md"].write_text(render_markdown(table, caption) + wall_time_note(runs))
     paths["readings_md"].write_text(render_readings(table, readings_caption(reading, selection)))
     table.to_csv(paths["csv"], index=False)
     paths["tex"].write_text(render_latex(table, caption))

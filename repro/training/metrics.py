@@ -65,8 +65,9 @@ class CountingMetrics:
     ) -> None:
         """All tensors are per sample (`[B]`), `step_pred`/`labels`/`frame_pred` per padded step `[B, L]`.
 
-        `losses` maps a name (`loss`, `count_loss`, `motor_loss`, ...) to its per-sample values; a
-        `motor_loss` entry also gives `joint_mse` (the unweighted next-step MSE).
+        `losses` maps a name (`loss`, `count_loss`, `motor_loss`, ..., and the gate's `gate_visual`,
+        `gate_motor`) to its per-sample values, each averaged over the epoch; a `motor_loss` entry also gives
+        `joint_mse` (the unweighted next-step MSE).
         """
         truth = _cpu(ball_count)
         self.n += int(truth.shape[0])

@@ -147,7 +147,7 @@ class EmbodiedModule(CountingModule):
             ball_count=batch["ball_count"],
             final_pred=final_pred,
             true_final_pred=gather_steps(step_pred, true_final_steps(batch["sequence_length"])),
-            losses=losses,
+            losses={**losses, **gate_means(out.gate_weights, batch["sequence_length"])},
             step_pred=step_pred,
             labels=batch["labels"],
         )
@@ -163,6 +163,18 @@ class EmbodiedModule(CountingModule):
                 **{f"hidden_layer{i + 1}": h.half() for i, h in enumerate(out.hidden_states)},
             )
         return losses["loss"].mean()
+
+
+def gate_means(gate_weights: Tensor | None, sequence_length: Tensor) -> dict[str, Tensor]:
+    """Per sequence, the modality gate's mean weight of each stream over the real (unpadded) steps, logged as
+    `gate_visual` and `gate_motor` (they sum to 1); nothing without the gate. The official trainer's gate can
+    shut a stream (docs/discrepancies.md "The recipe"): these show whether it did."""
+    if gate_weights is None:
+        return {}
+    steps = torch.arange(gate_weights.shape[1], device=gate_weights.device)
+    real = (steps[None, :] < sequence_length[:, None].to(gate_weights.device)).to(gate_weights.dtype)
+    mean = (gate_weights * real[..., None]).sum(1) / real.sum(1, keepdim=True)  # [B, 2]
+    return {"gate_visual": mean[:, 0].float(), "gate_motor": mean[:, 1].float()}
 
 
 class SingleImageModule(CountingModule):

@@ -106,6 +106,10 @@ def retry(fn: Callable[..., T], *args: Any, attempts: int = 30, **kwargs: Any) -
     raise AssertionError("unreachable")
 
 
+# The precision a run trained in, resolved (`auto-bf16` -> bf16-mixed or 32-true)
+PRECISION_TAG = "precision"
+
+
 def dataset_condition(cfg: Mapping[str, Any]) -> str:
     """The dataset condition of a run's config (`dataset.conditions`: as_recorded | shuffled | fixed)."""
     return str((cfg.get("dataset") or {}).get("conditions") or DEFAULT_CONDITION)
@@ -193,6 +197,7 @@ def run_tags(cfg: Mapping[str, Any], dataset_fingerprint: str) -> dict[str, str]
         "seed": str(cfg["seed"]),
         CONDITION_TAG: dataset_condition(cfg),
         "model_kind": str(cfg["model"]["kind"]),
+        PRECISION_TAG: str(_trainer_identity(cfg.get("trainer")).get("precision", "")),
         "profile": str(cfg.get("profile_name")),
         "dataset": str(cfg["dataset"]["name"]),
         "dataset_fingerprint": str(dataset_fingerprint),
