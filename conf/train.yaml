@@ -65,7 +65,7 @@ arms:                           # `repro arms`: studies of single runs beside th
 grid:                           # what `repro grid` sweeps (each profile sets its own)
   rows: ${experiment_rows:}       # every Table 1 row, from the catalogue (repro/experiments.py)
   fractions: [0.1, 0.5, 1.0]
-  by_row: null                  # {row: {fractions: [...], seeds: [...]}}: rows at other fractions or seeds (profile cpu-curve)
+  by_row: null                  # {row: {fractions: [...], seeds: [...], by_fraction: {f: {seeds: [...]}}}}: rows at other fractions or seeds (profile cpu-curve)
   by_fraction: null             # {fraction: {seeds: [...]}}: other seeds at a fraction (a row's by_row seeds win)
   seeds: [2048, 4096, 8192]
   parallel: null                # local processes at a time; null: cores / threads_per_job

@@ -227,11 +227,11 @@ def test_grid_by_row_and_by_fraction_give_cells_their_own_fractions_and_seeds(tm
     data = write_fake_dataset(tmp_path / "fake", total=60)
     over = [
         f"dataset.out_dir={data}",
-        "grid.rows=[E3,V1]",
         "grid.fractions=[0.1,1.0]",
         "grid.seeds=[2048,4096]",
         "grid.by_fraction={1.0: {seeds: [2048]}}",
-        "grid.by_row={V1: {fractions: [0.1], seeds: [8192]}}",
+        "grid.by_row={V1: {fractions: [0.1], seeds: [8192]}, V2: {fractions: [0.1,1.0], by_fraction: {1.0: {seeds: [4096]}}}}",
+        "grid.rows=[E3,V1,V2]",
     ]
     cfg = compose("train", ["profile=smoke", *over])
     cells = grid_cells(cfg, over)
@@ -240,10 +240,13 @@ def test_grid_by_row_and_by_fraction_give_cells_their_own_fractions_and_seeds(tm
         ("E3", 0.1, 4096),
         ("E3", 1.0, 2048),
         ("V1", 0.1, 8192),
+        ("V2", 0.1, 2048),  # a row's own by_fraction gives 1.0 its seed; at 0.1 the grid's seeds
+        ("V2", 0.1, 4096),
+        ("V2", 1.0, 4096),  # the row's own seed at 1.0 wins over grid.by_fraction's 2048
     ]
     argv = sweep_argv(cfg, sweep.job_layout(cfg, "local", 1), over)
-    assert {"experiment=E3,V1", "data.fraction=0.1,1.0", "seed=2048,4096,8192"} <= set(argv)
-    assert sweep._shape(cfg.grid).startswith("2 rows at 2 fractions with 3 seeds")
+    assert {"experiment=E3,V1,V2", "data.fraction=0.1,1.0", "seed=2048,4096,8192"} <= set(argv)
+    assert sweep._shape(cfg.grid).startswith("3 rows at 2 fractions with 3 seeds")
 
     def cell(row: str, fraction: float, seed: int):
         return compose(
@@ -252,21 +255,31 @@ def test_grid_by_row_and_by_fraction_give_cells_their_own_fractions_and_seeds(tm
         )
 
     assert all(in_grid(cell(c.row, c.fraction, c.seed)) for c in cells)
-    outside = [cell("V1", 1.0, 8192), cell("V1", 0.1, 2048), cell("E3", 1.0, 4096), cell("E3", 0.1, 8192)]
+    outside = [
+        cell("V1", 1.0, 8192),
+        cell("V1", 0.1, 2048),
+        cell("E3", 1.0, 4096),
+        cell("E3", 0.1, 8192),
+        cell("V2", 1.0, 2048),
+    ]
     assert not any(in_grid(c) for c in outside)
-    assert [run_cell(c) for c in outside] == ["not in grid"] * 4
+    assert [run_cell(c) for c in outside] == ["not in grid"] * 5
     tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
     assert tracker.runs() == []  # nothing was trained or recorded for them
 
 
 def test_profile_cpu_curve_cells():
-    """cpu-curve: the four rows at 10 % with the cpu profile's three seeds, at 50 and 100 % with one; the
-    curricula at 10 % with two: 4 x 3 + 4 x 2 + 2 x 2 = 24 cells."""
+    """cpu-curve: the four rows at 10 % with the cpu profile's three seeds, at 50 and 100 % with one, E3 with two
+    there (claim 9 reads its jPCA at every fraction); the curricula at 10 % with two: 4 x 3 + 3 x 2 + 2 x 2 + 2 x 2
+    = 26 cells."""
     from repro.grid.sweep import grid_triples
 
     g = compose("train", ["profile=cpu-curve"]).grid
     triples = grid_triples(g)
-    assert len(triples) == 24
+    assert len(triples) == 26
     assert {s for r, f, s in triples if r == "E3" and f == 0.1} == {2048, 4096, 8192}
+    assert {(f, s) for r, f, s in triples if r == "E3" and f > 0.1} == {
+        (f, s) for f in (0.5, 1.0) for s in (2048, 4096)
+    }
     assert {s for r, f, s in triples if r == "V2" and f == 1.0} == {2048}
     assert {(f, s) for r, f, s in triples if r == "E1"} == {(0.1, 2048), (0.1, 4096)}

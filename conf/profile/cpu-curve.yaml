@@ -1,15 +1,15 @@
 # @package _global_
 # The rest of Table 1 on a 2-core CPU: the data-efficiency curve (E3, E6, V1, V2 at 10, 50 and 100 % data) and
 # the sorted curricula (E1 easy-to-hard, E2 hard-to-easy) at 10 % with two seeds; the 50 and 100 % cells with one
-# seed, the 10 % cells with the cpu profile's three. Everything else is the cpu profile (its recipe, 64 px,
+# seed (E3: two), the 10 % cells with the cpu profile's three. Everything else is the cpu profile (its recipe, 64 px,
 # precision), and the budget is the cpu profile's 10 % cell in optimizer steps: 750 steps at every fraction (250
 # epochs at 10 %, 50 at 50 %, 25 at 100 %), validated every 15 steps (every 5 epochs at 10 %, every epoch at 50
 # and 100 %: 50, 50 and 25 validations, enough for the convergence rule, which cannot judge 5), so the 10 % cells
 # of E3, E6, V1 and V2 are the cpu profile's own runs (one run key) and only the new cells train.
 # Equal steps, not the paper's equal epochs: the paper's 250 epochs at 100 % data are 7500 steps, ten times this
 # budget (docs/grid.md "The cpu-curve profile", with its measured wall time; docs/discrepancies.md "The gap
-# decomposed"). One seed at 50 and 100 % (2048): three would triple its hours on two cores, and the claims read
-# at those fractions (claim 9) are not testable, as every claim needs two seeds. Early stop
+# decomposed"). One seed at 50 and 100 % (2048) for E6, V1 and V2: three would triple its hours on two cores; E3
+# has a second (4096) there, because claim 9 reads E3's jPCA at every fraction and a claim needs two seeds. Early stop
 # (callbacks=early_stop) stays off: at 750 steps the 10 % runs are still learning when the budget ends, and
 # enabling it would give every cell a new run key. Outputs in paper_figures/cpu-curve/.
 defaults:
@@ -28,6 +28,7 @@ grid:
     0.5: {seeds: [2048]}
     1.0: {seeds: [2048]}
   by_row:                       # the curricula: 10 % only, two seeds (the claims need two)
+    E3: {by_fraction: {0.5: {seeds: [2048, 4096]}, 1.0: {seeds: [2048, 4096]}}}   # claim 9 at 50 and 100 %
     E1: {fractions: [0.1], seeds: [2048, 4096]}
     E2: {fractions: [0.1], seeds: [2048, 4096]}
 table:

@@ -96,15 +96,26 @@ def row_fractions(grid: DictConfig, row: str) -> list[float]:
 
 
 def cell_seeds(grid: DictConfig, row: str, fraction: float) -> list[int]:
-    """The seeds of ``row`` at ``fraction``: `grid.by_row.<row>.seeds`, else `grid.by_fraction.<fraction>.seeds`
-    (profile cpu-curve: one seed at 50 and 100 %, the cpu profile's three at 10 %), else `grid.seeds`."""
+    """The seeds of ``row`` at ``fraction``, the most particular setting first: `grid.by_row.<row>.by_fraction.
+    <fraction>.seeds` (profile cpu-curve: E3's second seed at 50 and 100 %, for claim 9), else `grid.by_row.<row>.
+    seeds`, else `grid.by_fraction.<fraction>.seeds` (cpu-curve: one seed at 50 and 100 %, the cpu profile's three
+    at 10 %), else `grid.seeds`."""
     own = (grid.get("by_row") or {}).get(row) or {}
+    own_at = _at_fraction(own.get("by_fraction"), fraction)
+    if own_at is not None:
+        return own_at
     if "seeds" in own:
         return [int(x) for x in own["seeds"]]
-    for at, spec in (grid.get("by_fraction") or {}).items():
+    at = _at_fraction(grid.get("by_fraction"), fraction)
+    return at if at is not None else [int(x) for x in grid.seeds]
+
+
+def _at_fraction(by_fraction: Any, fraction: float) -> list[int] | None:
+    """The seeds a ``by_fraction`` mapping gives ``fraction``, or None where it gives none."""
+    for at, spec in (by_fraction or {}).items():
         if math.isclose(float(at), float(fraction)) and spec and "seeds" in spec:
             return [int(x) for x in spec["seeds"]]
-    return [int(x) for x in grid.seeds]
+    return None
 
 
 def grid_triples(grid: DictConfig) -> list[tuple[str, float, int]]:
