@@ -207,8 +207,7 @@ def test_resume_after_kill_gives_the_same_metrics_as_an_uninterrupted_run(tmp_pa
         "data.batch_size=4",
     ]
     straight = train(_cfg(tmp_path / "a", dataset, *overrides))
-    # same seed, same CPU, same metrics: checked once (the cadence does not enter it), which keeps CI shorter
-    twin = train(_cfg(tmp_path / "b", dataset, *overrides)) if val_every == 1 else None
+    twin = train(_cfg(tmp_path / "b", dataset, *overrides))  # same seed, same CPU, same metrics
     runs = tmp_path / "c"
     env = {**os.environ, "REPRO_RUNS_DIR": str(runs)}
     cmd = [sys.executable, "-m", "repro.cli", "train", "profile=smoke", f"dataset.out_dir={dataset}",
@@ -224,14 +223,14 @@ def test_resume_after_kill_gives_the_same_metrics_as_an_uninterrupted_run(tmp_pa
     assert client.get_run(resumed.run_id).info.status == "FINISHED"
     for key in ("val/loss", "val/final_accuracy", "train/loss", "val/joint_mse"):
         a = _history(_client(tmp_path / "a"), straight.run_id, key)
+        b = _history(_client(tmp_path / "b"), twin.run_id, key)
         c = _history(client, resumed.run_id, key)
         assert (
             sorted(a)
             == sorted(c)
             == (list(range(val_every, 7, val_every)) if key.startswith("val/") else [1, 2, 3, 4, 5, 6])
         )
-        if twin is not None:
-            assert a == _history(_client(tmp_path / "b"), twin.run_id, key), key
+        assert a == b, key
         assert a == pytest.approx(c, rel=1e-6, abs=1e-9), key
 
 
