@@ -145,6 +145,14 @@ ROWS: tuple[Row, ...] = (
     # Beyond the paper: how much of the embodied model's counting its joints carry alone (docs/models.md).
     Row("E3-joints", _EMB, False, False, _RND, "#1f3f66", variant_of="E3", note="joints only, no visual stream",
         overrides={"model.visual_stream": False}),
+    # The authors' earlier pipeline, whose real-data training logs are the package's anchor (docs/anchor.md):
+    # its models (repro/models/earlier.py), its 7 z-scored joints and its batches; profile `earlier` is its recipe.
+    Row("E0", _EMB, False, False, _RND, "#6a51a3", note="the authors' earlier model",
+        overrides={"model._target_": "repro.models.EarlierEmbodiedModel", "model.num_layers": 1,
+                   "model.motor_input": "zscore", "data.joint_indices": list(range(7)), "data.batch_size": 16}),
+    Row("V0", _IMG, False, colour="#a6611a", note="the authors' earlier single-image CNN, every real frame",
+        overrides={"model._target_": "repro.models.EarlierSingleImageClassifier", "model.frames_mode": "all_real",
+                   "data.batch_size": 4}),
 )  # fmt: skip
 
 

@@ -186,6 +186,22 @@ class CountingDataModule(L.LightningDataModule):
         self.train_set = SequenceDataset(cache, train_rows, self.joint_indices, self.max_len)
         self.val_set = SequenceDataset(cache, cache.splits[VAL], self.joint_indices, self.max_len)
 
+    def joint_statistics(self) -> dict[str, np.ndarray]:
+        """Per selected joint, over the training split's real frames: ``mean`` and ``std`` of the angles, and
+        ``change_std``, the standard deviation of the step-to-step changes within a sequence (0 at step 0 is
+        not counted). What `model.motor_input` standardises with (repro.training.modules.EmbodiedModule)."""
+        if not hasattr(self, "train_set"):
+            self.setup("fit")
+        cache, rows, cols = self.train_set.cache, self.train_set.rows, self.train_set.joint_indices
+        angles, changes = [], []
+        for row in rows:
+            a, b = int(cache.offsets[row]), int(cache.offsets[row + 1])
+            joints = np.asarray(cache.joints[a:b][:, cols], dtype=np.float64)
+            angles.append(joints)
+            changes.append(np.diff(joints, axis=0))
+        angles_all, changes_all = np.concatenate(angles), np.concatenate(changes)
+        return {"mean": angles_all.mean(0), "std": angles_all.std(0), "change_std": changes_all.std(0)}
+
     def train_dataloader(self) -> DataLoader:
         sampler = CurriculumSampler(self.train_set.ball_count, self.curriculum, self.seed, self.order_seed)
         return DataLoader(

@@ -4,6 +4,7 @@ See docs/models.md for layer sizes and which defaults follow the paper and which
 """
 
 from repro.models.baselines import SequencePoolingClassifier, SingleImageClassifier, pool_steps
+from repro.models.earlier import EarlierEmbodiedModel, EarlierSingleImageClassifier
 from repro.models.embodied import EmbodiedCountingModel, EmbodiedOutput, ModalityGate, StackedLSTM
 from repro.models.encoders import (
     CONV_LAYERS,
@@ -39,6 +40,8 @@ from repro.models.reference import (
 
 __all__ = [
     "CONV_LAYERS",
+    "EarlierEmbodiedModel",
+    "EarlierSingleImageClassifier",
     "EmbodiedCountingModel",
     "EmbodiedOutput",
     "GradCAMResult",

@@ -16,7 +16,7 @@ from torch import Tensor
 from repro.models.embodied import EmbodiedOutput
 
 CountLossSteps = Literal["all", "final"]
-FramesMode = Literal["final", "all_padded"]
+FramesMode = Literal["final", "all_padded", "all_real"]
 
 
 def embodied_losses(
@@ -65,15 +65,18 @@ def single_image_losses(
       ``loss [B]``: ``"final"`` = CE of each sequence's final real frame (paper: "the final image");
         ``"all_padded"`` = mean over the L padded steps of the per-frame CE (official: every padded frame is a
         sample, so the last frame counts L-N times); the batch mean of this equals the official CE over B*L
-        frames, without running the encoder on duplicates.
+        frames, without running the encoder on duplicates;
+        ``"all_real"`` = mean over the sequence's real frames (the earlier pipeline's V0: every real frame is a
+        sample; its frame-weighted batch loss is the mean of ``distinct_loss``).
+      ``distinct_loss [F]``: CE of each distinct frame; ``real_steps [B, L]``: 1 at real steps, 0 at padded ones.
       ``frame_loss [B, L]``: CE of each padded step's frame.
       ``final_logits [B, C]``, ``final_pred [B]``: "the" prediction per sequence (final real frame).
       ``frame_pred [B, L]``: prediction per padded step (official per-frame accuracy = mean of
         ``frame_pred == ball_count[:, None]``).
     """
     frame_index, ball_count = batch["frame_index"], batch["ball_count"]
-    if frames_mode not in ("final", "all_padded"):
-        raise ValueError(f"frames_mode must be 'final' or 'all_padded', got {frames_mode!r}")
+    if frames_mode not in ("final", "all_padded", "all_real"):
+        raise ValueError(f"frames_mode must be 'final', 'all_padded' or 'all_real', got {frames_mode!r}")
     # Each distinct frame belongs to one sequence, so it has one label: CE once per frame, then gather.
     # A frame no step refers to (none in DataModule batches) gets ignore_index, i.e. loss 0.
     frame_label = torch.full((logits.shape[0],), -100, dtype=ball_count.dtype, device=ball_count.device)
@@ -83,14 +86,28 @@ def single_image_losses(
 
     final = final_frame_index(batch)
     final_logits = logits[final]
-    loss = distinct_loss[final] if frames_mode == "final" else frame_loss.mean(dim=1)
+    real = _real_steps(batch)  # [B, L]
+    if frames_mode == "final":
+        loss = distinct_loss[final]
+    elif frames_mode == "all_padded":
+        loss = frame_loss.mean(dim=1)
+    else:
+        loss = (frame_loss * real).sum(dim=1) / real.sum(dim=1)
     return {
         "loss": loss,
+        "distinct_loss": distinct_loss,
         "frame_loss": frame_loss,
+        "real_steps": real,
         "final_logits": final_logits,
         "final_pred": final_logits.argmax(dim=-1),
         "frame_pred": logits.argmax(dim=-1)[frame_index],
     }
+
+
+def _real_steps(batch: dict[str, Tensor]) -> Tensor:
+    """``[B, L]`` float mask of each sequence's real (unpadded) steps."""
+    steps = torch.arange(batch["frame_index"].shape[1], device=batch["frame_index"].device)
+    return (steps[None, :] < batch["sequence_length"][:, None]).float()
 
 
 def sequence_pooling_losses(logits: Tensor, batch: dict[str, Tensor]) -> Tensor:

@@ -62,8 +62,10 @@ class CountingMetrics:
         step_pred: Tensor | None = None,
         labels: Tensor | None = None,
         frame_pred: Tensor | None = None,
+        frame_weight: Tensor | None = None,
     ) -> None:
-        """All tensors are per sample (`[B]`), `step_pred`/`labels`/`frame_pred` per padded step `[B, L]`.
+        """All tensors are per sample (`[B]`), `step_pred`/`labels`/`frame_pred` per padded step `[B, L]`;
+        `frame_weight` `[B, L]` weighs each step's frame in `frame_accuracy` (e.g. 0 at padded steps).
 
         `losses` maps a name (`loss`, `count_loss`, `motor_loss`, ..., and the gate's `gate_visual`,
         `gate_motor`) to its per-sample values, each averaged over the epoch; a `motor_loss` entry also gives
@@ -76,7 +78,9 @@ class CountingMetrics:
         if step_pred is not None and labels is not None:
             self._step.update((_cpu(step_pred) == _cpu(labels)).double())
         if frame_pred is not None:
-            self._frame.update((_cpu(frame_pred) == truth.unsqueeze(1)).double())
+            correct = (_cpu(frame_pred) == truth.unsqueeze(1)).double()
+            weight = 1.0 if frame_weight is None else _cpu(frame_weight).double()
+            self._frame.update(correct, weight)
         self._confusion.update(_cpu(final_pred).clamp(0, self.num_classes - 1), truth)
         self._true_final.update((_cpu(true_final_pred) == truth).double())
 

@@ -29,6 +29,7 @@ from repro.models import (
 from repro.training.metrics import CountingMetrics, gather_steps, true_final_steps
 
 MODEL_KINDS = ("embodied", "single_image", "sequence_pooling")
+MOTOR_INPUTS = ("raw", "zscore", "change")
 
 
 class CountingModule(L.LightningModule):
@@ -131,9 +132,63 @@ class CountingModule(L.LightningModule):
 
 
 class EmbodiedModule(CountingModule):
-    """Embodied model: count CE (every step, or the final step) + lambda * next-step joint MSE."""
+    """Embodied model: count CE (every step, or the final step) + lambda * next-step joint MSE.
+
+    `model.motor_input` is the form the joints enter in, as input and as the next-step target alike: ``raw``
+    (the angles, official), ``zscore`` (each joint standardised with the training split's mean and standard
+    deviation over its real frames: the authors' earlier pipeline) or ``change`` (the step-to-step difference,
+    0 at step 0, divided by the training split's standard deviation of those differences). The statistics are
+    taken from the DataModule when training starts, kept in the module's `motor_shift` and `motor_scale`
+    buffers (so in every checkpoint and resumed run) and logged once as `motor/<stat>_<joint>` metrics."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.motor_input = str(self.model_cfg.get("motor_input", "raw"))
+        if self.motor_input not in MOTOR_INPUTS:
+            raise ValueError(f"model.motor_input: must be one of {', '.join(MOTOR_INPUTS)}, not {self.motor_input!r}")
+        joint_dim = int(kwargs["joint_dim"])
+        self.register_buffer("motor_shift", torch.zeros(joint_dim))
+        self.register_buffer("motor_scale", torch.ones(joint_dim))
+        self.register_buffer("motor_fitted", torch.tensor(self.motor_input == "raw"))
+
+    def on_fit_start(self) -> None:
+        if bool(self.motor_fitted):
+            return
+        datamodule = getattr(self.trainer, "datamodule", None)
+        if datamodule is None or not hasattr(datamodule, "joint_statistics"):
+            raise ValueError(f"model.motor_input={self.motor_input} needs a DataModule with joint_statistics()")
+        stats = datamodule.joint_statistics()
+        if self.motor_input == "zscore":
+            shift, scale = stats["mean"], stats["std"]
+        else:
+            shift, scale = np.zeros_like(stats["change_std"]), stats["change_std"]
+        self.motor_shift.copy_(torch.as_tensor(shift, dtype=self.motor_shift.dtype))
+        self.motor_scale.copy_(torch.as_tensor(np.maximum(scale, 1e-8), dtype=self.motor_scale.dtype))
+        self.motor_fitted.fill_(True)
+
+    def motor_features(self, joints: Tensor) -> Tensor:
+        """``joints [B, L, J]`` in the form `model.motor_input` names (the class docstring)."""
+        if self.motor_input == "raw":
+            return joints
+        if self.motor_input == "change":
+            joints = torch.cat([joints[:, :1], joints], dim=1).diff(dim=1)
+        return (joints - self.motor_shift.to(joints.dtype)) / self.motor_scale.to(joints.dtype)
+
+    def on_train_epoch_start(self) -> None:
+        super().on_train_epoch_start()
+        if hasattr(self.net, "set_epoch"):  # E0's teacher-forcing schedule follows the epoch
+            self.net.set_epoch(self.current_epoch)
+
+    def on_validation_epoch_end(self) -> None:
+        super().on_validation_epoch_end()
+        if self.motor_input != "raw" and not self.trainer.sanity_checking and self.current_epoch == 0:
+            for j, (shift, scale) in enumerate(zip(self.motor_shift.tolist(), self.motor_scale.tolist(), strict=True)):
+                self.epoch_metrics[f"motor/shift_{j}"] = shift
+                self.epoch_metrics[f"motor/scale_{j}"] = scale
 
     def forward_batch(self, batch: dict[str, Any], stage: str) -> Tensor:
+        if self.motor_input != "raw":
+            batch = {**batch, "joints": self.motor_features(batch["joints"])}
         out = self.net(batch["frames"], batch["frame_index"], batch["joints"])
         losses = embodied_losses(
             out,
@@ -179,7 +234,8 @@ def gate_means(gate_weights: Tensor | None, sequence_length: Tensor) -> dict[str
 
 class SingleImageModule(CountingModule):
     """V1/V3. `frames_mode="final"` (paper): each sequence's final frame; `"all_padded"` (official): every
-    padded frame is a sample with label ball_count."""
+    padded frame is a sample with label ball_count; `"all_real"` (V0, the earlier pipeline): every real frame is
+    a sample with label ball_count, the loss a mean over frames and `frame_accuracy` over real frames."""
 
     def forward_batch(self, batch: dict[str, Any], stage: str) -> Tensor:
         mode = self.model_cfg["frames_mode"]
@@ -192,14 +248,18 @@ class SingleImageModule(CountingModule):
             pred, frame_pred, used = logits.argmax(-1), None, final
         else:
             feats = self.net.visual_encoder(batch["frames"])
-            res = single_image_losses(self.net.head(feats), batch, frames_mode="all_padded")
+            res = single_image_losses(self.net.head(feats), batch, frames_mode=mode)
             loss, pred, frame_pred, used = res["loss"], res["final_pred"], res["frame_pred"], None
+        weight = None
+        if mode == "all_real":  # per frame: every real frame weighs one, as a sample of its own
+            loss, weight = res["distinct_loss"], res["real_steps"]
         self.metrics[stage].update(
             ball_count=batch["ball_count"],
             final_pred=pred,
             true_final_pred=pred,
             losses={"loss": loss},
             frame_pred=frame_pred,
+            frame_weight=weight,
         )
         if stage == "val":
             # every padded frame's prediction too, when there is one: the per-sequence score of the official
@@ -233,6 +293,7 @@ MODULE_SETTINGS = (
     "joint_loss_weight",
     "count_loss_steps",
     "frames_mode",
+    "motor_input",
 )
 NETWORKS = {  # the network of each kind, for exported weights written before `model._target_` existed
     "embodied": "repro.models.EmbodiedCountingModel",
