@@ -58,6 +58,9 @@ table:                          # `repro table`: Table 1 from the MLflow store
   reading: last_real            # last_real: the last real frame (paper, official ranking) | padded_final | all_steps
   selection: best               # best: lowest validation loss (the kept checkpoint) | last: last epoch | max
 
+anchor:                         # `repro anchor`: the twin against the real recordings (repro/figures/anchor.py)
+  out_dir: ${repo_root:}/paper_figures/anchor
+
 arms:                           # `repro arms`: studies of single runs beside the grid (repro/grid/arms.py)
   study: recipe                 # recipe (docs/discrepancies.md "The recipe") | gap ("The gap decomposed")
   run: false                    # true: first train the study's arms that have no finished run

@@ -236,6 +236,12 @@ def _arms(cfg: DictConfig, overrides: Sequence[str] = ()) -> int:
     return arms_main(cfg, [o for o in overrides if not o.startswith("arms.")])
 
 
+def _anchor(cfg: DictConfig) -> int:
+    from repro.figures.anchor import main as anchor_main
+
+    return anchor_main(cfg)
+
+
 def _grid(overrides: list[str]) -> int:
     from repro.grid.sweep import run_grid
 
@@ -265,6 +271,11 @@ COMMANDS: dict[str, tuple[str | None, Callable[[Any], int], str]] = {
         "train",
         _arms,
         "the recipe and gap studies: single runs beside the grid, every reading (arms.study=recipe|gap)",
+    ),
+    "anchor": (
+        "train",
+        _anchor,
+        "the twin against the real recordings: E0/V0 over the real curves, the schedules -> paper_figures/anchor/",
     ),
     "grid": (
         None,

@@ -145,6 +145,12 @@ ROWS: tuple[Row, ...] = (
     # Beyond the paper: how much of the embodied model's counting its joints carry alone (docs/models.md).
     Row("E3-joints", _EMB, False, False, _RND, "#1f3f66", variant_of="E3", note="joints only, no visual stream",
         overrides={"model.visual_stream": False}),
+    # The nulls of the claims: E3 with zeros for its joints (frames only), and for its joints and frames (a clock:
+    # it can learn only the step number and the training prior).
+    Row("E3-frames", _EMB, False, False, _RND, "#5e88b8", variant_of="E3", note="frames only, joints zeroed",
+        overrides={"model.zero_inputs": "joints"}),
+    Row("E3-clock", _EMB, False, False, _RND, "#999999", variant_of="E3", note="clock only: constant inputs",
+        overrides={"model.zero_inputs": "all"}),
     # The authors' earlier pipeline, whose real-data training logs are the package's anchor (docs/anchor.md):
     # its models (repro/models/earlier.py), its 7 z-scored joints and its batches; profile `earlier` is its recipe.
     Row("E0", _EMB, False, False, _RND, "#6a51a3", note="the authors' earlier model",

@@ -9,6 +9,7 @@ lstm_dropout: 0.3          # paper 0.3; official code 0.1
 mlp_dropout: 0.1
 modality_gate: false       # the official code's softmax gate (on in half of its grid)
 motor_input: raw           # raw: joint angles (official) | zscore: train-split z-scores (earlier pipeline) | change: step differences / their train std
+zero_inputs: none          # none | joints: zeros for the joints (frames only) | all: zeros for joints and frames (clock only)
 visual_stream: true        # false: joints only, no visual encoder, frames never encoded (beyond the paper; docs/models.md)
 hidden_size: 512
 num_layers: 2

@@ -43,7 +43,12 @@ class EarlierCNN(nn.Module):
         layers: list[nn.Module] = []
         width = 3
         for out in channels:
-            layers += [nn.Conv2d(width, out, 3, padding=1), nn.BatchNorm2d(out), nn.ReLU(inplace=True), nn.MaxPool2d(2)]
+            layers += [
+                nn.Conv2d(width, out, 3, padding=1),
+                nn.BatchNorm2d(out),
+                nn.ReLU(inplace=True),
+                nn.MaxPool2d(2),
+            ]
             width = out
         self.cnn = nn.Sequential(*layers)
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
@@ -103,7 +108,11 @@ class EarlierEmbodiedModel(nn.Module):
         if modality_gate or not visual_stream:
             raise ValueError("the earlier model (E0) has no modality_gate and always its visual stream")
         self.num_classes, self.joint_dim, self.feature_dim = num_classes, joint_dim, feature_dim
-        self.tf_start, self.tf_decay, self.tf_min = teacher_forcing_start, teacher_forcing_decay, teacher_forcing_min
+        self.tf_start, self.tf_decay, self.tf_min = (
+            teacher_forcing_start,
+            teacher_forcing_decay,
+            teacher_forcing_min,
+        )
         self.epoch = 0
         self.visual_stream = True  # the module's capture reads it: every frame is encoded
         self.cnn = EarlierCNN()

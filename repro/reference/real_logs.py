@@ -170,7 +170,7 @@ def read_logs(checkout: Path, models: Iterable[str] = tuple(LOGS)) -> pd.DataFra
             raise FileNotFoundError(f"{folder}: no slurm-*.out logs")
         for log in logs:
             frame = parse_log(log.read_text(errors="replace"), str(log), family)
-            frame.insert(0, "joint_loss_weight", weight)
+            frame.insert(0, "joint_loss_weight", math.nan if weight is None else weight)
             frame.insert(0, "family", family)
             frame.insert(0, "model", model)
             frame.insert(0, "source", f"{SOURCE_REPO}@{SOURCE_COMMIT}:Runing_Script/{model}/{log.name}")

@@ -30,6 +30,7 @@ from repro.training.metrics import CountingMetrics, gather_steps, true_final_ste
 
 MODEL_KINDS = ("embodied", "single_image", "sequence_pooling")
 MOTOR_INPUTS = ("raw", "zscore", "change")
+ZERO_INPUTS = ("none", "joints", "all")  # `model.zero_inputs`: what the embodied model is given as zeros
 
 
 class CountingModule(L.LightningModule):
@@ -139,24 +140,37 @@ class EmbodiedModule(CountingModule):
     deviation over its real frames: the authors' earlier pipeline) or ``change`` (the step-to-step difference,
     0 at step 0, divided by the training split's standard deviation of those differences). The statistics are
     taken from the DataModule when training starts, kept in the module's `motor_shift` and `motor_scale`
-    buffers (so in every checkpoint and resumed run) and logged once as `motor/<stat>_<joint>` metrics."""
+    buffers (so in every checkpoint and resumed run) and logged once as `motor/<stat>_<joint>` metrics.
+
+    `model.zero_inputs` gives the model zeros instead of its joints (``joints``: a frames-only model, whose
+    next-step target is then zero too) or instead of its joints and frames (``all``: a clock-only network of the
+    same architecture, which can learn only the step number and the training prior: the null of the claims)."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.motor_input = str(self.model_cfg.get("motor_input", "raw"))
         if self.motor_input not in MOTOR_INPUTS:
-            raise ValueError(f"model.motor_input: must be one of {', '.join(MOTOR_INPUTS)}, not {self.motor_input!r}")
+            raise ValueError(
+                f"model.motor_input: must be one of {', '.join(MOTOR_INPUTS)}, not {self.motor_input!r}"
+            )
         joint_dim = int(kwargs["joint_dim"])
         self.register_buffer("motor_shift", torch.zeros(joint_dim))
         self.register_buffer("motor_scale", torch.ones(joint_dim))
         self.register_buffer("motor_fitted", torch.tensor(self.motor_input == "raw"))
+        self.zero_inputs = str(self.model_cfg.get("zero_inputs", "none"))
+        if self.zero_inputs not in ZERO_INPUTS:
+            raise ValueError(
+                f"model.zero_inputs: must be one of {', '.join(ZERO_INPUTS)}, not {self.zero_inputs!r}"
+            )
 
     def on_fit_start(self) -> None:
         if bool(self.motor_fitted):
             return
         datamodule = getattr(self.trainer, "datamodule", None)
         if datamodule is None or not hasattr(datamodule, "joint_statistics"):
-            raise ValueError(f"model.motor_input={self.motor_input} needs a DataModule with joint_statistics()")
+            raise ValueError(
+                f"model.motor_input={self.motor_input} needs a DataModule with joint_statistics()"
+            )
         stats = datamodule.joint_statistics()
         if self.motor_input == "zscore":
             shift, scale = stats["mean"], stats["std"]
@@ -182,13 +196,21 @@ class EmbodiedModule(CountingModule):
     def on_validation_epoch_end(self) -> None:
         super().on_validation_epoch_end()
         if self.motor_input != "raw" and not self.trainer.sanity_checking and self.current_epoch == 0:
-            for j, (shift, scale) in enumerate(zip(self.motor_shift.tolist(), self.motor_scale.tolist(), strict=True)):
+            for j, (shift, scale) in enumerate(
+                zip(self.motor_shift.tolist(), self.motor_scale.tolist(), strict=True)
+            ):
                 self.epoch_metrics[f"motor/shift_{j}"] = shift
                 self.epoch_metrics[f"motor/scale_{j}"] = scale
 
     def forward_batch(self, batch: dict[str, Any], stage: str) -> Tensor:
         if self.motor_input != "raw":
             batch = {**batch, "joints": self.motor_features(batch["joints"])}
+        if (
+            self.zero_inputs != "none"
+        ):  # E3-frames (joints) and the clock-only E3-clock (all): constant inputs
+            batch = {**batch, "joints": torch.zeros_like(batch["joints"])}
+            if self.zero_inputs == "all":
+                batch["frames"] = torch.zeros_like(batch["frames"])
         out = self.net(batch["frames"], batch["frame_index"], batch["joints"])
         losses = embodied_losses(
             out,
@@ -294,6 +316,7 @@ MODULE_SETTINGS = (
     "count_loss_steps",
     "frames_mode",
     "motor_input",
+    "zero_inputs",
 )
 NETWORKS = {  # the network of each kind, for exported weights written before `model._target_` existed
     "embodied": "repro.models.EmbodiedCountingModel",

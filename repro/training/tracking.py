@@ -55,7 +55,7 @@ NOT_IDENTITY = {
 }
 # Model options added after runs were recorded, at the value that computes what those runs computed: left out of
 # the identity at that value, so those runs keep their keys; any other value enters it (a new run).
-IDENTITY_DEFAULTS = {"model": {"visual_stream": True, "motor_input": "raw"}}
+IDENTITY_DEFAULTS = {"model": {"visual_stream": True, "motor_input": "raw", "zero_inputs": "none"}}
 TRACKED_PACKAGES = ("repro", "torch", "torchvision", "lightning", "mlflow", "numpy", "mujoco", "dm-control")
 
 
