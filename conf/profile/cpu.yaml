@@ -6,7 +6,7 @@
 # silent (cosine annealing over the epochs); the one departure is validation (and best-checkpoint selection)
 # every 5 epochs instead of every epoch: within one run validated every epoch, selecting among every fifth
 # validation changed the reported accuracy by 0.0 points, at 1.6x less wall time. The runs that decided each
-# choice are in docs/discrepancies.md "The recipe" (`repro arms arms.study=recipe`). 64 px frames (the paper: 224).
+# choice are in docs/findings.md "The recipe" (`repro arms arms.study=recipe`). 64 px frames (the paper: 224).
 # Wall time: two runs at a time, each with one thread. An embodied run took 10-11 minutes on a 2-core AMD EPYC
 # with AVX2 only (fp32), 17-24 on a slower AVX2 machine, and 7 minutes for 300 epochs on one with AMX (bf16), so
 # the whole grid (21 runs) takes about 80 minutes, 3 hours and under an hour per condition on these: over the

@@ -40,7 +40,7 @@ colours, the lab's drift, docs/simulation.md "Data audit"), so these bound what 
 allows, not every cue.
 
 The maths works on plain arrays; `load` fills `CountingData` from a dataset folder in the real format and
-`python -m repro.data.ceilings <dataset folder> [--split train_10 ...]` prints the table (docs/discrepancies.md,
+`python -m repro.data.ceilings <dataset folder> [--split train_10 ...]` prints the table (docs/findings.md,
 "The data's own floors and ceilings").
 """
 

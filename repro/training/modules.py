@@ -245,7 +245,7 @@ class EmbodiedModule(CountingModule):
 def gate_means(gate_weights: Tensor | None, sequence_length: Tensor) -> dict[str, Tensor]:
     """Per sequence, the modality gate's mean weight of each stream over the real (unpadded) steps, logged as
     `gate_visual` and `gate_motor` (they sum to 1); nothing without the gate. The official trainer's gate can
-    shut a stream (docs/discrepancies.md "The recipe"): these show whether it did."""
+    shut a stream (docs/findings.md "The recipe"): these show whether it did."""
     if gate_weights is None:
         return {}
     steps = torch.arange(gate_weights.shape[1], device=gate_weights.device)
