@@ -180,6 +180,20 @@ def test_the_comparison_names_real_and_twin_and_renders_beside_the_floor(tmp_pat
     assert path.stat().st_size > 10_000
 
 
+def test_the_real_curve_cut_at_the_twins_horizon_selects_over_the_same_epochs() -> None:
+    real = ({"row": "E0", "fraction": 0.1, "source": "real", "seed": "", "family": "embodied", "steps_per_epoch": 6},
+            curve([20, 60, 90, 95], [2, 1.5, 1.6, 1.0]))  # fmt: skip
+    cut = anchor.real_within(real, 3)
+    assert cut[0]["source"] == "real, epochs ≤ 3" and list(cut[1].epoch) == [1, 2, 3]
+    whole, within = anchor.comparison([real]), anchor.comparison([cut])
+    pick = lambda t: t[t.reading == "last_real"].iloc[0]  # noqa: E731
+    assert (pick(whole).best, pick(whole)["max"]) == (95, 95)  # lowest loss at epoch 4
+    assert (pick(within).best, pick(within).best_epoch, pick(within)["max"]) == (60, 2, 90)
+    text = anchor.comparison_markdown(pd.concat([whole, within]), {})
+    rows = [x.split(" | ")[2] for x in text.splitlines() if x.startswith("| E0")][:2]
+    assert rows == ["real", "real, epochs ≤ 3"]
+
+
 def test_the_schedule_table_keeps_the_schedules_apart_and_shows_the_floor_distance() -> None:
     frame = pd.DataFrame(
         {"row": ["E3"] * 4, "scheduler": ["constant", "constant", "cosine", "cosine"], "run_id": list("abcd"),

@@ -139,6 +139,10 @@ def _fmt(value: Any, digits: int = 1) -> str:
     return f"{value:.{digits}f}" if isinstance(value, float) else str(value)
 
 
+def _fmt_epoch(value: Any) -> str:
+    return "-" if value is None or (isinstance(value, float) and math.isnan(value)) else str(int(value))
+
+
 def comparison_markdown(table: pd.DataFrame, floors: Mapping[tuple[str, str, float], float]) -> str:
     """`comparison`'s lines as one markdown table per reading, real first, the floor beside each value."""
     parts = []
@@ -154,19 +158,29 @@ def comparison_markdown(table: pd.DataFrame, floors: Mapping[tuple[str, str, flo
         parts.append("|---|---|---|---|---|---|---|---|---|---|")
         for _, line in part.sort_values(["row", "fraction", "source"], key=_real_first).iterrows():
             floor = floors.get((str(line.row), reading, float(line.fraction)), math.nan)
-            curve = "real" if line.source == "real" else f"twin s{line.seed}"
+            curve = f"twin s{line.seed}" if line.source == "twin" else str(line.source)
             parts.append(
                 f"| {line.row} | {round(100 * line.fraction)} % | {curve} | {_fmt(floor)} | {_fmt(line.best)} "
                 f"({line.best_epoch}) | {_fmt(line['last'])} ({line.last_epoch}) | {_fmt(line['max'])} "
-                f"| {_fmt(line.first_50)} | {_fmt(line.first_80)} | {_fmt(line.at_750)} |"
+                f"| {_fmt_epoch(line.first_50)} | {_fmt_epoch(line.first_80)} | {_fmt(line.at_750)} |"
             )
         parts.append("")
     return "\n".join(parts)
 
 
 def _real_first(column: pd.Series) -> pd.Series:
-    return (
-        column.map(lambda v: (0, "") if v == "real" else (1, str(v))) if column.name == "source" else column
+    order = {"real": 0, "twin": 2}
+    return column.map(lambda v: order.get(v, 1)) if column.name == "source" else column
+
+
+def real_within(
+    found: tuple[dict[str, Any], pd.DataFrame], horizon: int
+) -> tuple[dict[str, Any], pd.DataFrame]:
+    """The real curve cut at the twin's last epoch, so that every selection (lowest loss, last, max) is made over
+    the same epochs as the twin's: a line ``real, epochs ≤ horizon``."""
+    meta, curve = found
+    return {**meta, "source": f"real, epochs ≤ {horizon}"}, curve[curve.epoch <= horizon].reset_index(
+        drop=True
     )
 
 
@@ -314,6 +328,9 @@ def main(cfg: Any) -> int:
                 panel.append((meta, twin_curve(r.history, ROW_FAMILY[row])))
             panels.append((row, f, panel))
             curves += panel
+            horizon = max(int(c.epoch.max()) for m, c in panel if m["source"] == "twin")
+            if found and int(found[1].epoch.max()) > horizon:
+                curves.append(real_within(found, horizon))
     written = []
     if panels:
         table = comparison(curves)
