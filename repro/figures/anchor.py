@@ -223,6 +223,20 @@ def plot_twin_vs_real(
         if floor is not None and not math.isnan(floor):
             ax.axhline(floor, ls=":", color="grey", lw=1, label=f"floor, {readings.READINGS[solid].label}")
         ax.set_title(f"{row} at {round(100 * fraction)} % data")
+        ends: dict[bool, int] = {}
+        for meta, curve in curves:
+            if len(curve):
+                is_real = meta["source"] == "real"
+                ends[is_real] = max(ends.get(is_real, 0), int(curve["epoch"].max()))
+        if (
+            True in ends and False in ends
+        ):  # the real curve to twice the twin's horizon, so the twin stays legible
+            shown = min(ends[True], max(2 * ends[False], 50))
+            ax.set_xlim(0, shown)
+            if shown < ends[True]:
+                ax.set_title(
+                    f"{row} at {round(100 * fraction)} % data (real: {ends[True]} epochs)", fontsize=10
+                )
         ax.set_xlabel("epoch")
         ax.set_ylabel("validation accuracy (%)")
         ax.set_ylim(0, 101)
@@ -399,7 +413,7 @@ def main(cfg: Any) -> int:
                 }
                 curve = twin_curve(r.history, "embodied")
                 panel.append((meta, curve))
-            if panel:
+            if any(meta["source"] != "real" for meta, _ in panel):  # a row without twin runs gets no panel
                 schedule_panels.append((row, 0.1, panel))
         if schedule_panels:
             footer = (
