@@ -44,7 +44,11 @@ def test_it_stops_at_the_first_validation_where_patience_holds():
     stop = _stop()
     stops = [e for e in range(55, 120, 5) if stop.plateau(_history(e, best=50), VAL_COUNTS) is not None]
     assert stops[0] == 80
-    assert "has stood through the last 35 % (epochs 53-80)" in stop.plateau(_history(80, best=50), VAL_COUNTS)
+    reason = stop.plateau(_history(80, best=50), VAL_COUNTS)
+    assert (
+        "best epoch 50 and highest val/true_final_accuracy (epoch 5) have stood through the last 35 %"
+        in reason
+    )
     # the rule read after the run agrees: a run stopped there is a plateau by patience
     d = convergence.diagnose(_history(80, best=50), VAL_COUNTS)
     assert d.status == convergence.CONVERGED and d.best_epoch == 50
@@ -63,6 +67,11 @@ def test_its_fraction_and_minimum_are_config_values_with_the_rules_defaults():
 
 def test_a_recent_best_or_a_plateau_at_chance_does_not_stop_it():
     assert _stop().plateau(_history(200, best=195), VAL_COUNTS) is None  # the trend test's case: not patience
+    # an old best with a recent peak: not patience either
+    late_peak = _history(200, best=50)
+    late_peak.loc[190, "val/true_final_accuracy"] = 0.9
+    assert convergence.diagnose(late_peak, VAL_COUNTS).status == convergence.CONVERGED  # no significant rise
+    assert _stop().plateau(late_peak, VAL_COUNTS) is None
     at_chance = _history(200, best=50, acc=0.35)  # the majority class: still in the latent period
     assert _stop().plateau(at_chance, VAL_COUNTS) is None
     assert _stop(stop_unlearned=True).plateau(at_chance, VAL_COUNTS).startswith("not learned")
@@ -110,7 +119,8 @@ def test_a_tiny_run_on_a_constructed_plateau_stops_early_and_records_it(tmp_path
     assert run.info.status == "FINISHED"
     tags = run.data.tags
     assert (tags["early_stop"], tags["early_stop_epoch"]) == ("plateau", str(expected))
-    assert "best epoch 1 has stood through the last 80 %" in tags["early_stop_reason"]
+    assert "best epoch 1 and highest" in tags["early_stop_reason"]
+    assert "have stood through the last 80 %" in tags["early_stop_reason"]
     assert run.data.params["callbacks.early_stop.patience_fraction"] == "0.8"
     assert (
         max(m.step for m in client.get_metric_history(result.run_id, "val/loss")) == expected

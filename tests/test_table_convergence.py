@@ -82,7 +82,7 @@ def test_a_run_from_before_the_diagnostic_is_diagnosed_from_its_history(tracker,
     epochs = 40
     rising = list(np.linspace(0.3, 0.9, epochs))  # still rising at the end
     fake_run(tracker, "E3", 1, 0.9, convergence=None, history={
-        "train/loss": list(np.linspace(2.0, 0.5, epochs)), "val/loss": list(np.linspace(2.0, 0.6, epochs)),
+        "train/loss": list(np.linspace(2.0, 0.5, epochs)), "val/loss": [*np.linspace(2.0, 0.6, epochs - 1), 0.65],
         "val/final_accuracy": rising,
     })  # fmt: skip
     fake_run(tracker, "V1", 1, 0.6, convergence=None)  # no history at all: unknown

@@ -259,9 +259,10 @@ class PlateauStop(L.Callback):
 
     At each validation from `min_epochs` on, the validation history so far goes through the rule itself
     (`repro.training.convergence.diagnose`, its `patience_fraction` set to this one's): the run stops when the
-    best validation loss is older than the last `patience_fraction` of the epochs so far and that window holds
-    the rule's `min_window_points` validations, i.e. when the rule, read at this epoch, decides by patience. A
-    plateau at chance ("not learned": a network still in its latent period, as the sorted curricula for their
+    best validation loss and the highest reported accuracy are older than the last `patience_fraction` of the
+    epochs so far and that window holds the rule's `min_window_points` validations, i.e. when the rule, read at
+    this epoch, decides by patience. A plateau that has not learned ("not learned": at most the rule's margin
+    above the step-only floor, e.g. a network still in its latent period, as the sorted curricula for their
     first 150 epochs) stops the run only with `stop_unlearned`. So a run stopped with the rule's own fraction is
     one the end-of-run diagnosis calls a plateau. The stop is written to the run as tags (`early_stop`,
     `early_stop_epoch`, `early_stop_reason`); a run that trains its whole budget gets `early_stop: none`.
@@ -317,8 +318,9 @@ class PlateauStop(L.Callback):
         if epoch < self.min_epochs:
             return None
         d = convergence.diagnose(history, counts, self.rule)
-        if d.status == convergence.STILL_LEARNING or epoch - d.best_epoch < self.patience_fraction * epoch:
-            return None  # too few validations in the window, or the best epoch lies in it (the trend test's case)
+        recent = epoch - max(d.best_epoch, d.peak_epoch) < self.patience_fraction * epoch
+        if d.status == convergence.STILL_LEARNING or recent:
+            return None  # too few validations in the window, or the best epoch or peak lies in it (the trend test's)
         if d.status == convergence.NOT_LEARNED and not self.stop_unlearned:
             return None
         return f"{d.status}: {d.reason}"

@@ -4,59 +4,66 @@ Every run ends with `ConvergenceDiagnostic` (a Lightning callback, after the las
 run's epoch history back from the store and logs
 
 - `convergence/best_epoch`: the epoch of the lowest validation loss (the best checkpoint's epoch);
+- `convergence/peak_epoch`, `convergence/peak_acc`: the epoch and value of the highest reported accuracy;
 - `convergence/val_acc_change`: the rise of the *reported accuracy* over the patience window (the last
   `patience_fraction` of the epochs): its least-squares slope over the window's validations x the window's
   width in epochs, in accuracy units (0.05 = rose by 5 points);
-- `convergence/val_acc_change_t`: that slope over its standard error (from the fit's residuals): the rise in
-  units of the curve's own noise;
-- `convergence/best_acc_over_chance`: the reported accuracy at the best checkpoint minus its chance level;
-- `convergence/chance_accuracy`: that chance level (NaN: unknown);
+- `convergence/val_acc_change_t`: that slope over its Newey-West (HAC) standard error, and
+  `convergence/val_acc_change_t_critical` the value it must reach (`trend`);
+- `convergence/floor_accuracy`: the reported reading's step-only floor on the validation counts
+  (`repro.data.ceilings.floors`; NaN: unknown), and `convergence/best_acc_over_floor` the reported accuracy at
+  the best checkpoint minus it;
+- `convergence/chance_accuracy`, `convergence/best_acc_over_chance`: the majority-class rate of the validation
+  counts and the distance from it (recorded, not judged);
 - `convergence/train_loss_change_rel`: the training loss's least-squares change over the window as a fraction
   of its level there (-0.10 = fell by 10 %): recorded to show overfitting, not judged;
 - `convergence/converged`: 1 or 0, by the rule below;
 
-and tags `convergence` (converged | still learning | not learned) and `convergence_reason` (one line).
+and tags `convergence` (converged | still learning | not learned), `convergence_reason` (one line) and
+`convergence_rule` (`RULE_VERSION`).
 
 The reported accuracy is the one the tables report: `repro.readings`'s default reading
-(`val/true_final_accuracy`, the prediction at the last real frame; `val/final_accuracy` for a model that makes
-one prediction per sequence or a run that logged no other). Its chance level is the majority-class rate of the
-validation counts (the row sums of the last validation's confusion matrix): what a network in its latent period,
-which predicts the majority count at every step, scores on any reading. "Learned" asks only that the run left
-that state; how a number compares with the reading's step-only floor (`repro.data.ceilings.floors`, 70.7 % at
-the last real frame on the paper's split) is a finding about the number, read in the tables and claims, not a
-reason to withhold it.
+(`val/true_final_accuracy`, the prediction at the last real frame; `val/final_accuracy` for a run that logged no
+other). Its **floor** is what a predictor that knows only the step number scores on that reading
+(`repro.data.ceilings.floors`, with the validation counts, the row sums of the last validation's confusion
+matrix, standing for the training prior as well: on the paper's split both give 70.7 % at the last real frame).
+A model that makes one prediction per sequence (it logs no `val/count_accuracy`: the single-image baseline, sequence
+pooling) sees no step; its floor is the majority class (the step-10 floor) on every reading.
 
-The rule (`ConvergenceRule`, version 4, docs/training.md "Convergence"), with the window = the last 35 % of
+The rule (`ConvergenceRule`, version 5, docs/training.md "Convergence"), with the window = the last 35 % of
 the epochs:
 
 1. Too few validations: fewer than 6 validated epochs in the window cannot show a plateau: "still learning".
-2. Patience: the best checkpoint (lowest validation loss) lies before the window, so it has stood for the last
-   35 % of the training. The reported number is the one at that checkpoint, and more of the same training did
-   not change it: a plateau (overfitting included: the validation loss rose while the training loss fell).
-3. Otherwise (the best checkpoint is recent) a trend test on the reported accuracy over the window: "still
-   learning" when its rise is both significant (t = slope / standard error >= 2) and at least 2 points; anything
-   less is a plateau whose best checkpoint moved by noise.
-4. A plateau is "converged" when the run learned: its reported accuracy at the best checkpoint is at least 5
-   points above the chance level, else "not learned" (flat at chance, e.g. still in the latent period).
-   Chance unknown (no confusion matrix): the test is skipped and the reason says so.
+2. The best checkpoint (lowest validation loss) is the last validation: the loss was still falling when the
+   training ended: "still learning".
+3. Patience: the best checkpoint *and* the highest reported accuracy both lie before the window. Both have
+   stood for the last 35 % of the training: a plateau (overfitting included: the validation loss rose while the
+   training loss fell).
+4. Otherwise (either is recent) a trend test on the reported accuracy over the window: "still learning" when its
+   rise is both significant (the slope's HAC t at least its critical value, `trend`) and at least 2 points;
+   anything less is a plateau whose best checkpoint or peak moved by noise.
+5. A plateau is "converged" when the run learned: its reported accuracy at the best checkpoint is more than
+   `min_acc_over_floor` (5 points) above the reading's step-only floor, else "not learned" (it does no better
+   than a clock). Counts unknown (no confusion matrix): the test is skipped and the reason says so.
 
-Why (version 4): validated every 5 epochs, a 300-epoch run's last fifth holds 12 validations, and on the 94
-training sequences of the 10 % split the validation accuracy jumps 5-25 points between validations. Version 3's
-difference of two window means of 12 such points has a standard error of about 2.5 points, against its 2-point
-limit: it said "still learning" of the cpu grid's E6 (+3.6 and +3.8 points after a collapse near epoch 190 and
-its recovery), whose best checkpoint (epoch 155) did not move when trained on to 450 epochs. Patience asks
-the question the table's number depends on (does more training move the best checkpoint?), and it is not
-fooled by the accuracy's noise. Where the best checkpoint is recent, the trend test measures the rise against
-the curve's own scatter (a t of 2 is about a 3 % one-sided false alarm on a flat curve of 21 validations) and
-asks for 2 points besides, so that a slow drift too small to matter in a table is not "still learning". Its
-known weakness: a collapse within the window's first validations pulls the fitted line up (docs/training.md
-"Convergence" gives the rates measured on simulated curves); patience decides first where the best checkpoint
-precedes it.
+Why (version 5). Successive validations of one run are autocorrelated (the weights change little between them),
+and an ordinary least-squares standard error reads a smooth drift as a steep one (version 4 read t = 13.5 on a
+cosine tail of +2.6 points). The slope's standard error is Newey-West's (Bartlett kernel, lags half the window's
+validations), and its critical value is the one-sided `trend_alpha` quantile of that t on flat curves of
+independent noise at the same epochs (fixed-b, simulated once per set of epochs): a window of 18 validations is
+far from the large-sample normal quantile. A recent peak matters as much as a recent best checkpoint: the
+validation loss counts the padded steps, where it drifts, so its lowest epoch can be old while the reported
+accuracy still rises. A best checkpoint at the last validation says the loss was still falling when training
+stopped (E3 at 100 % data and 750 steps: best epoch 25 of 25). "Learned" asks what a reading can show: a number
+at or under the step-only floor says the model does no more than count its steps. docs/training.md
+"Convergence" gives the false-alarm and detection rates measured on simulated curves
+(`python -m repro.training.convergence_rates`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -75,29 +82,39 @@ RULE_TAG = "convergence_rule"
 # tables always apply the current rule. 2: a falling training loss after the best validation epoch is overfitting.
 # 3: the validation accuracy's change is the difference of the means of the last two fifths, not a slope.
 # 4: the reported accuracy (the default reading), patience of the best checkpoint, a trend test scaled to the
-# curve's noise, the majority class as chance; the training loss is no longer judged.
-RULE_VERSION = "4"
+# curve's noise, the majority class as chance; the training loss recorded, not judged.
+# 5: the trend's standard error is Newey-West's with a fixed-b critical value; a best checkpoint at the last
+# validation is not converged; patience asks the peak accuracy too; "learned" is above the step-only floor.
+RULE_VERSION = "5"
 CONVERGED, STILL_LEARNING, NOT_LEARNED = "converged", "still learning", "not learned"
 # A diagnosis that could not be made (no usable history, an unreadable artifact): its reason is the error, and it
 # counts as not converged (`Diagnosis.converged`, `run_converged`); the tables mark it `UNKNOWN_MARK`.
 DIAGNOSIS_FAILED = "diagnosis failed"
 TRAIN_LOSS, VAL_LOSS = "train/loss", readings.LOSS_KEY
+STEP_KEY = "val/count_accuracy"  # logged by a model with a prediction per padded step only
 REPORTED_KEYS = readings.READINGS[
     readings.DEFAULT_READING
 ].history_keys  # the reported accuracy, first present
-HISTORY_KEYS = (TRAIN_LOSS, VAL_LOSS, *REPORTED_KEYS)  # what `diagnose` reads of a run's history
+HISTORY_KEYS = (TRAIN_LOSS, VAL_LOSS, *REPORTED_KEYS, STEP_KEY)  # what `diagnose` reads of a run's history
+# The floor of each reported key (`repro.data.ceilings.floors`) for a model with a prediction per step.
+FLOOR_OF_KEY = {"val/true_final_accuracy": "last_real", "val/final_accuracy": "padded_final"}
+NULL_DRAWS, NULL_SEED = 20000, 20261223  # the flat curves a trend's critical value is read from
 
 
 @dataclasses.dataclass(frozen=True)
 class ConvergenceRule:
-    # The window: the last 35 % of the epochs (105 of 300). A best checkpoint that has stood that long is the
-    # plateau's; the window also holds 21 validations at every 5 epochs, enough for a slope's standard error.
+    # The window: the last 35 % of the epochs (88 of 250). A best checkpoint that has stood that long is the
+    # plateau's; the window also holds 18 validations at every 5 epochs, enough for a slope's standard error.
     patience_fraction: float = 0.35
-    min_rise_t: float = 2.0  # a rise is significant at t = slope / its standard error >= 2
-    min_rise: float = 0.02  # and counts when it is at least 2 points over the window
-    min_acc_over_chance: float = (
-        0.05  # the best reported accuracy is at least 5 points above its chance level
+    trend_alpha: float = (
+        0.025  # one-sided false-alarm rate of the trend test on a flat curve of independent noise
     )
+    hac_lags: float = 0.5  # Newey-West lags as a fraction of the window's validations (Bartlett kernel)
+    min_rise: float = 0.02  # a significant rise counts when it is at least 2 points over the window
+    # Learned: the reported accuracy at the best checkpoint more than 5 points above the reading's step-only
+    # floor, beyond the scatter of one validation at 10 % data (a binomial standard error of 2.9 points at 70 %
+    # on 242 sequences).
+    min_acc_over_floor: float = 0.05
     min_window_points: int = 6  # validated epochs in the window needed to see a plateau
 
 
@@ -112,6 +129,11 @@ class Diagnosis:
     epochs: int
     val_acc_change_t: float = math.nan
     chance_accuracy: float = math.nan
+    val_acc_change_t_critical: float = math.nan
+    peak_epoch: int = 0
+    peak_acc: float = math.nan
+    floor_accuracy: float = math.nan
+    best_acc_over_floor: float = math.nan
 
     @property
     def converged(self) -> bool:
@@ -133,32 +155,81 @@ class Diagnosis:
         return {
             f"{PREFIX}converged": float(self.converged),
             f"{PREFIX}best_epoch": float(self.best_epoch),
+            f"{PREFIX}peak_epoch": float(self.peak_epoch),
+            f"{PREFIX}peak_acc": self.peak_acc,
             f"{PREFIX}train_loss_change_rel": self.train_loss_change_rel,
             f"{PREFIX}val_acc_change": self.val_acc_change,
             f"{PREFIX}val_acc_change_t": self.val_acc_change_t,
+            f"{PREFIX}val_acc_change_t_critical": self.val_acc_change_t_critical,
             f"{PREFIX}best_acc_over_chance": self.best_acc_over_chance,
             f"{PREFIX}chance_accuracy": self.chance_accuracy,
+            f"{PREFIX}floor_accuracy": self.floor_accuracy,
+            f"{PREFIX}best_acc_over_floor": self.best_acc_over_floor,
         }
 
     def tags(self) -> dict[str, str]:
         return {STATUS_TAG: self.status, REASON_TAG: self.reason, RULE_TAG: RULE_VERSION}
 
 
-def _trend(series: pd.Series, width: int) -> tuple[float, float]:
-    """The least-squares slope of ``series`` (index: epoch) x ``width`` epochs, and the slope over its standard
-    error from the residuals (inf for an exact rise, 0 for an exact plateau; NaN under 3 points)."""
+# --- the trend test -----------------------------------------------------------------------------------
+def hac_t(x: np.ndarray, y: np.ndarray, lags: int) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares slopes of each row of ``y`` (``[..., n]``) on ``x`` (``[n]``), and each slope over its
+    Newey-West standard error with ``lags`` lags (Bartlett weights 1 - l / (lags + 1)). A row on an exact line
+    has t = +-inf (0 when flat)."""
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    xc = x - x.mean()
+    sxx = float(xc @ xc)
+    slope = (y - y.mean(axis=-1, keepdims=True)) @ xc / sxx
+    resid = y - y.mean(axis=-1, keepdims=True) - slope[..., None] * xc
+    score = resid * xc
+    s = (score * score).sum(axis=-1)
+    for lag in range(1, lags + 1):
+        s = s + 2 * (1 - lag / (lags + 1)) * (score[..., lag:] * score[..., :-lag]).sum(axis=-1)
+    se = np.sqrt(np.clip(s, 0, None)) / sxx
+    scale = np.maximum(np.abs(y).max(axis=-1), 1.0)
+    exact = se <= 1e-12 * scale
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(exact, np.where(np.abs(slope) > 1e-12, np.copysign(np.inf, slope), 0.0), slope / se)
+    return slope, t
+
+
+def hac_lags(n: int, rule: ConvergenceRule) -> int:
+    """The Newey-West lags of a window of ``n`` validations: ``rule.hac_lags`` of them, at least 1."""
+    return max(1, min(n - 2, int(rule.hac_lags * n)))
+
+
+@functools.lru_cache(maxsize=256)
+def critical_t(x: tuple[float, ...], lags: int, alpha: float) -> float:
+    """The one-sided ``1 - alpha`` quantile of `hac_t` on flat curves of independent Gaussian noise at epochs
+    ``x`` (fixed-b: the t's distribution with its own lags, not the normal one), from NULL_DRAWS simulated
+    curves with a fixed seed."""
+    rng = np.random.default_rng(NULL_SEED)
+    _, t = hac_t(np.asarray(x), rng.standard_normal((NULL_DRAWS, len(x))), lags)
+    return float(np.quantile(t, 1 - alpha))
+
+
+def trend(series: pd.Series, width: int, rule: ConvergenceRule | None = None) -> tuple[float, float, float]:
+    """The least-squares slope of ``series`` (index: epoch) x ``width`` epochs, its HAC t (`hac_t`, lags
+    `hac_lags`) and the t a significant rise needs (`critical_t`); NaN under 3 points."""
+    rule = rule or ConvergenceRule()
     s = series.dropna()
     if len(s) < 3:
-        return math.nan, math.nan
+        return math.nan, math.nan, math.nan
     x, y = s.index.to_numpy(dtype=float), s.to_numpy(dtype=float)
-    slope, intercept = np.polyfit(x, y, 1)
-    residual = y - (slope * x + intercept)
-    se = math.sqrt(float(residual @ residual) / (len(s) - 2) / float(((x - x.mean()) ** 2).sum()))
-    # An exact line (no residual) is its own evidence: any rise on it is certain, a flat one is none.
-    t = slope / se if se > 1e-12 else (math.copysign(math.inf, slope) if abs(slope) > 1e-12 else 0.0)
-    return float(slope * width), float(t)
+    lags = hac_lags(len(s), rule)
+    slope, t = hac_t(x, y, lags)
+    crit = critical_t(tuple(x - x[0]), lags, rule.trend_alpha)
+    return float(slope * width), float(t), crit
 
 
+def _trend(series: pd.Series, width: int) -> tuple[float, float]:
+    """The least-squares slope of ``series`` x ``width`` epochs and its HAC t (the training loss's change)."""
+    change, t, _ = trend(series, width)
+    return change, t
+
+
+# --- the floor -----------------------------------------------------------------------------------------
 def reported_key(history: pd.DataFrame) -> str:
     """The history column of the reported accuracy (`repro.readings`'s default reading), among the columns that
     hold a value (the store gives an all-NaN column for a key the run never logged)."""
@@ -180,26 +251,72 @@ def confusion_counts(confusion: Any) -> np.ndarray:
 
 
 def chance_accuracy(key: str, val_counts: np.ndarray | Sequence[int] | None) -> float:
-    """The chance level of the reported accuracy ``key`` (any reading): the majority-class rate of the validation
-    counts, what a network that predicts the majority count at every step scores (NaN: counts unknown)."""
+    """The majority-class rate of the validation counts, what a network that predicts the majority count at
+    every step scores on any reading ``key`` (NaN: counts unknown)."""
     if val_counts is None or len(val_counts) == 0:
         return math.nan
     counts = np.asarray(val_counts, dtype=np.int64)
     return float(np.bincount(counts).max() / len(counts))
 
 
+def reading_floors(
+    val_counts: np.ndarray | Sequence[int] | None,
+    per_step: bool = True,
+    train_counts: np.ndarray | Sequence[int] | None = None,
+) -> dict[str, float]:
+    """The step-only floor of every reading (`repro.readings.READINGS`) on the validation counts
+    (`repro.data.ceilings.floors`, the training prior from ``train_counts``, else the validation counts). A model
+    without a prediction per step (``per_step`` False) sees no step: its floor is the majority class, the
+    step-10 floor, on every reading. NaN everywhere when the counts are unknown."""
+    from repro.data.ceilings import floors
+
+    if val_counts is None or len(val_counts) == 0:
+        return {name: math.nan for name in readings.READINGS}
+    val = np.asarray(val_counts, dtype=np.int64)
+    prior = (
+        val if train_counts is None or len(train_counts) == 0 else np.asarray(train_counts, dtype=np.int64)
+    )
+    steps = max(int(val.max()), int(prior.max())) + 1
+    found = floors(prior, val, steps)
+    return {name: found[name] if per_step else found["padded_final"] for name in readings.READINGS}
+
+
+def floor_accuracy(
+    key: str,
+    val_counts: np.ndarray | Sequence[int] | None,
+    per_step: bool = True,
+    train_counts: np.ndarray | Sequence[int] | None = None,
+) -> float:
+    """The step-only floor of the reported accuracy ``key`` (a history key, `FLOOR_OF_KEY`'s reading; another
+    key: the majority class) on the validation counts: `reading_floors`."""
+    reading = FLOOR_OF_KEY.get(key, "padded_final") if per_step else "padded_final"
+    return reading_floors(val_counts, per_step, train_counts)[reading]
+
+
+def _per_step(history: pd.DataFrame) -> bool:
+    return STEP_KEY in history and bool(history[STEP_KEY].notna().any())
+
+
+# --- the rule ------------------------------------------------------------------------------------------
 def diagnose(
-    history: pd.DataFrame, val_counts: np.ndarray | Sequence[int] | None, rule: ConvergenceRule | None = None
+    history: pd.DataFrame,
+    val_counts: np.ndarray | Sequence[int] | None,
+    rule: ConvergenceRule | None = None,
+    per_step: bool | None = None,
+    train_counts: np.ndarray | Sequence[int] | None = None,
 ) -> Diagnosis:
     """The diagnosis of one run from its epoch history (index: epoch, 1-based; columns `val/loss` and the
     reported accuracy, `val/true_final_accuracy` or `val/final_accuracy`, NaN on epochs without validation;
-    `train/loss` if logged) and the ball counts of its validation sequences (`confusion_counts`; None: unknown,
-    the "learned" test is skipped and the reason says so)."""
+    `train/loss` and `val/count_accuracy` if logged) and the ball counts of its validation sequences
+    (`confusion_counts`; None: unknown, the "learned" test is skipped and the reason says so). ``per_step``:
+    whether the model predicts at every step (None: it logged `val/count_accuracy`); ``train_counts``: the
+    training split's counts for the floor's prior (None: the validation counts)."""
     rule = rule or ConvergenceRule()
     if VAL_LOSS not in history.columns:
         raise ValueError(f"history lacks {VAL_LOSS!r}; columns: {sorted(history.columns)}")
     key = reported_key(history)
     history = history.sort_index()
+    per_step = _per_step(history) if per_step is None else per_step
     epochs = int(history.index.max())
     width = max(1, math.ceil(rule.patience_fraction * epochs))
     start = epochs - width + 1
@@ -209,39 +326,57 @@ def diagnose(
         raise ValueError(f"history has no {VAL_LOSS!r} value: no validation to diagnose")
     best_epoch = int(val.idxmin())
     best_acc = float(history.loc[best_epoch, key])
-    rise, t = _trend(window[key], width)
+    acc = history.loc[val.index, key].dropna()
+    peak_epoch = int(acc.idxmax()) if len(acc) else best_epoch
+    peak_acc = float(acc.max()) if len(acc) else math.nan
+    rise, t, crit = trend(window[key], width, rule)
     loss_rel = math.nan
     if TRAIN_LOSS in window and window[TRAIN_LOSS].notna().sum() >= 3:
         loss_change, _ = _trend(window[TRAIN_LOSS], width)
         loss_rel = loss_change / float(window[TRAIN_LOSS].mean())
     chance = chance_accuracy(key, val_counts)
-    over = best_acc - chance
+    floor = floor_accuracy(key, val_counts, per_step, train_counts)
     values = dict(best_epoch=best_epoch, train_loss_change_rel=loss_rel, val_acc_change=rise,
-                  best_acc_over_chance=over, epochs=epochs, val_acc_change_t=t, chance_accuracy=chance)  # fmt: skip
+                  best_acc_over_chance=best_acc - chance, epochs=epochs, val_acc_change_t=t,
+                  chance_accuracy=chance, val_acc_change_t_critical=crit, peak_epoch=peak_epoch,
+                  peak_acc=peak_acc, floor_accuracy=floor, best_acc_over_floor=best_acc - floor)  # fmt: skip
     window_txt = f"the last {round(100 * rule.patience_fraction)} % (epochs {start}-{epochs})"
     n_val = int(window[key].notna().sum())
     if n_val < rule.min_window_points:
         return Diagnosis(STILL_LEARNING, f"only {n_val} validated epochs in {window_txt}", **values)
-    if best_epoch < start:
-        plateau = f"best epoch {best_epoch} has stood through {window_txt}"
-    elif t >= rule.min_rise_t and rise >= rule.min_rise:
+    if best_epoch == int(val.index.max()):
         return Diagnosis(
             STILL_LEARNING,
-            f"best epoch {best_epoch} in {window_txt}, and {key} rose {100 * rise:+.1f} points over it (t = {t:.1f})",
+            f"best epoch {best_epoch} is the last validation: the validation loss was still falling",
+            **values,
+        )
+    recent = [
+        f"{what} {e} in {window_txt}"
+        for what, e in (("best epoch", best_epoch), (f"highest {key}", peak_epoch))
+        if e >= start
+    ]
+    if not recent:
+        plateau = (
+            f"best epoch {best_epoch} and highest {key} (epoch {peak_epoch}) have stood through {window_txt}"
+        )
+    elif t >= crit and rise >= rule.min_rise:
+        return Diagnosis(
+            STILL_LEARNING,
+            f"{' and '.join(recent)}, and {key} rose {100 * rise:+.1f} points over it (HAC t = {t:.1f} >= {crit:.1f})",
             **values,
         )
     else:
         plateau = (
-            f"best epoch {best_epoch} in {window_txt}, but {key} shows no rise over it "
-            f"({100 * rise:+.1f} points, t = {t:.1f})"
+            f"{' and '.join(recent)}, but {key} shows no rise over it "
+            f"({100 * rise:+.1f} points, HAC t = {t:.1f}, {crit:.1f} needed)"
         )
-    if math.isnan(over):
-        return Diagnosis(CONVERGED, f"{plateau} (chance level unknown)", **values)
-    if over < rule.min_acc_over_chance:
+    if math.isnan(floor):
+        return Diagnosis(CONVERGED, f"{plateau} (step-only floor unknown)", **values)
+    if best_acc - floor <= rule.min_acc_over_floor:
         return Diagnosis(
             NOT_LEARNED,
-            f"{plateau}; best accuracy {100 * best_acc:.1f} % is {100 * over:+.1f} points from the majority class "
-            f"{100 * chance:.1f} %",
+            f"{plateau}; best accuracy {100 * best_acc:.1f} % is {100 * (best_acc - floor):+.1f} points from the "
+            f"step-only floor {100 * floor:.1f} % (more than {100 * rule.min_acc_over_floor:+.1f} needed)",
             **values,
         )
     return Diagnosis(CONVERGED, plateau, **values)
@@ -256,10 +391,14 @@ def recorded(tags: Mapping[str, str], metrics: Mapping[str, float]) -> Diagnosis
     def m(name: str) -> float:
         return float(metrics.get(f"{PREFIX}{name}", math.nan))
 
+    def epoch(name: str) -> int:
+        return int(m(name)) if not math.isnan(m(name)) else 0
+
     return Diagnosis(
-        tags[STATUS_TAG], tags.get(REASON_TAG, ""), int(m("best_epoch")) if not math.isnan(m("best_epoch")) else 0,
-        m("train_loss_change_rel"), m("val_acc_change"), m("best_acc_over_chance"), 0, m("val_acc_change_t"),
-        m("chance_accuracy"),
+        tags[STATUS_TAG], tags.get(REASON_TAG, ""), epoch("best_epoch"), m("train_loss_change_rel"),
+        m("val_acc_change"), m("best_acc_over_chance"), 0, m("val_acc_change_t"), m("chance_accuracy"),
+        m("val_acc_change_t_critical"), epoch("peak_epoch"), m("peak_acc"), m("floor_accuracy"),
+        m("best_acc_over_floor"),
     )  # fmt: skip
 
 
@@ -293,31 +432,59 @@ class ConvergenceDiagnostic(L.Callback):
 # --- reading it back: the tables and figures ----------------------------------------------------------
 NOT_CONVERGED_MARK = "†"  # a cell with a seed that has not converged
 UNKNOWN_MARK = "?"  # a cell with a seed whose convergence cannot be told (the diagnosis failed: it says why)
+PER_STEP_KINDS = {"embodied": True, "single_image": False, "sequence_pooling": False}
 
 
 def run_convergence(run: Any) -> Diagnosis:
     """A stored run's diagnosis (a `repro.store.RunRecord`): the one it recorded, or for a run from before the
     diagnostic or recorded under another version of the rule, `diagnose` on its history with the validation
-    counts of its last validation confusion matrix. When that cannot be made (no usable history, an unreadable
-    artifact), a DIAGNOSIS_FAILED diagnosis whose reason is the error (`Diagnosis.of_error`): never None, never an exception."""
+    counts of its last validation confusion matrix (its model kind saying whether it predicts per step). When
+    that cannot be made (no usable history, an unreadable artifact), a DIAGNOSIS_FAILED diagnosis whose reason
+    is the error (`Diagnosis.of_error`): never None, never an exception."""
     cached = getattr(run, "_convergence", None)
     if cached is not None:
         return cached
     found = recorded(getattr(run, "tags", None) or {}, {})
     if found is None:
         try:
-            counts = None
-            if "metrics/val_confusion.json" in run.artifacts:
-                import json
-
-                confusions = json.loads(run.artifact_file("metrics/val_confusion.json").read_text())
-                counts = confusion_counts(confusions[max(confusions, key=int)])
-            found = diagnose(run.history, counts)
+            counts = run_val_counts(run)
+            found = diagnose(run.history, counts, per_step=PER_STEP_KINDS.get(getattr(run, "model_kind", "")))
         except Exception as err:  # noqa: BLE001 - a diagnosis that cannot be made says why, never raises
             found = Diagnosis.of_error(err)
     try:
         run._convergence = found
     except AttributeError:  # a frozen or slotted stand-in: read again next time
+        pass
+    return found
+
+
+def run_val_counts(run: Any) -> np.ndarray | None:
+    """A stored run's validation counts: the row sums of its last validation confusion matrix
+    (`metrics/val_confusion.json`), None when it has none."""
+    if "metrics/val_confusion.json" not in (run.artifacts or []):
+        return None
+    import json
+
+    confusions = json.loads(run.artifact_file("metrics/val_confusion.json").read_text())
+    return confusion_counts(confusions[max(confusions, key=int)])
+
+
+def run_floors(run: Any) -> dict[str, float]:
+    """A stored run's step-only floor of every reading (`reading_floors`) on its validation counts
+    (`run_val_counts`), its model kind saying whether it predicts per step (unknown kind: per step); NaN
+    everywhere when the counts cannot be read."""
+    cached = getattr(run, "_floors", None)
+    if cached is not None:
+        return cached
+    try:
+        counts = run_val_counts(run)
+    except (OSError, ValueError, KeyError, LookupError):
+        counts = None
+    per_step = PER_STEP_KINDS.get(getattr(run, "model_kind", ""), True)
+    found = reading_floors(counts, per_step)
+    try:
+        run._floors = found
+    except AttributeError:  # a frozen or slotted stand-in: computed again next time
         pass
     return found
 
