@@ -95,7 +95,7 @@ def test_superiority_margin_and_equivalence_bounds_are_strict():
     assert C.equivalence(iv(-9.0, -5.0), "d").outcome == C.CONTRADICTED
     assert C.sign_only(iv(-3, 5), "d").outcome == C.HOLDS  # estimate +1: the sign alone
     assert (
-        "detectable at 80 % power: 5.6 points (3 vs 3 seeds, 242 sequences)"
+        "detectable at 80 % power: 10.7 points (3 vs 3 seeds, 242 sequences)"  # (t_.975,2 + t_.8,2) x 2
         in C.sign_only(iv(-3, 5), "d").text
     )
 

@@ -20,7 +20,6 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 from repro import readings
 from repro.aggregate import seed_stats
@@ -36,11 +35,21 @@ from repro.experiments import (
 )
 from repro.experiments import row as catalogue_row
 from repro.reference import FRACTIONS, by_fraction
+from repro.stats import bootstrap_ci, hedges_g, welch
 from repro.store import CellLike, StoreRuns, failure_reason, load_runs, select
 from repro.training.convergence import NOT_CONVERGED_MARK, UNKNOWN_MARK, cell_convergence, run_convergence
 from repro.training.tracking import CONDITION_TAG, DEFAULT_CONDITION, Tracker
 
-__all__ = ["ACC", "COMPARISONS", "MSE", "ROW_ORDER", "failure_reason", "paper_table", "write_tables"]
+__all__ = [
+    "ACC",
+    "COMPARISONS",
+    "MSE",
+    "ROW_ORDER",
+    "bootstrap_ci",
+    "failure_reason",
+    "paper_table",
+    "write_tables",
+]
 
 
 def _design(name: str, fraction: float) -> dict[str, Any]:
@@ -126,33 +135,6 @@ def table1(
     return pd.DataFrame(out)
 
 
-def _hedges_g(a: np.ndarray, b: np.ndarray) -> float:
-    na, nb = len(a), len(b)
-    if na < 2 or nb < 2:
-        return math.nan
-    pooled = math.sqrt(((na - 1) * a.var(ddof=1) + (nb - 1) * b.var(ddof=1)) / (na + nb - 2))
-    if pooled == 0:
-        return math.nan
-    correction = 1 - 3 / (4 * (na + nb) - 9)
-    return float((a.mean() - b.mean()) / pooled * correction)
-
-
-def bootstrap_ci(a: np.ndarray, b: np.ndarray, n: int = 10000, seed: int = 0) -> tuple[float, float]:
-    """Percentile bootstrap 95% interval of mean(a) - mean(b), each arm resampled on its own (scipy)."""
-    if len(a) < 2 or len(b) < 2:
-        return math.nan, math.nan
-    ci = stats.bootstrap(
-        (a, b),
-        lambda x, y, axis=-1: x.mean(axis) - y.mean(axis),
-        n_resamples=n,
-        method="percentile",
-        confidence_level=0.95,
-        vectorized=True,
-        rng=np.random.default_rng(seed),
-    ).confidence_interval
-    return float(ci.low), float(ci.high)
-
-
 def sequence_interval(
     runs: Sequence[Any], a: str, b: str, fraction: float, reading: str
 ) -> tuple[float, float] | None:
@@ -218,12 +200,8 @@ def comparisons(
                     "paper_diff": float(pa.iloc[0] - pb.iloc[0]) if len(pa) and len(pb) else math.nan,
                 }
                 line["diff"] = line["mean_a"] - line["mean_b"]
-                if len(xa) >= 2 and len(xb) >= 2 and (xa.var() > 0 or xb.var() > 0):
-                    t = stats.ttest_ind(xa, xb, equal_var=False)
-                    line["welch_t"], line["p_value"] = float(t.statistic), float(t.pvalue)
-                else:
-                    line["welch_t"], line["p_value"] = math.nan, math.nan
-                line["hedges_g"] = _hedges_g(xa, xb)
+                line["welch_t"], line["p_value"], line["welch_df"], _ = welch(xa, xb)
+                line["hedges_g"] = hedges_g(xa, xb)
                 per_sequence = None
                 if metric == "acc" and selection == "best":
                     per_sequence = sequence_interval(found.runs, a, b, f, reading)
