@@ -189,13 +189,18 @@ def runs_page_url(cfg: DictConfig) -> str:
 
 def _table(cfg: DictConfig, overrides: Sequence[str] = ()) -> int:
     from repro.grid.sweep import grid_cells
-    from repro.grid.table import condition_runs, write_tables
+    from repro.grid.table import condition_runs, every_profile, write_tables
+    from repro.store import load_runs
     from repro.training.tracking import Tracker
 
     tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
-    # Only the runs of this profile's grid as configured now, overrides included (`repro.store.load_runs`);
-    # the same grid under the other dataset conditions beside it where those have runs.
+    # The runs of this profile's grid as configured now, overrides included (`repro.store.load_runs`), and for a
+    # cell it has none of, another profile's finished runs (`every_profile`); the same grid under the other
+    # dataset conditions beside it where those have runs.
     keys = grid_cells(cfg, _cell_overrides(overrides))
+    found = every_profile(
+        tracker, load_runs(tracker, keys), cfg.tracking.artifact_root, str(cfg.dataset.name)
+    )
     paths = write_tables(
         tracker,
         cfg.table.paper_csv,
@@ -203,6 +208,7 @@ def _table(cfg: DictConfig, overrides: Sequence[str] = ()) -> int:
         str(cfg.profile_name),
         str(cfg.dataset.name),
         keys=keys,
+        found=found,
         conditions=condition_runs(tracker, cfg, _cell_overrides(overrides), keys),
         reading=str(cfg.table.reading),
         selection=str(cfg.table.selection),

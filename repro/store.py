@@ -79,6 +79,9 @@ class Missing:
         return f"run failed: {self.reason}" if self.status == "FAILED" else self.reason
 
 
+SCHEDULER_NAMES = {"CosineAnnealingLR": "cosine", "ConstantLR": "constant"}  # conf/scheduler/<name>.yaml
+
+
 @dataclasses.dataclass
 class RunRecord:
     """One run: what it is (row, fraction, seed, condition, ...) and what it produced.
@@ -129,6 +132,19 @@ class RunRecord:
     @property
     def error(self) -> str:
         return self.tags.get("error", "")
+
+    @property
+    def scheduler(self) -> str:
+        """The learning-rate schedule it trained with, from its `scheduler._target_` param (conf/scheduler/):
+        "cosine", "constant", another class's name, "none" for `scheduler: null`; a run of the older scheme
+        logged `optim.scheduler` (cosine | none) instead; "" when neither is logged."""
+        target = self.params.get("scheduler._target_")
+        if target is None:
+            if self.params.get("scheduler") in ("None", "null"):
+                return "none"
+            return self.params.get("optim.scheduler", "")
+        name = target.rsplit(".", 1)[-1]
+        return SCHEDULER_NAMES.get(name, name)
 
     def reading(self, reading: str, selection: str = "best") -> float:
         """The validation accuracy (fraction) under ``reading`` at ``selection`` (`repro.readings`): at the best
@@ -252,7 +268,7 @@ class StoreRuns:
         self, finished: bool = False, reading: str | None = None, selection: str = "best", every: bool = False
     ) -> pd.DataFrame:
         """One line per attempt (per counted run with ``finished``): row, fraction, seed, condition, status,
-        run id, best metrics (accuracy in %), epochs, image size, precision, training wall time (the tag
+        run id, profile, learning-rate schedule (`RunRecord.scheduler`), best metrics (accuracy in %), epochs, image size, precision, training wall time (the tag
         `train_wall_s`: the fit's seconds, its last segment for a resumed run) and error. ``acc`` is the accuracy under
         ``reading`` at ``selection`` (`repro.readings`; None: the padded final step at the best checkpoint, the
         logged `best/val/final_accuracy`); with ``every``, one column ``acc_<reading>_<selection>`` for each."""
@@ -273,6 +289,8 @@ class StoreRuns:
                 "condition": r.condition,
                 "status": r.status,
                 "run_id": r.run_id,
+                "profile": r.profile,
+                "scheduler": r.scheduler,
                 "acc": acc(r, reading, selection),
                 "mse": r.best.get(MSE, math.nan),
                 **{f"acc_{n}_{s}": acc(r, n, s) for n, s in extra},
@@ -285,7 +303,19 @@ class StoreRuns:
             }
             for r in (self.runs if finished else self.attempts)
         ]
-        columns = ["row", "fraction", "seed", "condition", "status", "run_id", "acc", "mse", "best_epoch"]
+        columns = [
+            "row",
+            "fraction",
+            "seed",
+            "condition",
+            "status",
+            "run_id",
+            "profile",
+            "scheduler",
+            "acc",
+            "mse",
+        ]
+        columns += ["best_epoch"]
         columns += [f"acc_{n}_{s}" for n, s in extra]
         return pd.DataFrame(
             lines, columns=[*columns, "epochs", "image_size", "precision", "train_wall_s", "error"]

@@ -1,5 +1,6 @@
 """`repro table` on a constructed store: cells with a seed that has not converged are marked and explained,
-runs from before the diagnostic are diagnosed from their history, and dataset conditions sit side by side."""
+runs from before the diagnostic are diagnosed from their history, dataset conditions sit side by side, every
+accuracy stands beside its reading's step-only floor, and one Table 1 holds the cells of every profile."""
 
 from __future__ import annotations
 
@@ -9,7 +10,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from repro.grid.table import write_tables
+from repro.data.ceilings import floors
+from repro.grid.table import with_other_profiles, write_tables
 from repro.store import RunRecord, StoreRuns, load_runs
 from repro.training.convergence import (
     CONVERGED,
@@ -31,8 +33,12 @@ def fake_run(
     convergence: str | None = CONVERGED,
     condition: str = "as_recorded",
     history: dict[str, list[float]] | None = None,
+    confusion: np.ndarray | None = None,
+    profile: str = "cpu",
+    params: dict[str, str] | None = None,
 ) -> str:
-    tags = {"row": row, "fraction": "0.1", "seed": str(seed), "condition": condition}
+    tags = {"row": row, "fraction": "0.1", "seed": str(seed), "condition": condition, "profile": profile}
+    tags["model_kind"] = "embodied" if row.startswith("E") else "single_image"
     if convergence is not None:
         tags |= {
             "convergence": convergence,
@@ -40,8 +46,13 @@ def fake_run(
             "convergence_rule": RULE_VERSION,
         }
     run_id = tracker.create_run(
-        f"{row}{seed}{condition}", f"{row}-{seed}", tags, {"trainer.max_epochs": "40"}
+        f"{row}{seed}{condition}{profile}",
+        f"{row}-{seed}",
+        tags,
+        {"trainer.max_epochs": "40", **(params or {})},
     )
+    if confusion is not None:
+        tracker.log_dict(run_id, {"40": np.asarray(confusion).tolist()}, "metrics/val_confusion.json")
     for epoch, values in enumerate(zip(*(history or {}).values(), strict=True), start=1):
         tracker.log_metrics(run_id, dict(zip(history, values, strict=True)), step=epoch)
     tracker.log_metrics(run_id, {"best/val/final_accuracy": acc, "best/epoch": 7.0}, step=40)
@@ -169,3 +180,75 @@ def test_figures_mark_and_name_the_runs_that_have_not_converged():
     accuracy_bars(ax, {"E3": runs[:2], "V1": runs[2:]}, ["E3", "V1"], fractions=[0.1], legend=False)
     assert [t.get_text() for t in ax.texts] == [NOT_CONVERGED_MARK]  # over E3's bar only
     plt.close(fig)
+
+
+# A 242-sequence validation set as on the official 10 % split's step-only predictor (many one-ball sequences):
+# floors 60.3 % at the last real frame, 40.5 % (the majority class) at padded step 10.
+VAL_COUNTS = np.repeat(np.arange(11), [0, 98] + [16] * 9)
+CONFUSION = np.diag(np.bincount(VAL_COUNTS, minlength=11))
+FLOOR = {k: 100 * v for k, v in floors(VAL_COUNTS, VAL_COUNTS).items()}
+COSINE = {"scheduler._target_": "torch.optim.lr_scheduler.CosineAnnealingLR", "scheduler.T_max": "40"}
+CONSTANT = {"scheduler._target_": "torch.optim.lr_scheduler.ConstantLR", "scheduler.factor": "1.0"}
+
+
+def test_every_accuracy_stands_beside_its_readings_step_only_floor(tracker, tmp_path):
+    fake_run(tracker, "E3", 1, 0.50, confusion=CONFUSION, params=COSINE)
+    fake_run(tracker, "E3", 2, 0.56, confusion=CONFUSION, params=CONSTANT)
+    fake_run(tracker, "V1", 1, 0.60, confusion=CONFUSION, params={"optim.scheduler": "cosine"})
+    fake_run(tracker, "V2", 1, 0.70)  # no confusion matrix: its floor is unknown
+    paths = write_tables(tracker, PAPER_CSV, tmp_path / "pf", "cpu", "paper")
+    table = pd.read_csv(paths["csv"], keep_default_na=False)
+    e3, v1 = cell(table, "E3"), cell(table, "V1")
+    # the embodied model predicts at every step: the last real frame's floor; V1 sees no step: the majority
+    assert float(e3["floor"]) == pytest.approx(FLOOR["last_real"]) and FLOOR["last_real"] == pytest.approx(
+        60.3, 0.01
+    )
+    assert float(e3["acc_over_floor"]) == pytest.approx(53.0 - FLOOR["last_real"])
+    assert float(e3["floor_padded_final"]) == pytest.approx(FLOOR["padded_final"])
+    assert float(v1["floor"]) == pytest.approx(FLOOR["padded_final"]) == pytest.approx(40.5, 0.01)
+    assert cell(table, "V2")["floor"] == ""
+    md = paths["md"].read_text()
+    assert "| floor | vs floor |" in md and "`floor` is the step-only floor of the reading" in md
+    assert (
+        f"| 53.0 (4.2) | 90.1 (2.7) | -37.1 | {FLOOR['last_real']:.1f} | {53.0 - FLOOR['last_real']:+.1f} |"
+        in md
+    )
+    assert f"| 60.0 | 75.4 (0.01) | -15.4 | {FLOOR['padded_final']:.1f} | +19.5 |" in md
+    assert "| 70.0 | 77.9 (0.01) | -7.9 | - | - |" in md
+    tex = paths["tex"].read_text()
+    assert rf"53.0 (4.2) [90.1 (2.7)] \{{{FLOOR['last_real']:.1f}; {53.0 - FLOOR['last_real']:+.1f}\}}" in tex
+    runs = pd.read_csv(paths["runs_csv"], keep_default_na=False).set_index(["row", "seed"])
+    # each run's learning-rate schedule, from its params (an older run's `optim.scheduler` too)
+    assert runs.loc[("E3", 1), "scheduler"] == "cosine" and runs.loc[("E3", 2), "scheduler"] == "constant"
+    assert runs.loc[("V1", 1), "scheduler"] == "cosine" and runs.loc[("V2", 1), "scheduler"] == ""
+    assert float(runs.loc[("E3", 2), "floor_last_real"]) == pytest.approx(FLOOR["last_real"])
+    assert float(runs.loc[("E3", 2), "acc_over_floor"]) == pytest.approx(56.0 - FLOOR["last_real"])
+    assert float(runs.loc[("V1", 1), "floor_all_steps"]) == pytest.approx(FLOOR["padded_final"])
+    assert runs.loc[("V2", 1), "floor_last_real"] == ""
+
+
+def test_one_table_holds_every_profiles_cells_and_names_the_profile(tmp_path):
+    cpu = Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path / "art", "repro-cpu")
+    paper = Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path / "art", "repro-paper")
+    fake_run(cpu, "E3", 1, 0.50, confusion=CONFUSION)
+    fake_run(cpu, "E3", 2, 0.54, confusion=CONFUSION)
+    fake_run(paper, "E3", 1, 0.90, profile="paper", confusion=CONFUSION)  # the same cell: cpu's is shown
+    fake_run(paper, "V1", 1, 0.60, profile="paper", confusion=CONFUSION)  # a cell only paper has
+    fake_run(cpu, "E6", 1, 0.40, profile="cpu-curve")  # another profile in the same experiment
+    found = with_other_profiles(load_runs(cpu, rows=["E3"]), [load_runs(cpu), load_runs(paper)])
+    assert sorted(r.profile for r in found.runs) == ["cpu", "cpu", "cpu-curve", "paper", "paper"]
+    paths = write_tables(cpu, PAPER_CSV, tmp_path / "pf", "cpu", "paper", found=found)
+    table = pd.read_csv(paths["csv"], keep_default_na=False)
+    e3, v1, e6 = cell(table, "E3"), cell(table, "V1"), cell(table, "E6")
+    # a cell's seeds never mix profiles: E3 is cpu's two seeds, not paper's 90 %
+    assert (e3["profile"], int(e3["n_seeds"]), float(e3["acc"])) == ("cpu", 2, pytest.approx(52.0))
+    assert (v1["profile"], int(v1["n_seeds"]), float(v1["acc"])) == ("paper", 1, pytest.approx(60.0))
+    assert (e6["profile"], float(e6["acc"])) == ("cpu-curve", pytest.approx(40.0))
+    md = paths["md"].read_text()
+    assert "| profile 10% | Acc 10% |" in md
+    assert "| paper | 60.0 | 75.4 (0.01) |" in md and "| cpu | 52.0 (2.8) |" in md
+    assert "another profile's runs (cpu-curve, paper)" in md
+    assert "Profile 10\\%" in paths["tex"].read_text()
+    # a cell no profile ran says why, with no profile
+    e1 = cell(table, "E1")
+    assert e1["profile"] == "" and e1["note"] == "not run" and "| - | (not run) |" in md

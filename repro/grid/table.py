@@ -30,6 +30,7 @@ from repro.experiments import (
     MSE,
     ROW_ORDER,
     is_embodied,
+    row_index,
     row_order,
     rows_in,
 )
@@ -37,7 +38,13 @@ from repro.experiments import row as catalogue_row
 from repro.reference import FRACTIONS, by_fraction
 from repro.stats import bootstrap_ci, hedges_g, welch
 from repro.store import CellLike, StoreRuns, failure_reason, load_runs, select
-from repro.training.convergence import NOT_CONVERGED_MARK, UNKNOWN_MARK, cell_convergence, run_convergence
+from repro.training.convergence import (
+    NOT_CONVERGED_MARK,
+    UNKNOWN_MARK,
+    cell_convergence,
+    run_convergence,
+    run_floors,
+)
 from repro.training.tracking import CONDITION_TAG, DEFAULT_CONDITION, Tracker
 
 __all__ = [
@@ -98,23 +105,57 @@ def collect_runs(tracker: Tracker, keys: Iterable[CellLike] | None = None) -> St
     return load_runs(tracker, keys)
 
 
+def cell_runs(
+    runs: Sequence[Any], row: str, fraction: float, prefer: str | None = None
+) -> tuple[str, list[Any]]:
+    """The profile a Table 1 cell is read from and its finished runs under that profile: ``prefer`` (the
+    table's own profile) where it has a run of the cell, else the profile with the most runs of it (ties: the
+    first by name). A cell's seeds never mix profiles. ("", []) for a cell without a run."""
+    at = select(runs, row, fraction)
+    by_profile: dict[str, list[Any]] = {}
+    for r in at:
+        by_profile.setdefault(str(getattr(r, "profile", "") or ""), []).append(r)
+    if not by_profile:
+        return "", []
+    if prefer is not None and prefer in by_profile:
+        return prefer, by_profile[prefer]
+    name = min(by_profile, key=lambda p: (-len(by_profile[p]), p))
+    return name, by_profile[name]
+
+
+def cell_floors(runs: Sequence[Any]) -> dict[str, float]:
+    """The step-only floor (%) of every reading for a cell: the mean over its runs of each run's floor on its
+    own validation counts (`repro.training.convergence.run_floors`); NaN where no run's counts are known."""
+    out = {}
+    per_run = [run_floors(r) for r in runs]
+    for name in readings.READINGS:
+        values = [f[name] for f in per_run if not math.isnan(f[name])]
+        out[name] = 100 * float(np.mean(values)) if values else math.nan
+    return out
+
+
 def table1(
     found: StoreRuns,
     paper: pd.DataFrame,
     reading: str = readings.DEFAULT_READING,
     selection: str = readings.DEFAULT_SELECTION,
+    profile: str | None = None,
 ) -> pd.DataFrame:
     """Long table: every (row, fraction) of the paper, and of the other rows with runs (`_with_other_rows`),
     with our mean/std, n seeds, paper values, differences, and for a cell without a finished run the store's
     reason (`StoreRuns.reason`). ``acc`` is the accuracy under ``reading`` at ``selection`` (`repro.readings`);
-    every other reading and selection is beside it as ``acc_<reading>_<selection>`` (and ``_std``)."""
+    every other reading and selection is beside it as ``acc_<reading>_<selection>`` (and ``_std``). Each cell is
+    read from one profile (`cell_runs`, ``profile`` preferred; column ``profile``); ``floor`` is the step-only
+    floor (%) of ``reading`` on the cell's validation counts and ``acc_over_floor`` the accuracy minus it
+    (points), ``floor_<reading>`` the floor of every reading (`cell_floors`)."""
     readings.check(reading, selection)
     out = []
     finished = found.frame(finished=True, reading=reading, selection=selection, every=True)
     for _, p in _with_other_rows(paper, found).iterrows():
-        mine = finished[(finished["row"] == p["row"]) & np.isclose(finished["fraction"], p["fraction"])]
+        used, cell = cell_runs(found.runs, p["row"], float(p["fraction"]), profile)
+        mine = finished[finished["run_id"].isin([r.run_id for r in cell])]
         line = dict(p)
-        line["reading"], line["selection"] = reading, selection
+        line["reading"], line["selection"], line["profile"] = reading, selection, used
         line["n_seeds"] = len(mine)
         line["seeds"] = ",".join(str(s) for s in sorted(mine["seed"]))
         acc, mse = seed_stats(mine["acc"]), seed_stats(mine["mse"])
@@ -124,15 +165,49 @@ def table1(
                 col = f"acc_{name}_{sel}"
                 stat = seed_stats(mine[col]) if col in mine else seed_stats([])
                 line[col], line[f"{col}_std"] = stat.mean, stat.std
+        floors = cell_floors(cell)
+        line["floor"] = floors[reading]
+        line["acc_over_floor"] = line["acc"] - line["floor"]
+        for name, value in floors.items():
+            line[f"floor_{name}"] = value
         line["mse"], line["mse_std"] = mse.mean, mse.std
         line["acc_diff"] = line["acc"] - p["paper_acc"]
         line["mse_diff"] = line["mse"] - p["paper_mse"] if not math.isnan(line["mse"]) else math.nan
         line["note"] = found.reason(p["row"], p["fraction"]) or ""
-        line["mark"], line["convergence"], line["n_converged"] = cell_convergence(
-            select(found.runs, p["row"], float(p["fraction"]))
-        )
+        line["mark"], line["convergence"], line["n_converged"] = cell_convergence(cell)
         out.append(line)
     return pd.DataFrame(out)
+
+
+def every_profile(tracker: Tracker, found: StoreRuns, artifact_root: str | Path, dataset: str) -> StoreRuns:
+    """``found`` (the runs of the table's own profile, from ``tracker``'s experiment) with the finished runs of
+    every experiment in the same store (one per profile, conf/train.yaml `experiment_name`) on ``dataset``
+    (the runs' `dataset` tag; a run without the tag counts): `with_other_profiles`."""
+    others = []
+    for exp in tracker.client.search_experiments():
+        if exp.name == "Default":
+            continue
+        other = load_runs(Tracker(tracker.uri, artifact_root, exp.name))
+        runs = [r for r in other.runs if r.tags.get("dataset", dataset) == dataset]
+        others.append(StoreRuns(runs, [], []))
+    return with_other_profiles(found, others)
+
+
+def with_other_profiles(found: StoreRuns, others: Iterable[StoreRuns]) -> StoreRuns:
+    """``found`` (the table's own profile's runs) and every finished run of ``others`` (the other profiles'
+    runs, e.g. `load_runs` of every experiment of the store) under the same dataset condition, each run once:
+    Table 1 shows every cell with a finished run, whatever profile produced it (`cell_runs` picks one profile
+    per cell)."""
+    seen = {r.run_id for r in found.runs}
+    conditions = {r.condition for r in found.runs} or {DEFAULT_CONDITION}
+    extra = []
+    for other in others:
+        for r in other.runs:
+            if r.run_id not in seen and r.condition in conditions:
+                seen.add(r.run_id)
+                extra.append(r)
+    runs = sorted([*found.runs, *extra], key=lambda r: (row_index(r.row), r.fraction, r.seed, r.profile))
+    return StoreRuns(runs, found.missing, [*found.attempts, *extra])
 
 
 def sequence_interval(
@@ -239,6 +314,20 @@ def _cell(line: pd.Series, metric: str) -> tuple[str, str, str]:
     return ours, paper, "-" if math.isnan(diff) else f"{diff:+.{digits}f}"
 
 
+def _profile_cell(line: pd.Series) -> str:
+    """The profile a cell's runs come from ("-": no run)."""
+    value = line.get("profile", "")
+    return str(value) if isinstance(value, str) and value and int(line["n_seeds"]) else "-"
+
+
+def _floor_cells(line: pd.Series) -> tuple[str, str]:
+    """A cell's step-only floor (%) of its reading and the accuracy's distance from it (points)."""
+    floor = line.get("floor", math.nan)
+    if not isinstance(floor, float) or math.isnan(floor) or line["note"] or math.isnan(line["acc"]):
+        return "-", "-"
+    return f"{floor:.1f}", f"{line['acc'] - floor:+.1f}"
+
+
 def _model_cell(name: str) -> str:
     """Table 1's "Model" cell: the row's name, and for a row the paper does not have, what it is."""
     r = catalogue_row(name)
@@ -251,7 +340,17 @@ def render_markdown(table: pd.DataFrame, caption: str) -> str:
     head = ["Model", "Pretrain", "Shuffle", "Curriculum"]
     for f in FRACTIONS:
         pct = f"{round(100 * f)}%"
-        head += [f"Acc {pct}", "paper", "diff", f"MSE {pct}", "paper", "diff"]
+        head += [
+            f"profile {pct}",
+            f"Acc {pct}",
+            "paper",
+            "diff",
+            "floor",
+            "vs floor",
+            f"MSE {pct}",
+            "paper",
+            "diff",
+        ]
     lines = [caption, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in row_order():
         sub = table[table["row"] == row]
@@ -267,7 +366,7 @@ def render_markdown(table: pd.DataFrame, caption: str) -> str:
         ]
         for f in FRACTIONS:
             line = sub[np.isclose(sub["fraction"], f)].iloc[0]
-            cells += [*_cell(line, "acc"), *_cell(line, "mse")]
+            cells += [_profile_cell(line), *_cell(line, "acc"), *_floor_cells(line), *_cell(line, "mse")]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n" + convergence_footnotes(table)
 
@@ -310,7 +409,7 @@ def wall_time_note(runs: pd.DataFrame) -> str:
 
 
 def render_latex(table: pd.DataFrame, caption: str) -> str:
-    cols = "llll" + "rr" * len(FRACTIONS)
+    cols = "llll" + "lrr" * len(FRACTIONS)
     lines = [
         r"\begin{table*}[ht]",
         r"\centering",
@@ -319,7 +418,10 @@ def render_latex(table: pd.DataFrame, caption: str) -> str:
         r"\begin{tabular}{" + cols + "}",
         r"\toprule",
         "Model & Pretrain & Shuffle & Curriculum & "
-        + " & ".join(rf"Acc {round(100 * f)}\% & MSE {round(100 * f)}\%" for f in FRACTIONS)
+        + " & ".join(
+            rf"Profile {round(100 * f)}\% & Acc {round(100 * f)}\% & MSE {round(100 * f)}\%"
+            for f in FRACTIONS
+        )
         + r" \\",
         r"\midrule",
     ]
@@ -340,12 +442,20 @@ def render_latex(table: pd.DataFrame, caption: str) -> str:
         )
         for f in FRACTIONS:
             line = sub[np.isclose(sub["fraction"], f)].iloc[0]
+            cells.append(_profile_cell(line).replace("_", r"\_"))
             for metric in ("acc", "mse"):
                 ours, paper, _ = _cell(line, metric)
                 ours = ours.replace(NOT_CONVERGED_MARK, r"$^\dagger$").replace(UNKNOWN_MARK, r"$^?$")
-                cells.append(f"{ours} [{paper}]".replace("%", r"\%"))
+                text = f"{ours} [{paper}]"
+                floor, over = _floor_cells(line)
+                if metric == "acc" and floor != "-":
+                    text += rf" \{{{floor}; {over}\}}"
+                cells.append(text.replace("%", r"\%"))
         lines.append(" & ".join(cells) + r" \\")
     lines += [r"\bottomrule", r"\end{tabular}", "}"]
+    lines.append(
+        r"\\[2pt]\footnotesize{Accuracy: ours [paper] \{the step-only floor of the reading; ours $-$ floor\}.}"
+    )
     if "mark" in table and (table["mark"].fillna("").astype(str) != "").any():
         lines.append(
             r"\\[2pt]\footnotesize{$^\dagger$ a seed has not converged (not a result); $^?$ convergence unknown.}"
@@ -444,14 +554,23 @@ def caption_for(
     seeds = sorted(set(done["seed"]))
     epochs = sorted(set(done["epochs"]))
     sizes = sorted(set(done["image_size"]))
+    profiles = sorted({r.profile for r in found.runs if r.profile and r.profile != profile})
+    others = (
+        f"; a cell it has no finished run of is read from another profile's runs ({', '.join(profiles)})"
+        if profiles
+        else ""
+    )
     return (
-        f"Table 1 reproduced (profile `{profile}`, dataset `{dataset}`): validation accuracy (%), read at the "
+        f"Table 1 reproduced (profile `{profile}`{others}; the `profile` column names each cell's; dataset "
+        f"`{dataset}`): validation accuracy (%), read at the "
         f"{readings.READINGS[reading].label} at the {readings.SELECTIONS[selection]} (`table.reading={reading}`, "
         f"`table.selection={selection}`; every reading side by side in `table1_readings.md`) and joint MSE "
         f"(x10^2) at the best checkpoint, mean (std over seeds, ddof = 1). Seeds {', '.join(map(str, seeds)) or '-'}; "
         f"{', '.join(map(str, epochs)) or '-'} epochs; {', '.join(map(str, sizes)) or '-'} px frames; "
         f"{len(done)} finished runs. `paper` is the paper's Table 1 value (its V-row stds are printed as fractions "
-        f"there), `diff` = ours - paper."
+        f"there), `diff` = ours - paper. `floor` is the step-only floor of the reading on the cell's validation "
+        f"counts (`repro.data.ceilings.floors`: what a predictor that knows only the step number scores; for a "
+        f"model with one prediction per sequence, the majority class), `vs floor` = ours - floor."
     )
 
 
@@ -477,7 +596,7 @@ def write_tables(
     found = found if found is not None else collect_runs(tracker, keys)
     runs = found.frame(reading=reading, selection=selection, every=True)
     paper = paper_table(paper_csv)
-    table = table1(found, paper, reading, selection)
+    table = table1(found, paper, reading, selection, profile)
     comp = comparisons(found, paper, reading, selection)
     caption = caption_for(found, profile, dataset, reading, selection)
     paths = {
@@ -509,6 +628,11 @@ def write_tables(
         d = run_convergence(r)
         status[r.run_id] = d.status if d is not None else "unknown"
     runs["convergence"] = [status.get(i, "") for i in runs["run_id"]] if len(runs) else []
+    by_id = {r.run_id: r for r in found.attempts}
+    floors = [run_floors(by_id[i]) if i in by_id else {} for i in runs["run_id"]]
+    for name in readings.READINGS:
+        runs[f"floor_{name}"] = [100 * f[name] if name in f else math.nan for f in floors]
+    runs["acc_over_floor"] = runs["acc"] - runs[f"floor_{reading}"] if len(runs) else []
     runs.to_csv(paths["runs_csv"], index=False)
     if conditions and len([c for c, f in conditions.items() if f.runs]) > 1:
         side = conditions_table({c: table1(f, paper, reading, selection) for c, f in conditions.items()})
