@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from repro.data.ceilings import floors
-from repro.grid.table import with_other_profiles, write_tables
+from repro.grid.table import every_profile, with_other_profiles, write_tables
 from repro.store import RunRecord, StoreRuns, load_runs
 from repro.training.convergence import (
     CONVERGED,
@@ -252,3 +252,9 @@ def test_one_table_holds_every_profiles_cells_and_names_the_profile(tmp_path):
     # a cell no profile ran says why, with no profile
     e1 = cell(table, "E1")
     assert e1["profile"] == "" and e1["note"] == "not run" and "| - | (not run) |" in md
+    # what `repro table` reads: every experiment of the store, the runs of another dataset left out
+    smoke = Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path / "art", "repro-smoke")
+    tiny = fake_run(smoke, "V2", 1, 0.99, profile="smoke")
+    smoke.set_tags(tiny, {"dataset": "tiny"})
+    store = every_profile(cpu, load_runs(cpu, rows=["E3"]), tmp_path / "art", "paper")
+    assert sorted((r.row, r.profile) for r in store.runs) == sorted((r.row, r.profile) for r in found.runs)
