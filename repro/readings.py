@@ -57,6 +57,13 @@ SELECTIONS: dict[str, str] = {
     "max": "max over validations",
 }
 DEFAULT_READING = "last_real"
+# The reading no clock can pass: the prediction at the last real frame on the sequences of MANY_BALLS balls and up.
+# A predictor of the step number alone scores 0 % on it on the paper's split (`repro.data.ceilings.floors`:
+# its step-only prediction from step 5 on is the majority count, 1); logged as `val/true_final_accuracy_5up`
+# (`repro.training.metrics`), a metric beside the readings above, not one of them.
+MANY_BALLS = 5
+LAST_REAL_MANY = "last_real_5up"
+LAST_REAL_MANY_KEY = "val/true_final_accuracy_5up"
 DEFAULT_SELECTION = "best"
 LOSS_KEY = "val/loss"
 # Every validation metric a reading may be read from, and the loss that selects the best epoch.

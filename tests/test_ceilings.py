@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -46,7 +47,19 @@ def test_step_predictor_breaks_ties_to_the_smaller_count():
     # At t = 2 the running counts of [1, 1, 2, 2] are [1, 1, 2, 2]: a tie, resolved to 1.
     assert step_predictor([1, 1, 2, 2], steps=3).tolist() == [0, 1, 1]
     got = floors([1, 1, 2, 2], [2], steps=3)
-    assert got == {"padded_final": 0.0, "last_real": 0.0, "all_steps": pytest.approx(2 / 3)}
+    assert {k: got[k] for k in FLOORS[:3]} == {
+        "padded_final": 0.0,
+        "last_real": 0.0,
+        "all_steps": pytest.approx(2 / 3),
+    }
+    assert math.isnan(got["last_real_5up"])  # no sequence of 5 balls or more
+
+
+def test_the_last_real_frame_on_five_balls_and_up():
+    # train [5, 5, 6]: f(5) = 5, f(6) = 5 (min(6, N) = 5, 5, 6): right on the 5-ball sequence, wrong on the 6
+    assert step_predictor([5, 5, 6], steps=7).tolist()[5:] == [5, 5]
+    got = floors([5, 5, 6], [1, 5, 6], steps=7)
+    assert got["last_real_5up"] == pytest.approx(1 / 2) and got["last_real"] == pytest.approx(2 / 3)
 
 
 def test_a_majority_heavy_prior_predicts_the_majority_once_the_step_passes_the_bulk():
@@ -83,6 +96,7 @@ def test_official_csvs_give_the_known_floors(split):
     assert round(100 * got["padded_final"], 1) == 33.5
     assert round(100 * got["last_real"], 1) == 70.7
     assert round(100 * got["all_steps"], 1) == 50.4
+    assert got["last_real_5up"] == 0.0  # from step 5 on the prior's 1: no clock passes it
     assert step_predictor(split_counts(OFFICIAL, split)).tolist() == [0, 1, 2, 3, 4, 1, 1, 1, 1, 1, 1]
 
 

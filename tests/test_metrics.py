@@ -54,6 +54,29 @@ def test_metrics_are_per_sample_means_over_batches_of_unequal_size():
     assert m.compute() == {}
 
 
+def test_the_last_real_frame_on_five_balls_and_up_scores_only_those_sequences():
+    m = CountingMetrics(num_classes=11, max_count=10)
+    m.update(
+        ball_count=torch.tensor([1, 5, 6, 7]),
+        final_pred=torch.tensor([1, 5, 1, 7]),
+        true_final_pred=torch.tensor([1, 5, 1, 1]),  # right on 1 and 5, wrong on 6 and 7
+        losses={"loss": torch.ones(4)},
+    )
+    m.update(
+        ball_count=torch.tensor([2, 9]),
+        final_pred=torch.tensor([2, 9]),
+        true_final_pred=torch.tensor([1, 9]),
+        losses={"loss": torch.ones(2)},
+    )
+    out = m.compute()
+    assert out["true_final_accuracy"] == pytest.approx(3 / 6)
+    assert out["true_final_accuracy_5up"] == pytest.approx(2 / 4)  # 5 and 9 of 5, 6, 7, 9
+    few = CountingMetrics(num_classes=11, max_count=10)
+    few.update(ball_count=torch.tensor([1, 4]), final_pred=torch.tensor([1, 4]),
+               true_final_pred=torch.tensor([1, 4]), losses={"loss": torch.ones(2)})  # fmt: skip
+    assert "true_final_accuracy_5up" not in few.compute()  # no such sequence: not a 0
+
+
 def test_frame_accuracy_counts_every_padded_frame():
     m = CountingMetrics(num_classes=3, max_count=2)
     m.update(
@@ -76,7 +99,7 @@ class _ReferenceMetrics:
 
         self.np, self.num_classes, self.max_count = np, num_classes, max_count
         self.n, self.sums, self.step = 0, {}, [0, 0]
-        self.frame, self.true_final = [0, 0], 0
+        self.frame, self.true_final, self.true_final_many = [0, 0], 0, [0, 0]
         self.confusion = np.zeros((num_classes, num_classes), dtype=np.int64)
 
     def update(self, *, ball_count, final_pred, true_final_pred, losses, step_pred, labels, frame_pred):
@@ -91,12 +114,17 @@ class _ReferenceMetrics:
         pred = final_pred.numpy().clip(0, self.num_classes - 1)
         self.np.add.at(self.confusion, (ball_count.numpy(), pred), 1)
         self.true_final += int((true_final_pred == ball_count).sum())
+        many = ball_count >= 5
+        self.true_final_many[0] += int((true_final_pred == ball_count)[many].sum())
+        self.true_final_many[1] += int(many.sum())
 
     def compute(self):
         out = {name: total / self.n for name, total in self.sums.items()}
         out["joint_mse"], out["joint_mse_x100"] = out["motor_loss"], 100.0 * out["motor_loss"]
         out["final_accuracy"] = float(self.np.trace(self.confusion)) / self.n
         out["true_final_accuracy"] = self.true_final / self.n
+        if self.true_final_many[1]:
+            out["true_final_accuracy_5up"] = self.true_final_many[0] / self.true_final_many[1]
         out["count_accuracy"], out["frame_accuracy"] = (
             self.step[0] / self.step[1],
             self.frame[0] / self.frame[1],

@@ -13,7 +13,9 @@ and each reading of `repro.readings` scores that one predictor:
 
 - ``padded_final``: f(10) against N, the majority count;
 - ``last_real``: f(N) against N, at the last real frame t = N;
-- ``all_steps``: f(t) against min(t, N) at every padded step t = 0..10, averaged per sequence.
+- ``all_steps``: f(t) against min(t, N) at every padded step t = 0..10, averaged per sequence;
+- ``last_real_5up`` (`repro.readings.LAST_REAL_MANY`): f(N) against N on the sequences of 5 balls and up only
+  (NaN without one): 0 % wherever f(t) < t from step 5 on, as on the official split.
 
 (A predictor told that it is scored at the last real frame would read N = t off the step index and score 100 %:
 the step alone is no floor for that reading, the causal predictor above is.) On the official CSVs at train_10,
@@ -49,6 +51,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import sys
 import types
 from collections.abc import Mapping, Sequence
@@ -60,10 +63,14 @@ from repro.data.audit import joint_change_count
 from repro.data.errors import DatasetError
 from repro.data.format import DATA_DIR_NAME
 from repro.data.splits import PAPER_COUNTS, TRAIN_10, VAL, check_split
-from repro.readings import READINGS, running_counts
+from repro.readings import LAST_REAL_MANY, MANY_BALLS, READINGS, running_counts
 
 PADDED_STEPS = max(PAPER_COUNTS) + 1  # steps 0..10: the home frame and one per ball, padded to the longest
-FLOORS = ("padded_final", "last_real", "all_steps")
+FLOORS = ("padded_final", "last_real", "all_steps", LAST_REAL_MANY)
+FLOOR_LABELS = {
+    **{name: READINGS[name].label for name in FLOORS[:3]},
+    LAST_REAL_MANY: f"last real frame on {MANY_BALLS}+ balls",
+}
 CEILINGS = ("final_frame", "every_padded_frame", "max_over_frames", "joint_change_rule")
 CEILING_LABELS = {
     "final_frame": "V1 on its final frame: balls visible in the final frame",
@@ -104,10 +111,12 @@ def floors(
     if val.max() >= steps:
         raise ValueError(f"a validation sequence has {val.max()} balls: more than {steps} padded steps hold")
     f = step_predictor(train_counts, steps)
+    many = val[val >= MANY_BALLS]
     return {
         "padded_final": float(np.mean(f[steps - 1] == val)),
         "last_real": float(np.mean(f[val] == val)),
         "all_steps": float(np.mean(f[None, :] == running_counts(val, steps))),
+        LAST_REAL_MANY: float(np.mean(f[many] == many)) if many.size else math.nan,
     }
 
 
@@ -270,7 +279,7 @@ def table(data: CountingData, splits: Sequence[str] = (TRAIN_10,), steps: int | 
     per_split = {s: floors(data.ball_count[data.rows(s)], vy, steps) for s in splits}
     for name in FLOORS:
         rows.append(
-            {"kind": "floor", "name": name, "label": f"step number only, {READINGS[name].label}"}
+            {"kind": "floor", "name": name, "label": f"step number only, {FLOOR_LABELS[name]}"}
             | {s: 100 * per_split[s][name] for s in splits}
         )
     if data.visible_balls is not None:
@@ -305,7 +314,7 @@ def render_markdown(rows: list[dict], splits: Sequence[str]) -> str:
         "|---|" + "---|" * len(columns),
     ]
     for r in rows:
-        cells = [f"{r[c]:.1f}" if c in r else "-" for c in columns]
+        cells = [f"{r[c]:.1f}" if c in r and not math.isnan(r[c]) else "-" for c in columns]
         lines.append(f"| {r['kind']}: {r['label']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

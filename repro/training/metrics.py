@@ -9,6 +9,8 @@ Names follow the paper and the official history keys:
   `final_count_accuracy`; Table 1's "final_val_count_accuracy");
 - `true_final_accuracy`: the prediction at the last real frame (step = ball_count) vs ball_count
   (official `true_final_count_accuracy`);
+- `true_final_accuracy_5up`: the same on the sequences of `repro.readings.MANY_BALLS` (5) balls and up only, the
+  reading whose step-only floor is 0 % (absent from an epoch without such a sequence);
 - `acc_number_<n>`: final accuracy among sequences of n balls (Figure 2e, Figure 4c);
 - `joint_mse`: next-step joint MSE (raw radians^2), and `joint_mse_x100` as printed in Table 1;
 - `frame_accuracy` (single-image baseline): accuracy over every padded frame (official per-frame metric);
@@ -26,6 +28,8 @@ import torch
 from torch import Tensor
 from torchmetrics import MeanMetric
 from torchmetrics.classification import MulticlassConfusionMatrix
+
+from repro.readings import MANY_BALLS
 
 
 def _mean() -> MeanMetric:
@@ -50,6 +54,7 @@ class CountingMetrics:
         self.n = 0
         self._losses: dict[str, MeanMetric] = {}
         self._step, self._frame, self._true_final = _mean(), _mean(), _mean()
+        self._true_final_many = _mean()
         self._confusion = MulticlassConfusionMatrix(self.num_classes, validate_args=False)
 
     def update(
@@ -82,7 +87,11 @@ class CountingMetrics:
             weight = 1.0 if frame_weight is None else _cpu(frame_weight).double()
             self._frame.update(correct, weight)
         self._confusion.update(_cpu(final_pred).clamp(0, self.num_classes - 1), truth)
-        self._true_final.update((_cpu(true_final_pred) == truth).double())
+        right = (_cpu(true_final_pred) == truth).double()
+        self._true_final.update(right)
+        many = truth >= MANY_BALLS
+        if bool(many.any()):
+            self._true_final_many.update(right[many])
 
     @property
     def confusion(self) -> np.ndarray:
@@ -101,6 +110,8 @@ class CountingMetrics:
         confusion = self.confusion
         out["final_accuracy"] = float(np.trace(confusion)) / self.n
         out["true_final_accuracy"] = float(self._true_final.compute())
+        if self._true_final_many.update_count:
+            out["true_final_accuracy_5up"] = float(self._true_final_many.compute())
         if self._step.update_count:
             out["count_accuracy"] = float(self._step.compute())
         if self._frame.update_count:
