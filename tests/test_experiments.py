@@ -185,7 +185,8 @@ def test_a_new_row_is_one_declaration(monkeypatch, tmp_path: Path):
     md = [m for m in paths["md"].read_text().splitlines() if m.startswith("| E3-lr")]
     assert len(md) == 1 and "variant of E3" in md[0]
     cells = [c.strip() for c in md[0].split("|")[1:-1]]
-    assert cells[4:7] == ["92.0 (1.4)?", "-", "-"]  # ours (?: no history), paper "-", no difference
+    assert cells[4] == "-"  # the runs name no profile
+    assert cells[5:8] == ["92.0 (1.4)?", "-", "-"]  # ours (?: no history), paper "-", no difference
     assert dataclasses.replace(new, name="E3-lr2").config()["optim"] == {"lr": 3.0e-4}
 
 
