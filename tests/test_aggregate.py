@@ -34,12 +34,13 @@ def test_seed_values_keeps_every_run_that_logged_the_metric():
 
 
 def test_the_tables_figures_and_claims_share_it():
-    from repro.figures import claims, plots, table2, untrained
+    from repro.claims import evidence
+    from repro.figures import plots, table2, untrained
     from repro.grid import table
 
-    assert table.seed_stats is plots.seed_stats is table2.seed_stats is claims.seed_stats is seed_stats
-    assert plots.seed_values is claims.seed_values is seed_values
+    assert table.seed_stats is plots.seed_stats is table2.seed_stats is evidence.seed_stats is seed_stats
+    assert plots.seed_values is evidence.seed_values is seed_values
     assert untrained._stats([1.0]) == (1.0, untrained._stats([1.0])[1], 1) and math.isnan(
         untrained._stats([1.0])[1]
     )
-    assert claims._fmt(np.array([1.0, 3.0])) == SeedStats(2.0, math.sqrt(2), 2).text(1) == "2.0 (1.4) n=2"
+    assert evidence.fmt(np.array([1.0, 3.0])) == SeedStats(2.0, math.sqrt(2), 2).text(1) == "2.0 (1.4) n=2"

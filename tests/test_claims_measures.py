@@ -12,18 +12,21 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from repro.claims import rules as R
+from repro.claims.catalogue import Claim, claims
+from repro.claims.evidence import Evidence
+from repro.claims.report import evaluate, write_claims
 from repro.figures import ball_attention, compute
-from repro.figures import claims as C
 from tests.test_claims import N_SEQ, PAPER, TRUTH, CapturedRun, capture, headline, rotation, run
 
 
-def claim(number: int, variant: str = "") -> C.Claim:
-    return next(c for c in C.claims(PAPER) if c.number == number and c.variant.startswith(variant))
+def claim(number: int, variant: str = "") -> Claim:
+    return next(c for c in claims(PAPER) if c.number == number and c.variant.startswith(variant))
 
 
-def judge(number: int, ev: C.Evidence, variant: str = "", label: str | None = None) -> C.Outcome:
+def judge(number: int, ev: Evidence, variant: str = "", label: str | None = None) -> R.Outcome:
     c = claim(number, variant)
-    return C.evaluate(c, ev, label if label is not None else c.labels(ev)[0])
+    return evaluate(c, ev, label if label is not None else c.labels(ev)[0])
 
 
 # --- the measure of claim 10 -----------------------------------------------------------------------------
@@ -140,7 +143,7 @@ def attention_table(
     for r in runs:
         for weights in ball_attention.WEIGHTS:
             mean, spread = shares[(r.row, weights)]
-            for layer in C.ATTENTION_LAYERS:
+            for layer in R.ATTENTION_LAYERS:
                 values = np.clip(mean + spread * rng.standard_normal(N_SEQ), 0, 1)
                 lines += [{"run_id": r.run_id, "row": r.row, "seed": r.seed, "weights": weights, "sample_id": f"s{i:03d}",
                            "layer": layer, "share": v, "uniform": uniform} for i, v in enumerate(values)]  # fmt: skip
@@ -153,43 +156,48 @@ FOCUSED = {("E3", "trained"): (0.40, 0.1), ("V1", "trained"): (0.05, 0.03),
 
 
 def test_ball_attention_holds_fails_or_is_met_by_untrained_networks_too():
-    out = judge(10, C.Evidence("c", ATT_RUNS, attention=attention_table(ATT_RUNS, FOCUSED)))
-    assert out.verdict == C.REPRODUCED and out.baseline_meets is False, out.reason
+    out = judge(10, Evidence("c", ATT_RUNS, attention=attention_table(ATT_RUNS, FOCUSED)))
+    assert out.verdict == R.REPRODUCED and out.null_verdict == R.NOT_REPRODUCED, out.reason
     assert out.reason.count("(holds)") == 6 and "E3 - V1 share at conv3" in out.reason
     assert "bootstrap" not in out.reason and "2 vs 2 seeds, 242 sequences" in out.reason
-    assert "uniform 3.0 %" in out.ours and out.baseline.startswith("untrained networks:")
+    assert "uniform 3.0 %" in out.ours and out.null.startswith("untrained networks: **not reproduced**")
     # E3 spreads its map: below the uniform share on the ball, and below V1
     diffuse = FOCUSED | {("E3", "trained"): (0.01, 0.005), ("V1", "trained"): (0.2, 0.05)}
-    out = judge(10, C.Evidence("c", ATT_RUNS, attention=attention_table(ATT_RUNS, diffuse)))
-    assert out.verdict == C.NOT_REPRODUCED and out.reason.count("(contradicted)") == 6
+    out = judge(10, Evidence("c", ATT_RUNS, attention=attention_table(ATT_RUNS, diffuse)))
+    # not reproduced, as on untrained networks: uninformative
+    assert out.verdict == R.UNINFORMATIVE and out.reason.count("(contradicted)") == 6
     # an untrained network already looks at the ball as much: the trained contrast shows nothing learned
     met = FOCUSED | {
         ("E3", "untrained"): FOCUSED[("E3", "trained")],
         ("V1", "untrained"): FOCUSED[("V1", "trained")],
     }
-    out = judge(10, C.Evidence("c", ATT_RUNS, attention=attention_table(ATT_RUNS, met)))
-    assert out.verdict == C.UNINFORMATIVE and out.baseline_meets is True
+    out = judge(10, Evidence("c", ATT_RUNS, attention=attention_table(ATT_RUNS, met)))
+    assert out.verdict == R.UNINFORMATIVE and out.null_verdict == R.REPRODUCED
+    # E3 below its floor: not judged, whatever the maps show
+    low = [run("E3", s, 0.6) for s in (1, 2)] + ATT_RUNS[2:]
+    out = judge(10, Evidence("c", low, attention=attention_table(low, FOCUSED)))
+    assert out.verdict == R.BELOW_FLOOR and "E3 10% 60.0 % vs 70.7 %" in out.floor
 
 
 def test_ball_attention_is_not_testable_on_real_data_or_without_the_shares():
-    out = judge(10, C.Evidence("real", ATT_RUNS, attention=ball_attention.NO_SIDECAR))
-    assert out.verdict == C.NOT_TESTABLE and "the real data has none" in out.reason
-    out = judge(10, C.Evidence("c", ATT_RUNS))
-    assert out.verdict == C.NOT_TESTABLE and "make figures CONDITIONS=c" in out.reason
+    out = judge(10, Evidence("real", ATT_RUNS, attention=ball_attention.NO_SIDECAR))
+    assert out.verdict == R.NOT_TESTABLE and "the real data has none" in out.reason
+    out = judge(10, Evidence("c", ATT_RUNS))
+    assert out.verdict == R.NOT_TESTABLE and "make figures CONDITIONS=c" in out.reason
     table = attention_table(ATT_RUNS, FOCUSED)
-    out = judge(10, C.Evidence("c", ATT_RUNS, attention=table[table["run_id"] != "V12"]))
-    assert out.verdict == C.NOT_TESTABLE and "V1 10% s2: no trained Grad-CAM shares at conv1" in out.reason
+    out = judge(10, Evidence("c", ATT_RUNS, attention=table[table["run_id"] != "V12"]))
+    assert out.verdict == R.NOT_TESTABLE and "V1 10% s2: no trained Grad-CAM shares at conv1" in out.reason
 
 
 def test_the_shares_are_kept_beside_the_claims_for_the_next_condition(tmp_path):
     table = attention_table(ATT_RUNS, FOCUSED)
-    C.write_claims(tmp_path, {"as_recorded": ATT_RUNS}, None, "as_recorded", PAPER, table)
+    write_claims(tmp_path, {"as_recorded": ATT_RUNS}, None, "as_recorded", PAPER, table)
     assert (tmp_path / "gradcam_shares_as_recorded.csv").is_file()
     # a later figure stage of another condition reads them back, and the reason of one without shares
-    paths = C.write_claims(tmp_path, {"shuffled": ATT_RUNS, "as_recorded": ATT_RUNS}, None, "shuffled", PAPER,
+    paths = write_claims(tmp_path, {"shuffled": ATT_RUNS, "as_recorded": ATT_RUNS}, None, "shuffled", PAPER,
                            "Grad-CAM switched off (FigureOptions.gradcam=False)")  # fmt: skip
     lines = pd.read_csv(paths["claims.csv"]).set_index(["claim", "condition"])
-    assert lines.loc[(10, "as_recorded"), "verdict"] == C.REPRODUCED
+    assert lines.loc[(10, "as_recorded"), "verdict"] == R.REPRODUCED
     assert lines.loc[(10, "shuffled"), "reason"] == "Grad-CAM switched off (FigureOptions.gradcam=False)"
     block = paths["claims.md"].read_text().split("## Claim 10")[1].split("## Claim 11")[0]
     assert "A measure the paper could not compute" in block and "the real data has none" in block
@@ -224,41 +232,41 @@ def test_number_line_for_e3_and_a_u_for_v1_against_the_earliest_capture():
     ok = [curve_run("E3", s, "line", "noise") for s in (1, 2)] + [
         curve_run("V1", s, "U", "noise") for s in (1, 2)
     ]
-    out = judge(11, C.Evidence("c", ok), "E3, V1")
-    assert out.verdict == C.REPRODUCED and out.baseline_meets is False, out.reason
+    out = judge(11, Evidence("c", ok), "E3, V1")
+    assert out.verdict == R.REPRODUCED and out.null_verdict != R.REPRODUCED, out.reason
     assert "E3 ordinality ρ 1.00" in out.reason and "E3 - V1 linearity index" in out.reason
     # the statistic is the one Fig. 2d prints (compute.visual_pca, one place)
     lin = [compute.visual_pca(r.captures["best"], "final")[0].linearity_index_ for r in ok[2:]]
-    assert f"V1 linearity index {np.mean(lin):.2f}" in out.reason and max(lin) < C.U_INDEX
+    assert f"V1 linearity index {np.mean(lin):.2f}" in out.reason and max(lin) < R.U_INDEX
     # V1 on a line too: no U, no difference in linearity
     flat = ok[:2] + [curve_run("V1", s, "line", "noise") for s in (1, 2)]
-    out = judge(11, C.Evidence("c", flat), "E3, V1")
-    assert out.verdict == C.MIXED and "U-shaped) (contradicted)" in out.reason
+    out = judge(11, Evidence("c", flat), "E3, V1")
+    assert out.verdict == R.MIXED and "U-shaped) (contradicted)" in out.reason
     assert "(holds)" in out.reason.split(";")[0]  # E3's ordinality still holds
     # the earliest captures already have the shapes: nothing learned
     early = [curve_run("E3", s, "line", "line") for s in (1, 2)] + [
         curve_run("V1", s, "U", "U") for s in (1, 2)
     ]
-    out = judge(11, C.Evidence("c", early), "E3, V1")
-    assert out.verdict == C.UNINFORMATIVE and out.baseline_meets is True
+    out = judge(11, Evidence("c", early), "E3, V1")
+    assert out.verdict == R.UNINFORMATIVE and out.null_verdict == R.REPRODUCED
 
 
 def test_the_pretrained_number_line_needs_the_weights_and_is_judged_once_they_are_there():
     e3v1 = [curve_run("E3", s, "line", "noise") for s in (1, 2)] + [
         curve_run("V1", s, "U", "noise") for s in (1, 2)
     ]
-    out = judge(11, C.Evidence("c", e3v1), "E9, V3")
-    assert out.verdict == C.NOT_TESTABLE and "ImageNet AlexNet weights" in out.reason
+    out = judge(11, Evidence("c", e3v1), "E9, V3")
+    assert out.verdict == R.NOT_TESTABLE and "ImageNet AlexNet weights" in out.reason
     assert "model.weights_path=<file>" in out.reason and "alexnet-owt" in out.reason
     pre = [curve_run("E9", s, "line", "noise") for s in (1, 2)] + [
         curve_run("V3", s, "U", "noise") for s in (1, 2)
     ]
-    out = judge(11, C.Evidence("c", pre), "E9, V3")
-    assert out.verdict == C.REPRODUCED and "E9 linearity index 1.00 (≥ 0.9 needed)" in out.reason
+    out = judge(11, Evidence("c", pre), "E9, V3")
+    assert out.verdict == R.REPRODUCED and "E9 linearity index 1.00 (≥ 0.9 needed)" in out.reason
     bent = [curve_run("E9", s, "U", "noise") for s in (1, 2)] + pre[
         2:
     ]  # a U is not "a clear linear trajectory"
-    assert judge(11, C.Evidence("c", bent), "E9, V3").verdict == C.MIXED
+    assert judge(11, Evidence("c", bent), "E9, V3").verdict == R.MIXED
 
 
 # --- claim 9 per data fraction -------------------------------------------------------------------------------
@@ -270,30 +278,30 @@ def test_rotation_has_one_verdict_per_fraction_run_and_says_which_were_not():
     e3 = [run("E3", s, 0.9) for s in (1, 2)]
     head = rotation("official", 0.85, 22.0, 0.7) | {"phase vs count r (50%, official)": (0.85, 0.1),
                                                     "phase slope deg/count (50%, official)": (30.0, 1.0)}  # fmt: skip
-    ev = C.Evidence("c", e3 + at(0.5, e3), headline(head))
-    assert judge(9, ev, "10 %").verdict == C.REPRODUCED
+    ev = Evidence("c", e3 + at(0.5, e3), headline(head))
+    assert judge(9, ev, "10 %").verdict == R.REPRODUCED
     out = judge(9, ev, "50 %")  # r 0.85 is below 0.975 - 0.075 = 0.90: the 10 % value is not the 50 % claim
     assert (
-        out.verdict == C.MIXED
+        out.verdict == R.MIXED
         and "phase vs count r (50%, official) ≥ 0.90" in out.reason.split("(contradicted)")[0]
     )
     out = judge(9, ev, "100 %")
-    assert out.verdict == C.NOT_TESTABLE and out.reason == "E3 at 100 % data was not run"
+    assert out.verdict == R.NOT_TESTABLE and out.reason == "E3 at 100 % data was not run"
     # a fraction run but not learned is not testable at that fraction only; still learning: provisional there
     unlearned = [dataclasses.replace(r, tags=r.tags | {"convergence": "not learned"}) for r in at(0.5, e3)]
-    ev = C.Evidence("c", e3 + unlearned, headline(head))
-    assert judge(9, ev, "50 %").verdict == C.NOT_TESTABLE and judge(9, ev, "10 %").verdict == C.REPRODUCED
+    ev = Evidence("c", e3 + unlearned, headline(head))
+    assert judge(9, ev, "50 %").verdict == R.NOT_TESTABLE and judge(9, ev, "10 %").verdict == R.REPRODUCED
     learning = [dataclasses.replace(r, tags=r.tags | {"convergence": "still learning"}) for r in at(0.5, e3)]
-    ev = C.Evidence("c", e3 + learning, headline(head))
+    ev = Evidence("c", e3 + learning, headline(head))
     assert judge(9, ev, "50 %").provisional and not judge(9, ev, "10 %").provisional
 
 
 def test_claims_md_has_one_line_per_fraction_for_claim_9(tmp_path):
-    head = pd.DataFrame([{"quantity": q, "ours": t, "baseline": b, "step_matched": math.nan}
+    head = pd.DataFrame([{"quantity": q, "ours": t, "baseline": b, "step_matched": t}
                          for q, (t, b) in rotation("official", 0.85, 22.0, 0.7).items()])  # fmt: skip
-    md = C.write_claims(tmp_path, {"c": [run("E3", s, 0.9) for s in (1, 2)]}, head, "c", PAPER)["claims.md"]
+    md = write_claims(tmp_path, {"c": [run("E3", s, 0.9) for s in (1, 2)]}, head, "c", PAPER)["claims.md"]
     summary = md.read_text().split("\n## ")[0]
-    for f, verdict in (("100 %", C.NOT_TESTABLE), ("50 %", C.NOT_TESTABLE), ("10 %", C.REPRODUCED)):
+    for f, verdict in (("100 %", R.NOT_TESTABLE), ("50 %", R.NOT_TESTABLE), ("10 %", R.REPRODUCED)):
         assert f"terminal phase vs count [{f} data] | **{verdict}** |" in summary
     assert "E3 at 50 % data was not run" in md.read_text()
 
@@ -338,7 +346,7 @@ def test_attention_table_scores_every_sequence_with_the_trained_and_a_seeded_unt
     )
     runs[0].network = lambda which: load_network(weights)  # noqa: ARG005 - as RunRecord.network reads best.pt
     table = ball_attention.attention_table(runs, lambda size: val)
-    assert set(table["run_id"]) == {"V17"} and len(table) == 3 * 2 * len(C.ATTENTION_LAYERS)
+    assert set(table["run_id"]) == {"V17"} and len(table) == 3 * 2 * len(R.ATTENTION_LAYERS)
     assert set(table["weights"]) == set(ball_attention.WEIGHTS)
     again = ball_attention.attention_table(runs, lambda size: val)
     untrained = table[table["weights"] == "untrained"]["share"].to_numpy()

@@ -9,7 +9,7 @@ Layers, each importing only those before it:
   baseline's headline rows);
 - drawing: `style`, `plots` (panels shared by several figures), `fig2` ... `fig5`, `supplementary`;
 - assembly and report: `figure_map` (which runs feed which panel), `builders` (one builder per figure file),
-  `report` (README, manifest, headline, claims), `claims` (the verdicts);
+  `report` (README, manifest, headline, and claims.md through `repro.claims`);
 - `make.make_figures` orchestrates, `command.main(cfg)` is the `repro figures` command, `options` the choices.
 """
 

@@ -7,7 +7,7 @@ computed (nor could the paper, which shows the maps only). For every seed of E3 
 runs the figure stage's Grad-CAM (`compute.final_frame_gradcam`, as Fig. 2c) on every validation sequence at its
 final real frame, where the visited ball is the last one, and scores each map with `compute.visited_ball_share`,
 for the run's best weights and for an untrained network of the same configuration, initialised with the run's
-seed (the claim's untrained baseline: runs keep no early weights). The table is what `repro.figures.claims`
+seed (the claim's untrained baseline: runs keep no early weights). The table is what `repro.claims.maps`
 judges; it is kept as `gradcam_shares_<condition>.csv` beside the claims, like the headline numbers.
 """
 

@@ -105,14 +105,15 @@ def write_claims(
     runs_by_condition: Mapping[str, Sequence[RunRecord]] | None,
     headline: pd.DataFrame,
 ) -> dict[str, Path]:
-    """claims.md / claims.csv (`repro.figures.claims`) with this condition's headline numbers; every dataset
+    """claims.md / claims.csv (`repro.claims.report`) with this condition's headline numbers; every dataset
     condition with runs of the grid, else this one alone."""
-    from repro.figures import ball_attention, claims
+    from repro.claims.report import write_claims as write
+    from repro.figures import ball_attention
 
     by_condition = runs_by_condition or {stage.condition: stage.runs}
     attention = (ball_attention.attention_table(stage.runs, stage.frames_source) if stage.options.gradcam
                  else "Grad-CAM switched off (FigureOptions.gradcam=False)")  # fmt: skip
-    return claims.write_claims(out_dir, by_condition, headline, stage.condition, stage.paper_acc, attention)
+    return write(out_dir, by_condition, headline, stage.condition, stage.paper_acc, attention)
 
 
 def table2_status(table: pd.DataFrame) -> PanelStatus:

@@ -18,3 +18,21 @@ def by_fraction(path: str | Path) -> Iterator[tuple[pd.Series, float, str]]:
     for _, row in pd.read_csv(path).iterrows():
         for fraction, tag in zip(FRACTIONS, FRACTION_TAGS, strict=True):
             yield row, fraction, tag
+
+
+def headline() -> dict:
+    """The numbers the paper states only in its text (`headline.json`)."""
+    import json
+
+    return json.loads((REFERENCE_DIR / "headline.json").read_text())
+
+
+def table1(quantity: str) -> dict[tuple[str, float], float]:
+    """(row, fraction) -> the paper's Table 1 seed mean of ``quantity`` ("acc": accuracy %, "mse": joint MSE
+    x10^-2); cells the paper leaves empty are left out."""
+    out = {}
+    for row, fraction, tag in by_fraction(REFERENCE_DIR / "paper_table1.csv"):
+        value = row[f"{quantity}{tag}_mean"]
+        if not pd.isna(value):
+            out[(str(row["model"]), fraction)] = float(value)
+    return out

@@ -1,0 +1,224 @@
+"""What the claims are judged on: one dataset condition's runs, their captures read once, and the cheap nulls.
+
+- `Evidence.seeds`: the converged runs of a row (at least 2; a run still learning counts and is named by
+  `still_learning`, which makes a verdict provisional);
+- `Evidence.row_scores`: per seed, the per-validation-sequence scores of a capture under a reading
+  (`repro.readings.aligned_scores`), aligned across runs by `sample_id`;
+- `Evidence.step_only_scores`: the same for the step-only predictor (`repro.data.ceilings.step_predictor`) on
+  a run's validation sequences, shaped as the run's own predictions: per step for a model that predicts at
+  every step, the majority count for one that predicts once;
+- `Evidence.floor`: each row's accuracy beside that predictor's (`rules.Floor`);
+- `Evidence.null_scores`: a row as the accuracy null has it: an embodied row by the clock-only network
+  (`CLOCK_ROW`, where the store has its runs) or else by the step-only predictor; any other row as trained.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from repro import readings
+from repro.aggregate import seed_stats, seed_values
+from repro.claims.rules import FRACTION, Floor, NotTestable
+from repro.data.ceilings import step_predictor
+from repro.experiments import MSE
+from repro.store import RunRecord, select
+from repro.training.convergence import STILL_LEARNING, Diagnosis, run_convergence
+
+CLOCK_ROW = "E3-clock"  # the embodied model trained on constant inputs: it can count only the steps
+FRAMES_ROW = "E3-frames"  # the embodied model without its joints: its frames alone
+JOINTS_ROW = "E3-joints"  # the embodied model without its visual stream: its joints alone
+SCORED = ("ball_count", "sequence_length", "final_pred", "step_pred", "frame_pred", "sample_id")
+
+
+def fmt(values: np.ndarray, digits: int = 1) -> str:
+    return seed_stats(values).text(digits)
+
+
+def first_capture(run: RunRecord) -> str | None:
+    """The run's earliest epoch capture (the near-untrained baseline, `repro.figures.untrained`)."""
+    epochs = [n for n in run.hidden_state_names() if n.startswith("epoch_")]
+    return min(epochs) if epochs else None
+
+
+def pct(fraction: float) -> str:
+    return f"{round(100 * fraction)}%"
+
+
+@dataclasses.dataclass
+class Evidence:
+    """What one dataset condition offers: its finished runs and its headline quantities (may be None)."""
+
+    condition: str
+    runs: Sequence[RunRecord]
+    headline: Mapping[str, Any] | None = None  # quantity -> repro.figures.untrained.QuantityBaselines
+    # claim 10's visited-ball shares (`repro.figures.ball_attention.COLUMNS`), or why there are none (None: not
+    # computed for this condition)
+    attention: pd.DataFrame | str | None = None
+    _cache: dict[tuple, Any] = dataclasses.field(default_factory=dict, repr=False)
+
+    def _once(self, key: tuple, make: Any) -> Any:
+        if key not in self._cache:
+            self._cache[key] = make()
+        return self._cache[key]
+
+    # --- runs ---------------------------------------------------------------------------------------------
+    def diagnosis(self, run: RunRecord) -> Diagnosis:
+        return self._once(("diagnosis", run.run_id), lambda: run_convergence(run))
+
+    def seeds(self, row: str, fraction: float = FRACTION) -> list[RunRecord]:
+        """The runs of (row, fraction); `NotTestable` when there are fewer than 2 or one has not learned or
+        cannot be diagnosed (a run whose convergence cannot be told is not a result). A run still learning
+        when its training ended counts, as in Table 1 (`still_learning` names it)."""
+        at = select(self.runs, row, fraction)
+        if len(at) < 2:
+            raise NotTestable(f"{row} {pct(fraction)}: {len(at)} finished seed(s), 2 needed")
+        bad = []
+        for r in at:
+            d = self.diagnosis(r)  # a diagnosis that failed is not converged, and says why
+            if not d.converged and not (d.status == STILL_LEARNING and not d.failed):
+                bad.append(f"s{r.seed} {d.status}" + (f": {d.reason}" if d.failed else ""))
+        if bad:
+            raise NotTestable(f"{row} {pct(fraction)} not converged ({', '.join(bad)})")
+        return at
+
+    def still_learning(self, runs: Sequence[RunRecord]) -> list[str]:
+        """The labels of ``runs`` that were still learning when their training ended, once each."""
+        out = []
+        for r in runs:
+            d = self.diagnosis(r)
+            if d.status == STILL_LEARNING and not d.failed and r.label not in out:
+                out.append(r.label)
+        return out
+
+    def values(self, row: str, metric: str = MSE, scale: float = 1.0) -> np.ndarray:
+        """A `best/*` metric of ``row``'s converged runs (`seeds`), at least 2 of them."""
+        values = seed_values(self.seeds(row), metric, scale)
+        if values.size < 2:
+            raise NotTestable(f"{row}: {metric} logged by {values.size} seed(s)")
+        return values
+
+    # --- captures and scores ------------------------------------------------------------------------------
+    def capture(self, run: RunRecord, name: str) -> dict[str, np.ndarray]:
+        """The arrays of a run's capture that score it (read once; the hidden states are left out)."""
+
+        def read() -> dict[str, np.ndarray]:
+            if f"hidden_states/{name}.npz" not in run.artifacts:
+                raise NotTestable(f"{run.label}: no {name} capture")
+            cap = run.hidden_states(name)
+            return {k: np.asarray(cap[k]) for k in SCORED if k in cap}
+
+        return self._once(("capture", run.run_id, name), read)
+
+    def run_scores(
+        self, run: RunRecord, reading: str, capture: str = "best"
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(sample ids, per-sequence scores) of one run's capture under ``reading``, sorted by sample id;
+        ``capture`` "first" is the earliest epoch capture."""
+
+        def score() -> tuple[np.ndarray, np.ndarray]:
+            name = capture if capture != "first" else first_capture(run)
+            if name is None:
+                raise NotTestable(f"{run.label}: no earliest capture")
+            cap = self.capture(run, name)
+            if "sample_id" not in cap:
+                raise NotTestable(f"{run.label}: its {name} capture has no sample_id to align sequences by")
+            try:
+                return readings.aligned_scores(cap, reading)
+            except KeyError as err:
+                raise NotTestable(f"{run.label}: its {name} capture lacks {err}") from None
+
+        return self._once(("scores", run.run_id, reading, capture), score)
+
+    def aligned(
+        self, rows: Sequence[str], reading: str, capture: str = "best", fraction: float = FRACTION
+    ) -> dict[str, list[RunRecord]]:
+        """The converged runs of ``rows``; `NotTestable` when they were scored on different validation sets."""
+        at = {row: self.seeds(row, fraction) for row in rows}
+        ref: tuple[str, np.ndarray] | None = None
+        for runs in at.values():
+            for r in runs:
+                ids = self.run_scores(r, reading, capture)[0]
+                if ref is None:
+                    ref = (r.label, ids)
+                elif len(ids) != len(ref[1]) or not np.array_equal(ids, ref[1]):
+                    raise NotTestable(f"{r.label} and {ref[0]} were scored on different validation sets")
+        return at
+
+    def row_scores(
+        self, row: str, reading: str, capture: str = "best", fraction: float = FRACTION
+    ) -> list[np.ndarray]:
+        """Per converged seed of ``row``, its per-sequence scores under ``reading`` (aligned by sample id)."""
+        runs = self.aligned([row], reading, capture, fraction)[row]
+        return [self.run_scores(r, reading, capture)[1] for r in runs]
+
+    # --- the step-only predictor, the floor and the nulls ---------------------------------------------------
+    def step_only_capture(self, run: RunRecord) -> dict[str, np.ndarray]:
+        """The step-only predictor's predictions on ``run``'s validation sequences, in the keys of the run's
+        best capture: f(t) at every step for a model with per-step predictions, f(10), the majority count,
+        for one that predicts once (or per frame). The prior over counts is the validation set's own (the
+        splits share their distribution)."""
+        cap = self.capture(run, "best")
+        counts = cap["ball_count"].astype(np.int64)
+        f = step_predictor(counts)
+        n = len(counts)
+        out = {k: cap[k] for k in ("ball_count", "sequence_length", "sample_id") if k in cap}
+        out["final_pred"] = np.full(n, f[-1])
+        if "step_pred" in cap:
+            out["step_pred"] = np.tile(f, (n, 1))
+        elif "frame_pred" in cap:
+            out["frame_pred"] = np.full(np.shape(cap["frame_pred"]), f[-1])
+        return out
+
+    def step_only_scores(self, run: RunRecord, reading: str) -> np.ndarray:
+        def score() -> np.ndarray:
+            try:
+                return readings.aligned_scores(self.step_only_capture(run), reading)[1]
+            except KeyError as err:
+                raise NotTestable(f"{run.label}: its best capture lacks {err}") from None
+
+        return self._once(("step_only", run.run_id, reading), score)
+
+    def floor(self, rows: Sequence[str], reading: str, fraction: float = FRACTION) -> Floor:
+        """Each row's seed-mean accuracy beside the step-only predictor's, in %, on its best captures."""
+        models = []
+        for row in rows:
+            runs = self.seeds(row, fraction)
+            acc = np.mean([self.run_scores(r, reading)[1].mean() for r in runs])
+            floor = np.mean([self.step_only_scores(r, reading).mean() for r in runs])
+            models.append((f"{row} {pct(fraction)}", 100 * float(acc), 100 * float(floor)))
+        return Floor(readings.READINGS[reading].label, tuple(models))
+
+    def clock_runs(self, fraction: float = FRACTION) -> list[RunRecord]:
+        """The finished runs of the clock-only network at ``fraction`` (none where the store has none)."""
+        return select(self.runs, CLOCK_ROW, fraction)
+
+    def embodied(self, row: str) -> bool:
+        return any(r.model_kind == "embodied" for r in select(self.runs, row))
+
+    def null_name(self, fraction: float = FRACTION) -> str:
+        clock = self.clock_runs(fraction)
+        if clock:
+            return f"clock-only network ({CLOCK_ROW}, {len(clock)} seed(s)) in place of the embodied rows"
+        return "step-only predictor in place of the embodied rows"
+
+    def null_scores(self, row: str, reading: str, fraction: float = FRACTION) -> list[np.ndarray]:
+        """``row`` as the accuracy null has it (module docstring), aligned with its trained scores."""
+        runs = self.aligned([row], reading, fraction=fraction)[row]
+        if not self.embodied(row):
+            return [self.run_scores(r, reading)[1] for r in runs]
+        clock = self.clock_runs(fraction)
+        if not clock:
+            return [self.step_only_scores(runs[0], reading)]
+        ids = self.run_scores(runs[0], reading)[0]
+        out = []
+        for r in clock:
+            got, scores = self.run_scores(r, reading)
+            if not np.array_equal(got, ids):
+                raise NotTestable(f"{r.label} and {runs[0].label} were scored on different validation sets")
+            out.append(scores)
+        return out
