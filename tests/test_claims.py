@@ -68,7 +68,7 @@ class CapturedRun(RunRecord):
 def kind(row: str) -> str:
     try:
         return catalogue_row(row).model_kind
-    except KeyError:  # a row a test declares beside the catalogue (E3-frames, E3-clock): embodied
+    except KeyError:  # a row a test declares beside the catalogue: embodied
         return "embodied"
 
 
@@ -125,7 +125,7 @@ def test_the_step_only_floor_of_each_reading_and_kind_of_model():
     ev = Evidence("c", rows({"E3": 0.90, "V1": 0.50}))
     for reading, floor in FLOOR.items():
         got = ev.floor(("E3", "V1"), reading)
-        (_, e_acc, e_floor), (_, v_acc, v_floor) = got.models
+        (_, e_acc, e_floor, _), (_, v_acc, v_floor, _) = got.models
         assert e_floor == pytest.approx(100 * floor, abs=0.05), reading
         assert v_floor == pytest.approx(100 * FLOOR["padded_final"], abs=0.05)  # one prediction: the majority
         assert (e_acc, v_acc) == pytest.approx((90.0, 50.0), abs=0.5) and not got.below()
@@ -137,7 +137,9 @@ def test_a_model_below_its_floor_is_not_testable_and_is_named():
     runs = rows({"E3": 0.73, "V1": 0.50, "V2": 0.50})
     out = verdict(1, Evidence("c", runs), "last_real")
     assert out.verdict == R.BELOW_FLOOR == "not testable: below the floor" and out.above_floor is False
-    assert out.reason.startswith("E3 10% less than 5 points above the step-only floor of the last real frame")
+    assert out.reason.startswith(
+        "E3 10% (s1, s2) less than 5 points above the step-only floor of the last real frame"
+    )
     assert "E3 10% 72.9 % vs 70.7 % (+2.3); V1 10% 50.0 % vs 33.5 % (+16.5)" in out.floor
     # at padded step 10 the floor is the majority count (33.5 %): the same runs are judged there
     out = verdict(1, Evidence("c", runs), "padded_final")
@@ -194,6 +196,8 @@ def test_the_clock_only_network_is_the_null_where_the_store_has_its_runs():
     assert (
         "clock-only network (E3-clock, 2 seed(s)) in place of the embodied rows: **reproduced**" in out.null
     )
+    # the clock's own accuracy stands beside its floor, without gating the claim
+    assert out.floor.endswith("beside them, not needed: E3-clock 10% 93.8 % vs 70.7 % (+23.1)")
 
 
 def test_not_converged_unknown_convergence_few_seeds_or_other_sequences_are_not_testable(monkeypatch):
@@ -272,55 +276,72 @@ def test_a_verdict_that_depends_on_the_reading_says_so(tmp_path):
 
 
 # --- claim 3: equivalence of accuracy, MSE by seeds, beside the one-stream models -------------------------
-@pytest.fixture
-def frames_row(monkeypatch):
-    """The catalogue with a frames-only E3 (`E3-frames`) declared."""
-    from repro import experiments
-
-    row = experiments.Row("E3-frames", "embodied", False, variant_of="E3", note="frames only")
-    monkeypatch.setattr(experiments, "ROWS", (*experiments.ROWS, row))
+# frames only (joints zeroed) well above its floor; joints only at its floor: the frames carry the count
+STREAMS = [run("E3-frames", s, 0.80) for s in (1, 2)] + [run("E3-joints", s, 0.72) for s in (1, 2)]
+E3_MSE = [run("E3", s, a, m) for s, a, m in ((1, 0.90, 1.70), (2, 0.91, 1.80))]
+E6_MSE = [run("E6", s, a, m) for s, a, m in ((1, 0.88, 2.10), (2, 0.90, 2.20))]
 
 
-STREAMS = [run(r, s, 0.85) for r in ("E3-frames", "E3-joints") for s in (1, 2)]
-
-
-def test_shuffled_joints_needs_a_frames_only_and_a_joints_only_e3():
-    e3 = [run("E3", s, a, m) for s, a, m in ((1, 0.90, 1.70), (2, 0.91, 1.80))]
-    e6 = [run("E6", s, a, m) for s, a, m in ((1, 0.88, 2.10), (2, 0.90, 2.20))]
-    out = verdict(3, Evidence("c", e3 + e6))  # the catalogue has no frames-only E3
-    assert out.verdict == R.NOT_TESTABLE and "the catalogue has no row E3-frames" in out.reason
-
-
-def test_shuffled_joints_equivalence_and_mse_and_the_within_sequence_variant(frames_row):
-    # the joint MSE as logged (`best/val/joint_mse_x100`): already in the paper's x10^-2 (E3 1.70, E6 2.08)
-    e3 = [run("E3", s, a, m) for s, a, m in ((1, 0.90, 1.70), (2, 0.91, 1.80))]
-    e6 = [run("E6", s, a, m) for s, a, m in ((1, 0.88, 2.10), (2, 0.90, 2.20))]
-    out = verdict(3, Evidence("c", e3 + e6))
-    assert out.verdict == R.NOT_TESTABLE and "E3-frames 10%: 0 finished seed(s)" in out.reason
-    ev = Evidence("c", e3 + e6 + STREAMS)
-    out = verdict(3, ev)
-    # equivalent and worse at the joints, but so is the step-only predictor, which uses no joints
+def test_shuffled_joints_without_the_one_stream_models_is_judged_against_a_model_that_uses_no_joints():
+    # no E3-frames runs: the null puts the step-only predictor in place of E3 and E6, which no shuffle can
+    # hurt: an equivalence it meets by construction, so a verdict that rests on it is uninformative
+    out = verdict(3, Evidence("c", E3_MSE + E6_MSE))
     assert out.verdict == R.UNINFORMATIVE and out.null_verdict == R.REPRODUCED, out.reason
+    assert out.reason.startswith(
+        "reproduced on the 1 of 2 parts it has values for, the verdict of the step-only predictor"
+    )
+    assert "E3 - E3-frames (the joints add): not measured (E3-frames 10%: 0 finished seed(s)" in out.ours
+    # mixed (equivalent, but the MSE no worse) is uninformative too: the null shares the accuracy part
+    same_mse = [run("E6", s, a, m) for s, a, m in ((1, 0.90, 1.60), (2, 0.91, 1.70))]
+    out = verdict(3, Evidence("c", E3_MSE + same_mse))
+    assert out.verdict == R.UNINFORMATIVE and out.null_verdict == R.REPRODUCED
+    assert (
+        out.reason.startswith("reproduced on the 1 of 2 parts")
+        and "joint MSE" in out.reason.split("(holds)")[1]
+    )
+    # an E6 that loses 10 points: not what the null gets, judged
+    low = [run("E6", s, a, m) for s, a, m in ((1, 0.80, 2.10), (2, 0.81, 2.20))]
+    out = verdict(3, Evidence("c", E3_MSE + low))
+    assert out.verdict == R.MIXED and "E6 - E3: -9.9" in out.reason.split("(contradicted)")[0]
+
+
+def test_shuffled_joints_equivalence_and_mse_read_beside_what_each_stream_carries():
+    # the joint MSE as logged (`best/val/joint_mse_x100`): already in the paper's x10^-2 (E3 1.70, E6 2.08)
+    ev = Evidence("c", E3_MSE + E6_MSE + STREAMS)
+    out = verdict(3, ev)
+    # E6 equivalent to E3 and worse at the joints, while E3 without joints loses 10 points: the shuffled
+    # joints keep what the joints add, which the frames-only null does not: judged, and reproduced
+    assert out.verdict == R.REPRODUCED and out.null_verdict == R.NOT_REPRODUCED, out.reason
+    assert out.null.startswith("E3-frames in place of E6: **not reproduced**")
     assert "TOST at 0.05" in out.reason and "joint MSE" in out.reason and "seeds only" in out.reason
     assert "E6 - E3 joint MSE: +0.4 [" in out.reason  # in x10^-2, as the paper's 2.08 - 1.70
-    assert "MSE x10^-2 E3 1.75" in out.ours and "E6 2.15" in out.ours and "E3-frames 85.1" in out.ours
+    assert "MSE x10^-2 E3 1.75" in out.ours and "E6 2.15" in out.ours and "E3-frames 80.2" in out.ours
+    assert "E3 - E3-frames (the joints add): +10." in out.ours
+    assert "E3 - E3-joints (the frames add): +18." in out.ours
+    # the one-stream models stand beside their floor too, without gating the claim (E3-joints is below it)
+    assert out.floor.endswith(
+        "beside them, not needed: E3-frames 10% 80.2 % vs 70.7 % (+9.5); E3-joints 10% 71.9 % vs 70.7 % (+1.2)"
+    )
     # the equivalence is judged on the 90 % interval (two one-sided tests at 0.05), not the 95 % one
     from repro import stats
 
     a, b = ev.row_scores("E6", "last_real"), ev.row_scores("E3", "last_real")
     i90, i95 = stats.paired_difference(a, b, level=0.90), stats.paired_difference(a, b)
     assert i90.text() != i95.text() and f"E6 - E3: {i90.text()} points" in out.reason
+    # an E3 that counts as well without its joints: E6 = E3 is what a model with no joints gets: uninformative
+    frames = [run("E3-frames", s, a) for s, a in ((1, 0.90), (2, 0.91))]
+    out = verdict(3, Evidence("c", E3_MSE + E6_MSE + frames + STREAMS[2:]))
+    assert out.verdict == R.UNINFORMATIVE and out.null.startswith("E3-frames in place of E6: **reproduced**")
+    # E6 loses 10 points and E3-frames 10: the shuffle costs what removing the joints costs, as the null does
     low = [run("E6", s, a, m) for s, a, m in ((1, 0.80, 2.10), (2, 0.81, 2.20))]
-    out = verdict(3, Evidence("c", e3 + low + STREAMS))
-    assert out.verdict == R.MIXED and "E6 - E3: -10.0" in out.reason.split("(contradicted)")[0]
-    same_mse = [run("E6", s, a, m) for s, a, m in ((1, 0.90, 1.60), (2, 0.91, 1.70))]
-    out = verdict(3, Evidence("c", e3 + same_mse + STREAMS))
-    assert out.verdict == R.MIXED and "joint MSE" in out.reason.split("(holds)")[1]
+    out = verdict(3, Evidence("c", E3_MSE + low + STREAMS))
+    assert out.verdict == R.UNINFORMATIVE and out.null_verdict == R.NOT_REPRODUCED
     # the official code's shuffle is its own labelled line, not testable without its runs
-    out = verdict(3, Evidence("c", e3 + e6 + STREAMS), variant="E6-within")
+    out = verdict(3, Evidence("c", E3_MSE + E6_MSE + STREAMS), variant="E6-within")
     assert out.verdict == R.NOT_TESTABLE and "E6-within 10%: 0 finished seed(s)" in out.reason
-    within = [dataclasses.replace(r, row="E6-within", run_id=f"w{r.seed}") for r in e6]
-    assert verdict(3, Evidence("c", e3 + within + STREAMS), variant="E6-within").verdict == R.UNINFORMATIVE
+    within = [dataclasses.replace(r, row="E6-within", run_id=f"w{r.seed}") for r in E6_MSE]
+    out = verdict(3, Evidence("c", E3_MSE + within + STREAMS), variant="E6-within")
+    assert out.verdict == R.REPRODUCED and out.null.startswith("E3-frames in place of E6-within")
 
 
 # --- claim 4: two intervals and a sign -----------------------------------------------------------------------
@@ -391,10 +412,12 @@ def test_a_curve_that_never_leaves_the_floor_has_no_latent_period():
         out.verdict == R.NOT_TESTABLE
         and "E3 10% s1: its curve never rises above the step-only floor" in out.reason
     )
+    # a part that cannot be computed after the gate keeps the models' distance to the floor
+    assert out.above_floor is True and "E3 10% 90.1 % vs 70.7 %" in out.floor
     # a best capture below the floor is not testable before any curve is read
     low = [run("E3", s, 0.72, history={"val/true_final_accuracy": sig(80, chance, 0.99)}) for s in (1, 2)]
     out = verdict(5, Evidence("c", low + curve_runs(sig(80, chance, 0.99), sig(10, majority, 0.65))[2:]))
-    assert out.verdict == R.BELOW_FLOOR and "E3 10% 72.0 % vs 70.7 %" in out.floor
+    assert out.verdict == R.BELOW_FLOOR and "E3 10% 71.9 % vs 70.7 % (+1.2)" in out.floor
 
 
 # --- claim 6: per-number accuracy at the last real frame ------------------------------------------------------
@@ -468,6 +491,24 @@ def test_per_number_reads_the_last_real_frame_and_a_clock_does_not_pass():
     assert "E3 reaches 50 % on none of 5-10" in out.null
 
 
+def clock_runs(of) -> list[RunRecord]:
+    """Clock-only networks (E3-clock) whose epoch captures hold ``of(epoch)``: number -> accuracy."""
+    return [run("E3-clock", s, 0.71, base=None,
+                captures={f"epoch_{t:03d}": number_capture(of(t), s + t) for t in CAPTURE_EPOCHS})
+            for s in (1, 2)]  # fmt: skip
+
+
+def test_per_number_is_checked_against_the_clock_only_network():
+    runs = per_number_runs(sequential, partial)
+    # a clock network that knows 1-4 only, as it must: it acquires none of 5-10, so E3's order is its own
+    out = verdict(6, Evidence("c", runs + clock_runs(lambda t: CLOCK)))
+    assert out.verdict == R.REPRODUCED and out.null_verdict == R.NOT_TESTABLE
+    assert "clock-only network (E3-clock, 2 seed(s))" in out.null and "none of 5-10" in out.null
+    # a clock network with E3's pattern (the rule would then be met without the inputs): uninformative
+    out = verdict(6, Evidence("c", runs + clock_runs(sequential)))
+    assert out.verdict == R.UNINFORMATIVE and out.null_verdict == R.REPRODUCED
+
+
 # --- claims 7-9: bands around the paper's numbers ------------------------------------------------------------
 def headline(values: dict[str, tuple[float, ...]]) -> dict[str, QuantityBaselines]:
     """quantity -> (trained, baseline[, step-matched]); the step-matched value is the trained one unless given."""
@@ -519,6 +560,16 @@ def test_rsa_and_phase_are_judged_step_matched_too():
         "(step-matched): 0.43 (contradicted)" in out.reason
         and "r 10%, official (step-matched) 0.43" in out.ours
     )
+    # a step code that the earliest capture has at the true final step too: ours on the parts the null has
+    # values for (the true final step) is its verdict: uninformative, though the step-matched parts fail
+    early = {q: (v[0], v[0], *v[2:]) for q, v in step_code.items()}
+    out = verdict(8, Evidence("c", E3_RUNS, headline(early | {q: (t, t) for q, (t, _) in RSA.items()
+                                                              if q not in step_code})))  # fmt: skip
+    assert out.verdict == R.UNINFORMATIVE and out.null_verdict == R.REPRODUCED
+    assert out.reason.startswith(
+        "reproduced on the 6 of 12 parts it has values for, the verdict of the earliest"
+    )
+    assert "(step-matched): 0.30 (contradicted)" in out.reason
     missing = headline({q: (t, b, math.nan) for q, (t, b) in RSA.items()})
     out = verdict(8, Evidence("c", E3_RUNS, missing))
     assert out.verdict == R.NOT_TESTABLE and "(step-matched): no value" in out.reason
@@ -527,7 +578,7 @@ def test_rsa_and_phase_are_judged_step_matched_too():
 def test_headline_claims_are_gated_on_e3s_floor():
     low = [run("E3", s, 0.60) for s in (1, 2)]
     out = verdict(8, Evidence("c", low, headline(RSA)))
-    assert out.verdict == R.BELOW_FLOOR and "E3 10% 60.0 % vs 70.7 % (-10.7)" in out.floor
+    assert out.verdict == R.BELOW_FLOOR and "E3 10% 59.9 % vs 70.7 % (-10.7)" in out.floor
 
 
 def test_selective_units_bands():
@@ -602,7 +653,7 @@ def test_write_claims_one_line_per_claim_and_condition_and_a_quote_for_every_cla
         and "uninformative" in md.split("\n## ")[0]
     )
     # the header counts the verdicts that rest on models above their floor
-    judged = int(~table["verdict"].isin([R.BELOW_FLOOR, R.NOT_TESTABLE]).sum())
+    judged = int((~table["verdict"].isin([R.BELOW_FLOOR, R.NOT_TESTABLE])).sum())
     below = int((table["verdict"] == R.BELOW_FLOOR).sum())
     assert judged >= 1 and below >= 1
     assert (

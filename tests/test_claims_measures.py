@@ -17,7 +17,7 @@ from repro.claims.catalogue import Claim, claims
 from repro.claims.evidence import Evidence
 from repro.claims.report import evaluate, write_claims
 from repro.figures import ball_attention, compute
-from tests.test_claims import N_SEQ, PAPER, TRUTH, CapturedRun, capture, headline, rotation, run
+from tests.test_claims import N_SEQ, PAPER, CapturedRun, capture, headline, rotation, run
 
 
 def claim(number: int, variant: str = "") -> Claim:
@@ -176,7 +176,7 @@ def test_ball_attention_holds_fails_or_is_met_by_untrained_networks_too():
     # E3 below its floor: not judged, whatever the maps show
     low = [run("E3", s, 0.6) for s in (1, 2)] + ATT_RUNS[2:]
     out = judge(10, Evidence("c", low, attention=attention_table(low, FOCUSED)))
-    assert out.verdict == R.BELOW_FLOOR and "E3 10% 60.0 % vs 70.7 %" in out.floor
+    assert out.verdict == R.BELOW_FLOOR and "E3 10% 59.9 % vs 70.7 % (-10.7)" in out.floor
 
 
 def test_ball_attention_is_not_testable_on_real_data_or_without_the_shares():
@@ -204,11 +204,13 @@ def test_the_shares_are_kept_beside_the_claims_for_the_next_condition(tmp_path):
 
 
 # --- claim 11 ------------------------------------------------------------------------------------------------
-def curve(kind: str, seed: int) -> dict:
-    """A capture (`test_claims.capture`) with encoder features at each sequence's final frame whose class means
-    lie on a line, on a U (three quarters of a circle), or nowhere in particular."""
+def curve(kind: str, seed: int, steps: bool = True) -> dict:
+    """A capture (`test_claims.capture`, right on 90 % of the sequences) with encoder features at each
+    sequence's final frame whose class means lie on a line, on a U (three quarters of a circle), or nowhere in
+    particular."""
     rng = np.random.default_rng(seed)
-    n = TRUTH.astype(float)
+    cap = capture(0.9, None, 0, steps=steps)
+    n = cap["ball_count"].astype(float)
     if kind == "line":
         xy = np.stack([n, 0.1 * rng.standard_normal(N_SEQ)], axis=1)
     elif kind == "U":
@@ -217,15 +219,17 @@ def curve(kind: str, seed: int) -> dict:
     else:
         xy = 5 * rng.standard_normal((N_SEQ, 2))
     feats = np.concatenate([xy, 0.05 * rng.standard_normal((N_SEQ, 6))], axis=1) @ rng.normal(size=(8, 16))
-    cap = capture(0.9, None, 0) | {"ball_count": TRUTH, "sequence_length": TRUTH + 1}
-    cap |= {"visual_features": feats, "visual_ball_count": TRUTH, "visual_sequence": np.arange(N_SEQ),
-            "visual_step": TRUTH}  # fmt: skip
+    cap |= {"visual_features": feats, "visual_ball_count": cap["ball_count"], "visual_sequence": np.arange(N_SEQ),
+            "visual_step": cap["ball_count"]}  # fmt: skip
     return cap
 
 
 def curve_run(row: str, seed: int, best: str, first: str) -> CapturedRun:
     r = run(row, seed, 0.9)
-    return dataclasses.replace(r, captures={"best": curve(best, seed), "epoch_001": curve(first, seed + 10)})
+    steps = r.model_kind == "embodied"
+    return dataclasses.replace(
+        r, captures={"best": curve(best, seed, steps), "epoch_001": curve(first, seed + 10, steps)}
+    )
 
 
 def test_number_line_for_e3_and_a_u_for_v1_against_the_earliest_capture():
@@ -238,8 +242,9 @@ def test_number_line_for_e3_and_a_u_for_v1_against_the_earliest_capture():
     # the statistic is the one Fig. 2d prints (compute.visual_pca, one place)
     lin = [compute.visual_pca(r.captures["best"], "final")[0].linearity_index_ for r in ok[2:]]
     assert f"V1 linearity index {np.mean(lin):.2f}" in out.reason and max(lin) < R.U_INDEX
-    # V1 on a line too: no U, no difference in linearity
-    flat = ok[:2] + [curve_run("V1", s, "line", "noise") for s in (1, 2)]
+    # V1 on a line too: no U, no difference in linearity (its earliest captures on a line as well, so that the
+    # null fails every part: not the verdict of the trained runs)
+    flat = ok[:2] + [curve_run("V1", s, "line", "line") for s in (1, 2)]
     out = judge(11, Evidence("c", flat), "E3, V1")
     assert out.verdict == R.MIXED and "U-shaped) (contradicted)" in out.reason
     assert "(holds)" in out.reason.split(";")[0]  # E3's ordinality still holds
@@ -263,9 +268,8 @@ def test_the_pretrained_number_line_needs_the_weights_and_is_judged_once_they_ar
     ]
     out = judge(11, Evidence("c", pre), "E9, V3")
     assert out.verdict == R.REPRODUCED and "E9 linearity index 1.00 (≥ 0.9 needed)" in out.reason
-    bent = [curve_run("E9", s, "U", "noise") for s in (1, 2)] + pre[
-        2:
-    ]  # a U is not "a clear linear trajectory"
+    # a U is not "a clear linear trajectory" (the earliest captures fail every part: not the trained verdict)
+    bent = [curve_run("E9", s, "U", "U") for s in (1, 2)] + [curve_run("V3", s, "U", "line") for s in (1, 2)]
     assert judge(11, Evidence("c", bent), "E9, V3").verdict == R.MIXED
 
 

@@ -3,7 +3,8 @@
 Each comparison is the paired bootstrap over sequences and seeds (`repro.stats.paired_difference`) of the rows'
 per-sequence scores on their best captures. It is judged only where every row is above its step-only floor
 (`Evidence.floor`), and against the null that puts the step-only predictor, or the clock-only network, in place
-of every embodied row (`Evidence.null_scores`).
+of every embodied row (`Evidence.null_scores`); claim 3's null is the frames-only E3 in place of E6 where it has
+runs (`shuffled`).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 
 from repro import stats
-from repro.claims.evidence import FRAMES_ROW, JOINTS_ROW, Evidence, fmt
+from repro.claims.evidence import CLOCK_ROW, FRAMES_ROW, JOINTS_ROW, Evidence, fmt
 from repro.claims.rules import (
     CONSIDERABLE_PTS,
     EQUIVALENCE_LEVEL,
@@ -29,7 +30,6 @@ from repro.claims.rules import (
     superiority,
 )
 from repro.claims.rules import equivalence as equivalent
-from repro.experiments import row as catalogue_row
 from repro.store import RunRecord
 
 Rule = Callable[[stats.Interval, str], Part]
@@ -45,6 +45,18 @@ def _parts(scores: Scores, tests: Sequence[Comparison]) -> list[Part]:
     return out
 
 
+def _have(ev: Evidence, rows: Sequence[str]) -> list[str]:
+    """The ``rows`` that have converged runs at 10 %."""
+    out = []
+    for row in rows:
+        try:
+            ev.seeds(row)
+        except NotTestable:
+            continue
+        out.append(row)
+    return out
+
+
 def _mean_text(scores: list[np.ndarray], row: str) -> str:
     iv = stats.mean_interval(scores)
     return f"{row} {iv.estimate:.1f} [{iv.low:.1f}, {iv.high:.1f}] n={iv.seeds[0]}"
@@ -57,26 +69,42 @@ def comparisons(
     tests: Sequence[Comparison],
     extra: Callable[[], tuple[list[Part], str]] | None = None,
     show: Sequence[str] = (),
+    instead: Mapping[str, str] | None = None,
 ) -> Outcome:
     """The comparisons ``tests`` of ``rows`` at 10 % under ``reading``, gated on the floor and judged against
-    the null. ``extra()``: (parts the null has no value for, what they showed), judged beside them; ``show``:
-    rows whose means are shown beside ours."""
+    the null. ``extra()``: (parts the null has no value for, what they showed), judged beside them (the
+    null's verdict is set beside ours on ``tests`` alone, `rules.Null.of`); ``show``: rows whose means and
+    floors are shown beside ours (the clock-only network's floor too, where it has runs); ``instead``: the null that puts the trained runs of another row in place of
+    a row (row -> its stand-in, the others as trained), in place of `Evidence.null_scores`."""
     at = ev.aligned(rows, reading)
-    floor = ev.floor(rows, reading)
-    ours = ["; ".join(_mean_text(ev.row_scores(r, reading), r) for r in [*rows, *show])]
+    floor = ev.floor(rows, reading, shown=[*show, CLOCK_ROW])
+    ours = ["; ".join(_mean_text(ev.row_scores(r, reading), r) for r in [*rows, *_have(ev, show)])]
+    more: list[Part] = []
 
     def parts() -> list[Part]:
         got = _parts(lambda r: ev.row_scores(r, reading), tests)
         if extra is None:
             return got
-        more, text = extra()
+        parts, text = extra()
         ours.append(text)
+        more.extend(parts)
         return got + more
 
+    def null_scores(row: str) -> list[np.ndarray]:
+        if instead is None:
+            return ev.null_scores(row, reading)
+        stand_in = instead.get(row, row)
+        ev.aligned((row, stand_in), reading)
+        return ev.row_scores(stand_in, reading)
+
     def nulls() -> Null:
-        got = _parts(lambda r: ev.null_scores(r, reading), tests)
-        means = "; ".join(f"{r} {100 * np.mean(ev.null_scores(r, reading)):.1f}" for r in rows)
-        return Null(ev.null_name(), got, f"{means}; {short(got)}")
+        got = _parts(null_scores, tests)
+        means = "; ".join(f"{r} {100 * np.mean(null_scores(r)):.1f}" for r in rows)
+        if instead is None:
+            name = ev.null_name()
+        else:
+            name = ", ".join(f"{b} in place of {a}" for a, b in instead.items())
+        return Null(name, got, f"{means}; {short(got)}", of=range(len(tests)))
 
     out = judge(parts, "", floor, nulls, ev.still_learning([r for runs in at.values() for r in runs]))
     return dataclasses.replace(out, ours="; ".join(ours))
@@ -107,28 +135,31 @@ def pretraining(ev: Evidence, reading: str) -> Outcome:
     ])  # fmt: skip
 
 
-def streams(ev: Evidence) -> None:
-    """Claim 3 is read beside the embodied model on its frames alone and on its joints alone: `NotTestable`
-    naming the row that the catalogue lacks or that has no converged runs."""
-    for row, what in ((FRAMES_ROW, "frames-only E3"), (JOINTS_ROW, "joints-only E3")):
+def _streams(ev: Evidence, reading: str) -> str:
+    """What each stream carries for E3: E3 - E3-frames (what its joints add) and E3 - E3-joints (what its
+    frames add), paired intervals at 95 %, where those rows have converged runs on E3's sequences."""
+    out = []
+    for row, adds in ((FRAMES_ROW, "the joints add"), (JOINTS_ROW, "the frames add")):
         try:
-            catalogue_row(row)
-        except KeyError:
-            raise NotTestable(
-                f"needs a {what} beside E3 to tell which input E3 counts from: the catalogue has no row {row}"
-            ) from None
-        try:
-            ev.seeds(row)
+            ev.aligned(("E3", row), reading)
+            iv = stats.paired_difference(ev.row_scores("E3", reading), ev.row_scores(row, reading))
         except NotTestable as err:
-            raise NotTestable(f"needs a {what} beside E3 to tell which input E3 counts from: {err}") from None
+            out.append(f"E3 - {row} ({adds}): not measured ({err})")
+            continue
+        out.append(f"E3 - {row} ({adds}): {iv.text()} points")
+    return "; ".join(out)
 
 
 def shuffled(row: str) -> Callable[[Evidence, str], Outcome]:
-    """Claim 3 on ``row`` (E6 or a variant): accuracy equivalent to E3's, joint MSE above it."""
+    """Claim 3 on ``row`` (E6 or a variant): accuracy equivalent to E3's, joint MSE above it, read beside what
+    each stream carries (`_streams`). The null is the frames-only E3 in place of ``row`` where it has converged
+    runs (a model without joints cannot be hurt by shuffling them: when it matches E3 as well, E3 does not use
+    its joints), else `Evidence.null_scores` (the clock-only network or the step-only predictor in place of E3
+    and ``row``); it is judged on the accuracy alone (it has no joint MSE)."""
 
     def test(ev: Evidence, reading: str) -> Outcome:
         ev.aligned(("E3", row), reading)
-        streams(ev)
+        streams = _streams(ev, reading)
 
         def mse() -> tuple[list[Part], str]:
             # The joint MSE as a fraction of 1 (`best/val/joint_mse_x100` / 100), as the interval takes
@@ -136,9 +167,7 @@ def shuffled(row: str) -> Callable[[Evidence, str], Outcome]:
             m3, m6 = (ev.values(r, scale=0.01) for r in ("E3", row))
             iv = stats.paired_difference([np.array([x]) for x in m6], [np.array([x]) for x in m3])
             part = superiority(iv, f"{row} - E3 joint MSE", unit="x10^-2")
-            # The null has no joint head, and is judged on the accuracy alone: any model trained to predict
-            # shuffled joints predicts them worse, so the MSE part cannot tell a model that learned.
-            return [part], f"MSE x10^-2 E3 {fmt(100 * m3, 2)}, {row} {fmt(100 * m6, 2)}"
+            return [part], f"MSE x10^-2 E3 {fmt(100 * m3, 2)}, {row} {fmt(100 * m6, 2)}; {streams}"
 
         return comparisons(
             ev,
@@ -147,6 +176,7 @@ def shuffled(row: str) -> Callable[[Evidence, str], Outcome]:
             [(row, "E3", equivalent, EQUIVALENCE_LEVEL)],
             mse,
             (FRAMES_ROW, JOINTS_ROW),
+            {row: FRAMES_ROW} if _have(ev, [FRAMES_ROW]) else None,
         )
 
     return test

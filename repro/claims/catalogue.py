@@ -94,8 +94,12 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
     shuffled_rule = (
         f"{gate}; equivalence: the 90 % interval of E6 - E3 accuracy inside ±{EQUIVALENCE_PTS:g} points (two "
         "one-sided tests at 0.05); and E6 - E3 joint MSE > 0 (lower 95 % bound; the MSE has no per-sequence "
-        f"values: bootstrap over seeds only); read beside {FRAMES_ROW} (frames only) and {JOINTS_ROW} (joints "
-        f"only), not testable without them; {NULL_RULE} (on the accuracy: the null has no joint head)"
+        f"values: bootstrap over seeds only); read beside what each stream carries, E3 - {FRAMES_ROW} (frames "
+        f"only: what the joints add) and E3 - {JOINTS_ROW} (joints only: what the frames add), where they have "
+        f"runs; null, judged on the accuracy alone (it has no joint MSE): {FRAMES_ROW} in place of E6 where it "
+        "has runs (a model without joints cannot be hurt by shuffling them: when it matches E3 too, E3 does not "
+        "use its joints), else the clock-only network (where the store has its runs) or the step-only predictor "
+        "in place of E3 and E6; a verdict the null gets too is uninformative"
     )
     shuffled = dict(
         number=3, statement="Shuffled joints: same accuracy, worse motor prediction (E6 vs E3)",
@@ -202,7 +206,8 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
             f"{headline.RSA[1]:g}, ratio linear R² around {headline.RATIO['linear']:g} and Weber R² around "
             f"{headline.RATIO['weber']:g}, adjacent log-fit R² around {headline.ADJACENT['log']:g}; adjacent log-fit "
             "R² > linear-fit R²; each on the states at the true final step and step-matched (padded step 10); "
-            "null: the earliest capture",
+            "null: the earliest capture, set beside our verdict on the parts it has values for (the true final "
+            "step: it has no step-matched values)",
             paper=f"ρ {headline.RSA[0]:g}-{headline.RSA[1]:g}; ratio R² linear {headline.RATIO['linear']:g}, Weber "
             f"{headline.RATIO['weber']:g}; adjacent log {headline.ADJACENT['log']:g} > linear {headline.ADJACENT['linear']:g}",
             test=_no_label(headline.rsa_weber),
@@ -213,7 +218,8 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
             f"converged; r ≥ the paper's r at {pct} data - {PHASE_R_BELOW:g} (≥ {pr - PHASE_R_BELOW:.2f}), slope "
             f"within ± {round(100 * SLOPE_BAND)} % of the paper's at that fraction ([{ps * (1 - SLOPE_BAND):.1f}, "
             f"{ps * (1 + SLOPE_BAND):.1f}] deg/count); each at the true final step and step-matched (padded step "
-            "10); under each jPCA method in the headline; null: the earliest capture",
+            "10); under each jPCA method in the headline; null: the earliest capture, set beside our verdict on "
+            "the parts it has values for (the true final step)",
             paper=f"r {pr:g}, slope {ps:g} deg/count at {pct} data",
             test=lambda ev, method, f=f: headline.rotation(ev, method, f), by="method", variant=f"{pct} data",
         ) for f, (pr, ps) in sorted(PAPER_PHASE.items(), reverse=True) for pct in [f"{round(100 * f)} %"]),

@@ -183,15 +183,26 @@ class Evidence:
 
         return self._once(("step_only", run.run_id, reading), score)
 
-    def floor(self, rows: Sequence[str], reading: str, fraction: float = FRACTION) -> Floor:
-        """Each row's seed-mean accuracy beside the step-only predictor's, in %, on its best captures."""
-        models = []
-        for row in rows:
+    def floor(
+        self, rows: Sequence[str], reading: str, fraction: float = FRACTION, shown: Sequence[str] = ()
+    ) -> Floor:
+        """Each row's seed-mean accuracy beside the step-only predictor's, in %, on its best captures, with its
+        runs; ``shown``: rows printed beside them where they have converged runs (`Floor.shown`)."""
+
+        def model(row: str) -> tuple[str, float, float, str]:
             runs = self.seeds(row, fraction)
             acc = np.mean([self.run_scores(r, reading)[1].mean() for r in runs])
             floor = np.mean([self.step_only_scores(r, reading).mean() for r in runs])
-            models.append((f"{row} {pct(fraction)}", 100 * float(acc), 100 * float(floor)))
-        return Floor(readings.READINGS[reading].label, tuple(models))
+            seeds = ", ".join(f"s{r.seed}" for r in runs)
+            return f"{row} {pct(fraction)}", 100 * float(acc), 100 * float(floor), seeds
+
+        beside = []
+        for row in shown:
+            try:
+                beside.append(model(row))
+            except NotTestable:
+                continue
+        return Floor(readings.READINGS[reading].label, tuple(model(r) for r in rows), tuple(beside))
 
     def clock_runs(self, fraction: float = FRACTION) -> list[RunRecord]:
         """The finished runs of the clock-only network at ``fraction`` (none where the store has none)."""

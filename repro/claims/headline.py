@@ -60,22 +60,43 @@ def _value(ev: Evidence, kind: str) -> Callable[[str], float]:
     return get
 
 
-def _parts(
-    ev: Evidence, tests: Sequence[HeadlineTest], kinds: Sequence[str], strict: bool
-) -> tuple[list[Part], str]:
-    """The parts of ``tests`` on each of ``kinds``; a missing value is `NotTestable` when ``strict``, else
-    left out."""
+def _part(ev: Evidence, test: HeadlineTest, kind: str, source: str | None = None) -> tuple[Part, str] | None:
+    """(the part of ``test`` on ``kind``'s value, how ours shows it), labelled as ``kind`` (read from
+    ``source``, ``kind`` itself by default); None where there is no value."""
+    label, check, show = test
+    value, ok = check(_value(ev, source or kind))
+    if math.isnan(value):
+        return None
+    part = Part(HOLDS if ok else CONTRADICTED, f"{label}{KIND_LABEL[kind]}: {value:.2f}")
+    return part, f"{show}{KIND_LABEL[kind]} {value:.2f}"
+
+
+def _parts(ev: Evidence, tests: Sequence[HeadlineTest], kinds: Sequence[str]) -> tuple[list[Part], str]:
+    """The parts of ``tests`` on each of ``kinds``; `NotTestable` for a missing value."""
     parts, shown = [], []
     for kind in kinds:
-        for label, test, show in tests:
-            value, ok = test(_value(ev, kind))
-            if math.isnan(value):
-                if strict:
-                    raise NotTestable(f"{label}{KIND_LABEL[kind]}: no value")
-                continue
-            parts.append(Part(HOLDS if ok else CONTRADICTED, f"{label}{KIND_LABEL[kind]}: {value:.2f}"))
-            shown.append(f"{show}{KIND_LABEL[kind]} {value:.2f}")
+        for test in tests:
+            got = _part(ev, test, kind)
+            if got is None:
+                raise NotTestable(f"{test[0]}{KIND_LABEL[kind]}: no value")
+            parts.append(got[0])
+            shown.append(got[1])
     return parts, "; ".join(shown)
+
+
+def _null_parts(ev: Evidence, tests: Sequence[HeadlineTest], kinds: Sequence[str]) -> Null:
+    """The earliest capture by the claim's rule on the parts it has values for: each trained part on the
+    baseline value (the baseline has no step-matched values), set beside the same parts of ours (`Null.of`)."""
+    parts, shown, of = [], [], []
+    for i, (kind, test) in enumerate((k, t) for k in kinds for t in tests):
+        got = _part(ev, test, kind, "baseline") if kind == "trained" else None
+        if got is not None:
+            parts.append(got[0])
+            shown.append(got[1])
+            of.append(i)
+    if not parts:
+        return Null("earliest capture", None, "no baseline values")
+    return Null("earliest capture", parts, "; ".join(shown), of=of)
 
 
 def headline_claim(
@@ -96,15 +117,11 @@ def headline_claim(
     ours: list[str] = []
 
     def parts() -> list[Part]:
-        got, text = _parts(ev, tests, kinds, strict=True)
+        got, text = _parts(ev, tests, kinds)
         ours.append(text)
         return got
 
-    def nulls() -> Null:
-        got, text = _parts(ev, tests, ("baseline",), strict=False)
-        return Null("earliest capture", got or None, text or "no baseline values")
-
-    out = judge(parts, "-", floor, nulls, ev.still_learning(runs))
+    out = judge(parts, "-", floor, lambda: _null_parts(ev, tests, kinds), ev.still_learning(runs))
     return dataclasses.replace(out, ours=ours[0]) if ours else out
 
 

@@ -7,7 +7,9 @@ A claim is one or more **parts** (`Part`: holds, contradicted or unresolved). `j
   of the reading it is judged on (`repro.data.ceilings.floors`): the verdict is `BELOW_FLOOR`, naming them;
 - else `reproduced` (every part holds), `mixed` (some do) or `not reproduced` (none does);
 - **uninformative** when that verdict is the verdict of the claim's cheap null (`Null`: the same rule on a
-  clock-only network, the step-only predictor, the earliest capture or untrained networks), whatever it is.
+  clock-only network, the step-only predictor, the earliest capture or untrained networks), whatever it is. A
+  claim whose null has no value for some of its parts (claim 3's joint MSE, the step-matched parts of claims 8
+  and 9) is judged there on the parts the null has (`Null.of`): its verdict on those parts against the null's.
 """
 
 from __future__ import annotations
@@ -88,18 +90,24 @@ class Part:
 
 @dataclasses.dataclass(frozen=True)
 class Floor:
-    """The models a claim needs, each as (name, accuracy %, step-only floor %) under ``reading``."""
+    """The models a claim needs, each as (name, accuracy %, step-only floor %, its runs) under ``reading``;
+    ``shown``: models printed beside them in the same form that the claim reads but does not need."""
 
     reading: str
-    models: tuple[tuple[str, float, float], ...]
+    models: tuple[tuple[str, float, float, str], ...]
+    shown: tuple[tuple[str, float, float, str], ...] = ()
 
     def below(self) -> list[str]:
-        return [m for m, acc, floor in self.models if acc - floor < FLOOR_MARGIN_PTS]
+        """The models less than `FLOOR_MARGIN_PTS` above their floor, each with its runs."""
+        return [f"{m} ({runs})" for m, acc, floor, runs in self.models if acc - floor < FLOOR_MARGIN_PTS]
 
     def text(self) -> str:
-        return "; ".join(
-            f"{m} {acc:.1f} % vs {floor:.1f} % ({acc - floor:+.1f})" for m, acc, floor in self.models
-        )
+        def one(m: str, acc: float, floor: float) -> str:
+            return f"{m} {acc:.1f} % vs {floor:.1f} % ({acc - floor:+.1f})"
+
+        needed = "; ".join(one(*m[:3]) for m in self.models)
+        shown = "; ".join(one(*m[:3]) for m in self.shown)
+        return needed + (f"; beside them, not needed: {shown}" if shown else "")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,6 +118,7 @@ class Null:
     name: str
     parts: Sequence[Part] | None
     text: str = ""
+    of: Sequence[int] | None = None  # the claim's parts the null's stand for, by index (None: all, in order)
 
     @property
     def verdict(self) -> str:
@@ -152,7 +161,8 @@ def judge(
     provisional: Sequence[str] = (),
 ) -> Outcome:
     """The verdict of ``parts()`` under the floor gate and against the null (module docstring). ``parts`` and
-    ``nulls`` are called only when every model is above its floor."""
+    ``nulls`` are called only when every model is above its floor; a part that cannot be computed makes the
+    verdict `NOT_TESTABLE`, with the floor still shown."""
     mark = ""
     if provisional:
         mark = (
@@ -169,15 +179,26 @@ def judge(
                 f"floor of the {floor.reading} reading: not judged",
                 **base,
             )
-    verdict, reason = combine(parts())
+    try:
+        got = list(parts())
+        verdict, reason = combine(got)
+    except NotTestable as err:
+        return Outcome(NOT_TESTABLE, mark + str(err), **base)
     if nulls is None:
         return Outcome(verdict, mark + reason, **base)
-    n = nulls()
+    try:
+        n = nulls()
+    except NotTestable as err:
+        n = Null("cheap null", None, str(err))
     said = f"{n.name}: **{n.verdict}**" + (f"; {n.text}" if n.text else "")
-    if n.verdict == verdict:
+    shared, on = verdict, ""
+    if n.of is not None and len(n.of) < len(got):
+        shared = combine([got[i] for i in n.of])[0]
+        on = f" on the {len(n.of)} of {len(got)} parts it has values for"
+    if n.verdict == shared:
         return Outcome(
             UNINFORMATIVE,
-            f"{mark}{verdict}, the verdict of the {n.name} too; {reason}",
+            f"{mark}{shared}{on}, the verdict of the {n.name} too; {reason}",
             null=said,
             null_verdict=n.verdict,
             **base,
