@@ -420,6 +420,26 @@ def test_a_curve_that_never_leaves_the_floor_has_no_latent_period():
     assert out.verdict == R.BELOW_FLOOR and "E3 10% 71.9 % vs 70.7 % (+1.2)" in out.floor
 
 
+def test_latent_period_is_checked_against_the_clock_only_network():
+    from repro.data.ceilings import floors
+
+    chance = floors(TRUTH, TRUTH)["last_real"]
+    majority = np.bincount(TRUTH).max() / N_SEQ
+    late_sharp, key = sig(80, chance, 0.99), "val/true_final_accuracy"
+    runs = curve_runs(late_sharp, sig(10, majority, 0.65))
+
+    def clock(curve: np.ndarray) -> list[RunRecord]:
+        return [run("E3-clock", s, 0.71, history={key: curve}) for s in (1, 2)]
+
+    # a clock network stays at the floor: it has no latent period, and E3's is its own
+    out = verdict(5, Evidence("c", runs + clock(np.full(len(EPOCHS), chance))))
+    assert out.verdict == R.REPRODUCED and out.null_verdict == R.NOT_TESTABLE
+    assert "clock-only network (E3-clock, 2 seed(s))" in out.null and "never rises" in out.null
+    # a clock network with E3's curve: the latent period and the rise need no inputs: uninformative
+    out = verdict(5, Evidence("c", runs + clock(late_sharp)))
+    assert out.verdict == R.UNINFORMATIVE and out.null_verdict == R.REPRODUCED
+
+
 # --- claim 6: per-number accuracy at the last real frame ------------------------------------------------------
 CAPTURE_EPOCHS = (5, 25, 50, 100, 150, 200, 250)
 
