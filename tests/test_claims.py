@@ -290,7 +290,7 @@ def test_shuffled_joints_without_the_one_stream_models_is_judged_against_a_model
     assert out.reason.startswith(
         "reproduced on the 1 of 2 parts it has values for, the verdict of the step-only predictor"
     )
-    assert "E3 - E3-frames (the joints add): not measured (E3-frames 10%: 0 finished seed(s)" in out.ours
+    assert "E3 - E3-frames (the joints add): not measured (E3-frames 10%: no finished runs)" in out.ours
     # mixed (equivalent, but the MSE no worse) is uninformative too: the null shares the accuracy part
     same_mse = [run("E6", s, a, m) for s, a, m in ((1, 0.90, 1.60), (2, 0.91, 1.70))]
     out = verdict(3, Evidence("c", E3_MSE + same_mse))
@@ -332,6 +332,12 @@ def test_shuffled_joints_equivalence_and_mse_read_beside_what_each_stream_carrie
     frames = [run("E3-frames", s, a) for s, a in ((1, 0.90), (2, 0.91))]
     out = verdict(3, Evidence("c", E3_MSE + E6_MSE + frames + STREAMS[2:]))
     assert out.verdict == R.UNINFORMATIVE and out.null.startswith("E3-frames in place of E6: **reproduced**")
+    # a frames-only E3 that has not learned (below its floor) is still the null: E3 needs its joints
+    unlearned = [run("E3-frames", s, 0.60, status="not learned") for s in (1, 2)]
+    out = verdict(3, Evidence("c", E3_MSE + E6_MSE + unlearned))
+    assert out.verdict == R.REPRODUCED and out.null.startswith("E3-frames in place of E6: **not reproduced**")
+    assert "E3 - E3-frames (the joints add): +30." in out.ours and "E3-frames 59.9 [" in out.ours
+    assert out.floor.endswith("beside them, not needed: E3-frames 10% 59.9 % vs 70.7 % (-10.7)")
     # E6 loses 10 points and E3-frames 10: the shuffle costs what removing the joints costs, as the null does
     low = [run("E6", s, a, m) for s, a, m in ((1, 0.80, 2.10), (2, 0.81, 2.20))]
     out = verdict(3, Evidence("c", E3_MSE + low + STREAMS))
@@ -681,6 +687,12 @@ def test_write_claims_one_line_per_claim_and_condition_and_a_quote_for_every_cla
         in md.split("\n## ")[0]
     )
     assert f"{below} are not testable because a model it needs is below its floor" in md
+    # every section with a verdict reached or gated shows its models' distance to the floor
+    judged_verdicts = (R.REPRODUCED, R.MIXED, R.NOT_REPRODUCED, R.UNINFORMATIVE, R.BELOW_FLOOR)
+    reached = [b for b in blocks if any(f"**{v}**." in b for v in judged_verdicts)]
+    assert len(reached) >= 2
+    for block in reached:
+        assert "Accuracy vs the step-only floor (points above it): E3 10% " in block, block[:80]
 
 
 PAPER_TEX = Path(__file__).resolve().parents[1] / "../shared/paper/minimal_embodiment_number_concepts.tex"

@@ -30,7 +30,7 @@ from repro.claims.rules import (
     superiority,
 )
 from repro.claims.rules import equivalence as equivalent
-from repro.store import RunRecord
+from repro.store import RunRecord, select
 
 Rule = Callable[[stats.Interval, str], Part]
 Comparison = tuple[str, str, Rule] | tuple[str, str, Rule, float]  # a, b, rule[, interval level]
@@ -42,18 +42,6 @@ def _parts(scores: Scores, tests: Sequence[Comparison]) -> list[Part]:
     for a, b, rule, *level in tests:
         iv = stats.paired_difference(scores(a), scores(b), level=level[0] if level else stats.LEVEL)
         out.append(rule(iv, f"{a} - {b}"))
-    return out
-
-
-def _have(ev: Evidence, rows: Sequence[str]) -> list[str]:
-    """The ``rows`` that have converged runs at 10 %."""
-    out = []
-    for row in rows:
-        try:
-            ev.seeds(row)
-        except NotTestable:
-            continue
-        out.append(row)
     return out
 
 
@@ -78,7 +66,13 @@ def comparisons(
     a row (row -> its stand-in, the others as trained), in place of `Evidence.null_scores`."""
     at = ev.aligned(rows, reading)
     floor = ev.floor(rows, reading, shown=[*show, CLOCK_ROW])
-    ours = ["; ".join(_mean_text(ev.row_scores(r, reading), r) for r in [*rows, *_have(ev, show)])]
+    means = [_mean_text(ev.row_scores(r, reading), r) for r in rows]
+    for row in show:  # finished runs, converged or not, as the floor shows them
+        try:
+            means.append(_mean_text(ev.finished_scores(row, at[rows[0]][0], reading), row))
+        except NotTestable:
+            continue
+    ours = ["; ".join(means)]
     more: list[Part] = []
 
     def parts() -> list[Part]:
@@ -93,9 +87,9 @@ def comparisons(
     def null_scores(row: str) -> list[np.ndarray]:
         if instead is None:
             return ev.null_scores(row, reading)
-        stand_in = instead.get(row, row)
-        ev.aligned((row, stand_in), reading)
-        return ev.row_scores(stand_in, reading)
+        if row not in instead:
+            return ev.row_scores(row, reading)
+        return ev.finished_scores(instead[row], at[row][0], reading)
 
     def nulls() -> Null:
         got = _parts(null_scores, tests)
@@ -137,15 +131,16 @@ def pretraining(ev: Evidence, reading: str) -> Outcome:
 
 def _streams(ev: Evidence, reading: str) -> str:
     """What each stream carries for E3: E3 - E3-frames (what its joints add) and E3 - E3-joints (what its
-    frames add), paired intervals at 95 %, where those rows have converged runs on E3's sequences."""
+    frames add), paired intervals at 95 % over E3's converged runs and those rows' finished runs."""
+    e3 = ev.seeds("E3")
     out = []
     for row, adds in ((FRAMES_ROW, "the joints add"), (JOINTS_ROW, "the frames add")):
         try:
-            ev.aligned(("E3", row), reading)
-            iv = stats.paired_difference(ev.row_scores("E3", reading), ev.row_scores(row, reading))
+            other = ev.finished_scores(row, e3[0], reading)
         except NotTestable as err:
             out.append(f"E3 - {row} ({adds}): not measured ({err})")
             continue
+        iv = stats.paired_difference(ev.row_scores("E3", reading), other)
         out.append(f"E3 - {row} ({adds}): {iv.text()} points")
     return "; ".join(out)
 
@@ -154,7 +149,7 @@ def shuffled(row: str) -> Callable[[Evidence, str], Outcome]:
     """Claim 3 on ``row`` (E6 or a variant): accuracy equivalent to E3's, joint MSE above it, read beside what
     each stream carries (`_streams`). The null is the frames-only E3 in place of ``row`` where it has converged
     runs (a model without joints cannot be hurt by shuffling them: when it matches E3 as well, E3 does not use
-    its joints), else `Evidence.null_scores` (the clock-only network or the step-only predictor in place of E3
+    its joints; converged or not: a null need not have learned), else `Evidence.null_scores` (the clock-only network or the step-only predictor in place of E3
     and ``row``); it is judged on the accuracy alone (it has no joint MSE)."""
 
     def test(ev: Evidence, reading: str) -> Outcome:
@@ -176,7 +171,7 @@ def shuffled(row: str) -> Callable[[Evidence, str], Outcome]:
             [(row, "E3", equivalent, EQUIVALENCE_LEVEL)],
             mse,
             (FRAMES_ROW, JOINTS_ROW),
-            {row: FRAMES_ROW} if _have(ev, [FRAMES_ROW]) else None,
+            {row: FRAMES_ROW} if select(ev.runs, FRAMES_ROW, FRACTION) else None,
         )
 
     return test

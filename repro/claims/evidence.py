@@ -8,6 +8,8 @@
   a run's validation sequences, shaped as the run's own predictions: per step for a model that predicts at
   every step, the majority count for one that predicts once;
 - `Evidence.floor`: each row's accuracy beside that predictor's (`rules.Floor`);
+- `Evidence.finished_scores`: a row's finished runs, converged or not, on another run's sequences (what a null
+  and the rows shown beside a claim are read from);
 - `Evidence.null_scores`: a row as the accuracy null has it: an embodied row by the clock-only network
   (`CLOCK_ROW`, where the store has its runs) or else by the step-only predictor; any other row as trained.
 """
@@ -187,10 +189,12 @@ class Evidence:
         self, rows: Sequence[str], reading: str, fraction: float = FRACTION, shown: Sequence[str] = ()
     ) -> Floor:
         """Each row's seed-mean accuracy beside the step-only predictor's, in %, on its best captures, with its
-        runs; ``shown``: rows printed beside them where they have converged runs (`Floor.shown`)."""
+        runs; ``shown``: rows printed beside them where they have finished runs, converged or not (`Floor.shown`)."""
 
-        def model(row: str) -> tuple[str, float, float, str]:
-            runs = self.seeds(row, fraction)
+        def model(row: str, needed: bool = True) -> tuple[str, float, float, str]:
+            runs = self.seeds(row, fraction) if needed else select(self.runs, row, fraction)
+            if not runs:
+                raise NotTestable(f"{row} {pct(fraction)}: no finished runs")
             acc = np.mean([self.run_scores(r, reading)[1].mean() for r in runs])
             floor = np.mean([self.step_only_scores(r, reading).mean() for r in runs])
             seeds = ", ".join(f"s{r.seed}" for r in runs)
@@ -199,7 +203,7 @@ class Evidence:
         beside = []
         for row in shown:
             try:
-                beside.append(model(row))
+                beside.append(model(row, needed=False))
             except NotTestable:
                 continue
         return Floor(readings.READINGS[reading].label, tuple(model(r) for r in rows), tuple(beside))
@@ -217,19 +221,28 @@ class Evidence:
             return f"clock-only network ({CLOCK_ROW}, {len(clock)} seed(s)) in place of the embodied rows"
         return "step-only predictor in place of the embodied rows"
 
+    def finished_scores(
+        self, row: str, like: RunRecord, reading: str, fraction: float = FRACTION
+    ) -> list[np.ndarray]:
+        """Per finished run of ``row``, converged or not (a null need not have learned), its per-sequence
+        scores, on ``like``'s validation sequences; `NotTestable` without runs or on other sequences."""
+        runs = select(self.runs, row, fraction)
+        if not runs:
+            raise NotTestable(f"{row} {pct(fraction)}: no finished runs")
+        ids = self.run_scores(like, reading)[0]
+        out = []
+        for r in runs:
+            got, scores = self.run_scores(r, reading)
+            if not np.array_equal(got, ids):
+                raise NotTestable(f"{r.label} and {like.label} were scored on different validation sets")
+            out.append(scores)
+        return out
+
     def null_scores(self, row: str, reading: str, fraction: float = FRACTION) -> list[np.ndarray]:
         """``row`` as the accuracy null has it (module docstring), aligned with its trained scores."""
         runs = self.aligned([row], reading, fraction=fraction)[row]
         if not self.embodied(row):
             return [self.run_scores(r, reading)[1] for r in runs]
-        clock = self.clock_runs(fraction)
-        if not clock:
+        if not self.clock_runs(fraction):
             return [self.step_only_scores(runs[0], reading)]
-        ids = self.run_scores(runs[0], reading)[0]
-        out = []
-        for r in clock:
-            got, scores = self.run_scores(r, reading)
-            if not np.array_equal(got, ids):
-                raise NotTestable(f"{r.label} and {runs[0].label} were scored on different validation sets")
-            out.append(scores)
-        return out
+        return self.finished_scores(CLOCK_ROW, runs[0], reading, fraction)
