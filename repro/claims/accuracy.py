@@ -60,10 +60,13 @@ def comparisons(
     instead: Mapping[str, str] | None = None,
 ) -> Outcome:
     """The comparisons ``tests`` of ``rows`` at 10 % under ``reading``, gated on the floor and judged against
-    the null. ``extra()``: (parts the null has no value for, what they showed), judged beside them (the
-    null's verdict is set beside ours on ``tests`` alone, `rules.Null.of`); ``show``: rows whose means and
-    floors are shown beside ours (the clock-only network's floor too, where it has runs); ``instead``: the null that puts the trained runs of another row in place of
-    a row (row -> its stand-in, the others as trained), in place of `Evidence.null_scores`."""
+    the null.
+
+    ``extra()``: (parts the null has no value for, what they showed), judged beside them (the null's verdict
+    is set beside ours on ``tests`` alone, `rules.Null.of`). ``show``: rows whose means and floors are shown
+    beside ours (the clock-only network's floor too, where it has runs). ``instead``: a null that puts the
+    finished runs of another row in place of a row (row -> its stand-in, the others as trained), in place of
+    `Evidence.null_scores`."""
     at = ev.aligned(rows, reading)
     floor = ev.floor(rows, reading, shown=[*show, CLOCK_ROW])
     means = [_mean_text(ev.row_scores(r, reading), r) for r in rows]
@@ -79,9 +82,9 @@ def comparisons(
         got = _parts(lambda r: ev.row_scores(r, reading), tests)
         if extra is None:
             return got
-        parts, text = extra()
+        extra_parts, text = extra()
         ours.append(text)
-        more.extend(parts)
+        more.extend(extra_parts)
         return got + more
 
     def null_scores(row: str) -> list[np.ndarray]:
@@ -147,10 +150,10 @@ def _streams(ev: Evidence, reading: str) -> str:
 
 def shuffled(row: str) -> Callable[[Evidence, str], Outcome]:
     """Claim 3 on ``row`` (E6 or a variant): accuracy equivalent to E3's, joint MSE above it, read beside what
-    each stream carries (`_streams`). The null is the frames-only E3 in place of ``row`` where it has converged
-    runs (a model without joints cannot be hurt by shuffling them: when it matches E3 as well, E3 does not use
-    its joints; converged or not: a null need not have learned), else `Evidence.null_scores` (the clock-only network or the step-only predictor in place of E3
-    and ``row``); it is judged on the accuracy alone (it has no joint MSE)."""
+    each stream carries (`_streams`). The null is the frames-only E3 in place of ``row`` where it has finished
+    runs, converged or not (a model without joints cannot be hurt by shuffling them: when it matches E3 as
+    well, E3 does not use its joints), else `Evidence.null_scores` (the clock-only network or the step-only
+    predictor in place of E3 and ``row``); it is judged on the accuracy alone (it has no joint MSE)."""
 
     def test(ev: Evidence, reading: str) -> Outcome:
         ev.aligned(("E3", row), reading)

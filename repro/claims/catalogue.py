@@ -98,8 +98,8 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
         f"only: what the joints add) and E3 - {JOINTS_ROW} (joints only: what the frames add), where they have "
         f"runs; null, judged on the accuracy alone (it has no joint MSE): {FRAMES_ROW} in place of E6 where it "
         "has finished runs, converged or not (a model without joints cannot be hurt by shuffling them: when it "
-        "matches E3 too, E3 does not use its joints), else the clock-only network (where the store has its runs) or the step-only predictor "
-        "in place of E3 and E6; a verdict the null gets too is uninformative"
+        "matches E3 too, E3 does not use its joints), else the clock-only network (where the store has its "
+        "runs) or the step-only predictor in place of E3 and E6; a verdict the null gets too is uninformative"
     )
     shuffled = dict(
         number=3, statement="Shuffled joints: same accuracy, worse motor prediction (E6 vs E3)",
