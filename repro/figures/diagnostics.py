@@ -376,7 +376,7 @@ def plot(table: pd.DataFrame, path: Path) -> None:
             ax.hlines(100 * r.majority, i - 0.4, i + 0.4, color="black", linestyles="--",
                       label="majority class" if i == 0 else None)  # fmt: skip
         labels = [
-            f"{r.encoder}\n{r.image_size_px} px, map {r['map']}\n"
+            f"{r.encoder}\n{r.image_size_px} px\nmap {r['map']}\n"
             + ("init" if r.weights.startswith("init") else "ckpt " + Path(r.weights).parent.name[:6])
             for _, r in g.iterrows()
         ]
@@ -386,7 +386,7 @@ def plot(table: pd.DataFrame, path: Path) -> None:
         ax.set_title(PROBES[probe], fontsize=10)
     axes[1, 2].legend(fontsize=8, loc="upper right")
     fig.suptitle("Frame diagnostics on the validation split: 95 % intervals from a bootstrap over sequences; "
-                 "light bars: untrained (seeded init), dark: a checkpoint; 64 px on every validation sequence, 224 px on "
+                 "light bars: untrained (seeded init), dark: a checkpoint\n64 px on every validation sequence, 224 px on "
                  "a random subset (seq = sequences)", fontsize=10)  # fmt: skip
     fig.savefig(path, dpi=DPI_PNG)
     plt.close(fig)
