@@ -300,6 +300,13 @@ def render_markdown(table: pd.DataFrame, facts: dict) -> str:
         "- untrained encoders: seeded init (seed above), eval mode, no ImageNet weights; intervals: 95 % "
         "bootstrap over sequences",
         "",
+        "How to read: a padded repeat is an exact copy of the frame before it, so its distance is 0 and the "
+        "`|f(t) - f(t-1)|` probe only checks that a visit changes the features at all. Whether a new visit *looks* "
+        "new is the nearest-other-visit column set against the other-sequence column (two unrelated views). The "
+        "signed-difference probe is what a linear readout of the change can do; the balls-in-view probe asks "
+        "whether the pooled vector keeps the number of balls in the frame (the data's visible-ball ceilings: "
+        "`python -m repro.data.ceilings`).",
+        "",
         "## Distinctness (mean per sequence, then over sequences)",
         "",
         "Normalised L2 = ||a - b|| / sqrt((||a||^2 + ||b||^2)/2); pixel mean |a - b| in grey levels (0..255). "
