@@ -100,3 +100,33 @@ def test_bad_input_raises_one_line_value_error_naming_the_argument(call, name):
         call()
     message = str(err.value)
     assert "\n" not in message and message.startswith(name)
+
+
+@pytest.mark.parametrize(
+    "target", ["repro.models.EmbodiedCountingModel", "repro.models.EarlierEmbodiedModel"]
+)
+def test_checkpoint_encoder_reads_the_trained_visual_encoder(tmp_path, target):
+    import torch
+
+    from repro.figures.diagnostics import checkpoint_encoder, encode
+    from repro.training.modules import build_network
+
+    model = {"kind": "embodied", "_target_": target, "pretrained": False, "joint_loss_weight": 0.3,
+             "count_loss_steps": "all", "lstm_dropout": 0.0, "mlp_dropout": 0.1, "modality_gate": False,
+             "visual_stream": True, "hidden_size": 16, "num_layers": 1}  # fmt: skip
+    torch.manual_seed(5)
+    net = build_network(model, 11, 2).eval()
+    path = tmp_path / "best.ckpt"
+    state = {f"net.{k}": v for k, v in net.state_dict().items()}
+    torch.save(
+        {"hyper_parameters": {"model": model, "max_count": 10, "joint_dim": 2}, "state_dict": state}, path
+    )
+    encoder, name = checkpoint_encoder(path)
+    images = np.random.default_rng(0).integers(0, 256, size=(3, 64, 64, 3), dtype=np.uint8)
+    feats, fmap = encode(encoder, images)
+    x = torch.from_numpy(images).permute(0, 3, 1, 2)
+    with torch.no_grad():
+        want = net.visual_encoder(x) if name == "alexnet" else net.cnn(x).mean(dim=(2, 3))
+    assert name == ("alexnet" if "Counting" in target else "earlier_cnn")
+    assert fmap == ("1x1" if name == "alexnet" else "8x8")
+    np.testing.assert_allclose(feats, want.numpy(), rtol=1e-5, atol=1e-6)

@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import re
 import sys
 import time
 import types
@@ -383,8 +384,7 @@ def plot(table: pd.DataFrame, path: Path) -> None:
             ax.hlines(100 * r.majority, i - 0.4, i + 0.4, color="black", linestyles="--",
                       label="majority class" if i == 0 else None)  # fmt: skip
         labels = [
-            f"{r.encoder}\n{r.image_size_px} px\nmap {r['map']}\n"
-            + ("init" if r.weights.startswith("init") else "ckpt " + Path(r.weights).parent.name[:6])
+            f"{r.encoder}\n{r.image_size_px} px\nmap {r['map']}\n" + weights_label(r.weights)
             for _, r in g.iterrows()
         ]
         ax.set_xticks(range(len(g)), labels, fontsize=7)
@@ -399,13 +399,18 @@ def plot(table: pd.DataFrame, path: Path) -> None:
     plt.close(fig)
 
 
+def weights_label(weights: str) -> str:
+    """``init`` or ``ckpt <first 6 of the run key or id in the path>`` (the path's parent folder without one)."""
+    if not weights.startswith("checkpoint "):
+        return "init"
+    parts = Path(weights.removeprefix("checkpoint ")).parts
+    keys = [p for p in parts if re.fullmatch(r"[0-9a-f]{16,32}", p)]
+    return "ckpt " + (keys[-1] if keys else parts[-2] if len(parts) > 1 else parts[-1])[:6]
+
+
 def _group_label(weights: str, size: int, sequences: str) -> str:
     n = sequences.split("(")[-1].rstrip(")")
-    w = (
-        ""
-        if weights == "-"
-        else ("init" if weights.startswith("init") else "ckpt " + Path(weights).parent.name[:6])
-    )
+    w = "" if weights == "-" else weights_label(weights)
     return f"{size} px, {n} seq" + (f"\n{w}" if w else "")
 
 
