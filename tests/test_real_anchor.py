@@ -208,3 +208,34 @@ def test_the_schedule_table_keeps_the_schedules_apart_and_shows_the_floor_distan
     assert "| E3 | cosine | 2 | 51.0 (1.4) [-19.7]" in text
     assert "max over validations (selects on the reported set)" in text
     assert anchor.scheduler_name("torch.optim.lr_scheduler.CosineAnnealingLR") == "cosine"
+
+
+def test_each_schedule_keeps_its_own_run_of_a_seed() -> None:
+    from types import SimpleNamespace
+
+    from repro.training.tracking import RUN_KEY_TAG
+
+    def run(
+        key: str, target: str, seed: int = 2048, status: str = "FINISHED", row: str = "E3", fraction="0.1"
+    ):
+        tags = {"row": row, "fraction": fraction, "seed": str(seed), RUN_KEY_TAG: key}
+        return SimpleNamespace(
+            info=SimpleNamespace(status=status),
+            data=SimpleNamespace(tags=tags, params={"scheduler._target_": target}),
+        )
+
+    constant, cosine = "torch.optim.lr_scheduler.ConstantLR", "torch.optim.lr_scheduler.CosineAnnealingLR"
+    runs = [  # newest first
+        run("k-const-new", constant),
+        run("k-cos", cosine),
+        run("k-const-old", constant),
+        run("k-killed", cosine, seed=4096, status="KILLED"),
+        run("k-50", cosine, fraction="0.5"),
+        run("k-v0", cosine, row="V0"),
+    ]
+    cells = anchor.schedule_cells(runs, ["E3", "V1"], 0.1)
+    assert {s: [c.key for c in v] for s, v in cells.items()} == {
+        "constant": ["k-const-new"],
+        "cosine": ["k-cos"],
+    }
+    assert (cells["cosine"][0].row, cells["cosine"][0].seed) == ("E3", 2048)

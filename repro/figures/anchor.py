@@ -293,6 +293,30 @@ def _steps_per_epoch(record: Any, sequences: Mapping[float, int]) -> int:
     return max(1, math.ceil(math.ceil(sequences[round(record.fraction, 3)] / batch) / accumulate))
 
 
+def schedule_cells(runs: Iterable[Any], rows: Iterable[str], fraction: float) -> dict[str, list[Any]]:
+    """The finished MLflow runs of ``rows`` at ``fraction`` as cells (row, fraction, seed, key) per schedule: a
+    store reader keeps one run per (row, fraction, seed), so each schedule is read on its own and a constant-rate
+    run never hides the cosine run of the same seed. ``runs`` newest first; the newest run of a cell counts."""
+    from types import SimpleNamespace
+
+    from repro.training.tracking import RUN_KEY_TAG
+
+    wanted = set(rows)
+    out: dict[str, dict[tuple[str, int], Any]] = {}
+    for run in runs:
+        tags, params = run.data.tags, run.data.params
+        if run.info.status != "FINISHED" or tags.get("row") not in wanted or RUN_KEY_TAG not in tags:
+            continue
+        if not math.isclose(float(tags.get("fraction", "nan")), fraction):
+            continue
+        cell = SimpleNamespace(
+            row=tags["row"], fraction=fraction, seed=int(tags.get("seed", -1)), key=tags[RUN_KEY_TAG]
+        )
+        schedule = scheduler_name(params.get("scheduler._target_", ""))
+        out.setdefault(schedule, {}).setdefault((cell.row, cell.seed), cell)
+    return {schedule: list(cells.values()) for schedule, cells in out.items()}
+
+
 def main(cfg: Any) -> int:
     """`repro anchor`: the twin-versus-real figure and table, and the schedule comparison (module docstring)."""
     from repro.data.ceilings import floors as floors_of
@@ -366,13 +390,20 @@ def main(cfg: Any) -> int:
         (out_dir / "twin_vs_real.md").write_text(head + comparison_markdown(table, floors))
         written += [out_dir / "twin_vs_real.md", out_dir / "twin_vs_real.csv"]
 
-    cpu = load_runs(Tracker(str(t.uri), t.artifact_root, "repro-cpu"), rows=list(SCHEDULE_ROWS))
+    tracker = Tracker(str(t.uri), t.artifact_root, "repro-cpu")
+    stores = [
+        load_runs(tracker, keys=cells, rows=list(SCHEDULE_ROWS))
+        for cells in schedule_cells(tracker.runs(), SCHEDULE_ROWS, 0.1).values()
+    ]
     runs = [
-        r for r in cpu.runs if math.isclose(r.fraction, 0.1) and r.params.get("trainer.max_epochs") == "250"
+        r
+        for store in stores
+        for r in store.runs
+        if math.isclose(r.fraction, 0.1) and r.params.get("trainer.max_epochs") == "250"
     ]
     if runs:
         by_id = {r.run_id: r for r in runs}
-        frame = cpu.frame(finished=True, every=True)
+        frame = pd.concat([store.frame(finished=True, every=True) for store in stores], ignore_index=True)
         frame = frame[frame.run_id.isin(by_id)].copy()
         frame["scheduler"] = [
             scheduler_name(by_id[i].params.get("scheduler._target_", "")) for i in frame.run_id
