@@ -6,7 +6,7 @@ defaults:
   - data: default
   - model: embodied
   - trainer: default             # the Lightning Trainer's arguments (conf/trainer/default.yaml)
-  - scheduler: cosine            # the learning-rate schedule: cosine | constant (conf/scheduler/)
+  - scheduler: constant          # the learning-rate schedule: constant | cosine (conf/scheduler/; docs/findings.md "The recipe")
   - callbacks: default           # the run's Lightning callbacks (conf/callbacks/default.yaml)
   - experiment: null
   - profile: cpu

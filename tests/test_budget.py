@@ -19,8 +19,8 @@ from tests.conftest import write_fake_dataset
 
 FINGERPRINT = "manifest:" + "ab" * 32
 CELL = ["profile=cpu", "experiment=E3", "data.fraction=0.1", "seed=2048"]
-# The run key of CELL before step budgets and the early stop existed (computed on the parent commit 3f1fb5b),
-# for each precision the cpu profile's `auto-bf16` can become on a machine.
+# The run key of CELL under the cosine schedule (the profile's schedule then) before step budgets and the early stop
+# existed (computed on the parent commit 3f1fb5b), for each precision the cpu profile's `auto-bf16` can become.
 KEY_BEFORE = {"bf16-mixed": "be7246ca71d70431bfe3", "32-true": "adea4485195f300cfdbf"}
 # The official split CSVs (repro/reference/official_splits): the paper's 94, 472 and 946 training sequences.
 OFFICIAL = repo_root() / "repro" / "reference" / "official_splits"
@@ -43,11 +43,11 @@ def _key(cfg) -> str:
 @pytest.mark.parametrize("precision", sorted(KEY_BEFORE))
 def test_a_run_without_budget_or_early_stop_keeps_its_key(monkeypatch, precision):
     monkeypatch.setattr(speed, "trainer_precision", lambda settings: precision)
-    cfg = compose("train", CELL)
+    cfg = compose("train", [*CELL, "scheduler=cosine"])
     assert apply_budget(cfg) is None  # no budget: the config is left as it is
     assert _key(cfg) == KEY_BEFORE[precision]
     assert (
-        _key(compose("train", [*CELL, "budget.steps=null", "callbacks.early_stop=null"]))
+        _key(compose("train", [*CELL, "scheduler=cosine", "budget.steps=null", "callbacks.early_stop=null"]))
         == KEY_BEFORE[precision]
     )
 
@@ -61,7 +61,7 @@ def test_a_run_without_budget_or_early_stop_keeps_its_key(monkeypatch, precision
 )
 def test_a_step_budget_becomes_epochs_per_fraction_from_the_split_csvs(steps, epochs):
     for fraction, n in PAPER_TRAIN.items():
-        cfg = _cfg(f"budget.steps={steps}", fraction=fraction)
+        cfg = _cfg(f"budget.steps={steps}", "scheduler=cosine", fraction=fraction)
         plan = apply_budget(cfg)
         assert plan is not None and plan.train_sequences == n
         assert plan.steps_per_epoch == math.ceil(n / 32)

@@ -83,8 +83,8 @@ def test_output_launch_and_location_options_keep_the_key(base_key, override):
     "override",
     [
         "optim.lr=0.001",
-        "scheduler=constant",
-        "scheduler.T_max=100",
+        "scheduler=cosine",
+        "scheduler.factor=0.5",
         "trainer.max_epochs=7",
         "trainer.check_val_every_n_epoch=1",
         "model.joint_loss_weight=1.0",
@@ -167,12 +167,12 @@ def test_a_store_from_before_the_identity_is_rekeyed_from_each_run_config(tmp_pa
     assert upgrade_run_keys(Tracker(tracker.uri, tmp_path / "art", "repro-cpu")) == 0  # once only
 
 
-# The cpu profile's recipe when those configs were logged (a constant rate over 300 epochs; today cosine over 250).
+# The cpu profile's recipe when those configs were logged: a constant rate over 300 epochs (the profile's: 250).
 OLD_CPU_RECIPE = ["scheduler=constant", "trainer.max_epochs=300"]
 OLD_CONFIGS = json.loads((Path(__file__).parent / "data" / "configs_key_scheme_2.json").read_text())
 OLD_CELLS = {
     "cpu_E3": [*CELL, *OLD_CPU_RECIPE],
-    "paper_V1": ["profile=paper", "experiment=V1", "data.fraction=0.5", "seed=4096"],
+    "paper_V1": ["profile=paper", "experiment=V1", "data.fraction=0.5", "seed=4096", "scheduler=cosine"],
 }
 
 
@@ -198,7 +198,7 @@ def test_a_finished_run_of_key_scheme_2_is_rekeyed_and_found_under_todays_key(tm
 
 
 def test_a_run_of_key_scheme_2_with_another_meaning_is_not_found_under_todays_key(tmp_path: Path):
-    """Re-keying keeps meanings apart: the old cpu E3 run (constant learning rate) is not today's cosine run."""
+    """Re-keying keeps meanings apart: the old cpu E3 run (constant learning rate) is not a cosine run."""
     old = OLD_CONFIGS["cpu_E3"]
     tracker = Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path / "art", "repro-cpu")
     tags = {"row": "E3", "dataset_fingerprint": FINGERPRINT, KEY_SCHEME_TAG: "2"}

@@ -2,8 +2,8 @@
 # The 10 % data comparison on a 2-core CPU, from nothing: without pretraining, three seeds (as the paper), rows E3 (random order), E6 (shuffled joints), V1 (single image) and V2
 # (sequence pooling), and beside them three catalogue variants: the official code's baselines V1-allframes and
 # E6-within, and the joints-only E3-joints (repro/experiments.py). The recipe is the paper's where the paper says
-# it (250 epochs, LSTM dropout 0.3, Adam 1e-4, batch 32, no gate) and the official trainer's where the paper is
-# silent (cosine annealing over the epochs); the one departure is validation (and best-checkpoint selection)
+# it (250 epochs, LSTM dropout 0.3, Adam 1e-4, batch 32, no gate, a constant learning rate as the authors' own
+# real-data runs; the official trainer's cosine is `scheduler=cosine`); the one departure is validation (and best-checkpoint selection)
 # every 5 epochs instead of every epoch: within one run validated every epoch, selecting among every fifth
 # validation changed the reported accuracy by 0.0 points, at 1.6x less wall time. The runs that decided each
 # choice are in docs/findings.md "The recipe" (`repro arms arms.study=recipe`). 64 px frames (the paper: 224).

@@ -1,8 +1,8 @@
 """LightningModules: the embodied model and the two vision-only baselines, with their losses and metrics.
 
 Optimisation follows the paper and the official trainer (Methods "Training"; docs/official_code.md §5): Adam, lr 1e-4,
-weight decay 1e-5 (L2 inside Adam, not AdamW), cosine annealing over all epochs stepped once per epoch
-(`scheduler:`, conf/scheduler/), gradient clipping at norm 1.0 (set on the Trainer), batch 32.
+weight decay 1e-5 (L2 inside Adam, not AdamW), a learning-rate schedule stepped once per epoch (`scheduler:`,
+conf/scheduler/: constant by default, the official trainer's cosine annealing as an option), gradient clipping at norm 1.0 (set on the Trainer), batch 32.
 
 Each validation epoch the module keeps what the figure stage needs (`capture`): both LSTM layers' hidden
 states at every step, final predictions, and the visual-encoder features of every distinct frame; the
