@@ -94,8 +94,10 @@ class Report:
         }
         (self.out_dir / "manifest.json").write_text(json.dumps(manifest, indent=2))
         self.files["manifest.json"] = self.out_dir / "manifest.json"
-        self.files["README.md"] = self.out_dir / "README.md"
-        (self.out_dir / "README.md").write_text(render_readme(self, headline, manifest, runs))
+        readme = self.out_dir / "README.md"
+        self.files["README.md"] = readme
+        kept = hand_written(readme.read_text()) if readme.exists() else ""
+        readme.write_text(render_readme(self, headline, manifest, runs) + kept)
         return dict(self.files)
 
 
@@ -156,6 +158,16 @@ def _fmt(x: Any, digits: int) -> str:
     if isinstance(x, float):
         return "-" if math.isnan(x) else f"{x:.{digits}f}"
     return str(x)
+
+
+HAND_WRITTEN = "<!-- hand-written below: repro figures keeps it -->"
+
+
+def hand_written(text: str) -> str:
+    """The part of a README from the `HAND_WRITTEN` marker on (the run report written beside the outputs), which
+    `repro figures` keeps when it rewrites the generated part above it; "" without the marker."""
+    at = text.find(HAND_WRITTEN)
+    return "\n" + text[at:].rstrip("\n") + "\n" if at >= 0 else ""
 
 
 def render_readme(
