@@ -252,3 +252,17 @@ def test_view_distance_and_layouts_are_checked():
         CountingRecorder(W, H, view_distance_m=(0.8, 0.5))
     with pytest.raises(ValueError, match="layouts"):
         CountingRecorder(W, H, layouts={"spiral": 1.0})
+
+
+def test_the_closeup_condition_shows_the_visited_ball_about_twice_as_wide(recorder, three_balls):
+    """`dataset=closeup` (the frames' positive control): the camera at 0.25-0.35 m instead of 0.55-0.75 m."""
+    from repro.config import compose
+
+    cfg = compose("simulate", ["dataset=closeup"])
+    assert cfg.dataset.name == "closeup" and list(cfg.dataset.view_distance_m) == [0.25, 0.35]
+    assert cfg.dataset.out_dir != compose("simulate", []).dataset.out_dir  # beside the twin, never over it
+    with CountingRecorder(W, H, view_distance_m=tuple(cfg.dataset.view_distance_m)) as near:
+        close = near.record(3, 11)
+    ratio = np.nanmedian(close.visited_ball_diameter_px[1:]) / np.nanmedian(three_balls.visited_ball_diameter_px[1:])
+    assert 1.6 < ratio < 3.2  # depth 0.30 against 0.65 m on average
+    assert close.labels.tolist() == three_balls.labels.tolist()  # the same count and labels: only the view moves
