@@ -35,15 +35,16 @@ ROW_FAMILY = {"E0": "embodied", "V0": "single_image"}
 READING_STYLE = {"last_real": "-", "padded_final": "--", "all_steps": "-"}
 THRESHOLDS = (50.0, 80.0)
 PAPER_STEPS = 750  # the paper's 250 epochs at 10 % data and batch 32 (94 sequences: 3 steps per epoch)
-SCHEDULES = {"ConstantLR": "constant", "CosineAnnealingLR": "cosine"}
 SCHEDULE_ROWS = ("E3", "E6", "V1", "V2")
 SCHEDULE_COLOURS = {"constant": "#d95f02", "cosine": "#1b9e77"}
 
 
 def scheduler_name(target: str) -> str:
     """``torch.optim.lr_scheduler.ConstantLR`` -> ``constant`` (the conf/scheduler/ file); other classes: their name."""
+    from repro.store import SCHEDULER_NAMES
+
     leaf = str(target).rsplit(".", 1)[-1]
-    return SCHEDULES.get(leaf, leaf or "none")
+    return SCHEDULER_NAMES.get(leaf, leaf or "none")
 
 
 def twin_curve(history: pd.DataFrame, family: str) -> pd.DataFrame:
