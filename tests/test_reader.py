@@ -102,6 +102,10 @@ BAD_JSON_CASES = {
     "ball_count disagrees": (lambda d: d.update(ball_count=4), "ball_count 4 disagrees"),
     "missing key": (lambda d: d.pop("frames"), "missing key"),
     "joint not a number": (lambda d: d["frames"][0]["joints"].__setitem__(3, None), "non-numeric"),
+    "collection_time not a time": (
+        lambda d: d.update(collection_time="yesterday"),
+        "collection_time 'yesterday' is not an ISO 8601 date and time",
+    ),
 }
 
 
@@ -174,13 +178,21 @@ def test_csv_without_needed_columns_and_unknown_split(fake_dataset: Path):
         read_dataset(_root(fake_dataset))
 
 
-def test_validation_leaking_into_training_is_an_error(fake_dataset: Path):
-    val = fake_dataset / SPLITS_DIR_NAME / "ball_counting_dataset_val.csv"
-    train = fake_dataset / SPLITS_DIR_NAME / "ball_counting_dataset_train.csv"
-    rows = pd.concat([pd.read_csv(train, dtype=str), pd.read_csv(val, dtype=str).head(1)])
-    rows.to_csv(train, index=False)
-    with pytest.raises(DatasetError, match="both validation and training"):
+def test_validation_leaking_into_training_is_an_error_naming_the_csvs(fake_dataset: Path, capsys):
+    splits_dir = fake_dataset / SPLITS_DIR_NAME
+    val, train, train_50 = (
+        splits_dir / f"ball_counting_dataset_{s}.csv" for s in ("val", "train", "train_50")
+    )
+    leaked = pd.read_csv(val, dtype=str).head(1)
+    for csv_path in (train, train_50):
+        pd.concat([pd.read_csv(csv_path, dtype=str), leaked]).to_csv(csv_path, index=False)
+    sid = leaked.loc[0, "sample_id"]
+    with pytest.raises(DatasetError, match="both validation and training") as info:
         read_dataset(_root(fake_dataset))
+    assert f"{sid} in {val.name} and {train.name}, {train_50.name}" in str(info.value)
+    assert main(["check-data", f"dataset.out_dir={fake_dataset}"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(splits_dir) in err and train_50.name in err
 
 
 def test_check_data_command_exits_non_zero_naming_the_file(fake_dataset: Path, capsys):
@@ -192,6 +204,32 @@ def test_check_data_command_exits_non_zero_naming_the_file(fake_dataset: Path, c
     assert main(["check-data", *overrides]) == 1
     err = capsys.readouterr().err
     assert str(path) in err and "8 joint values" in err
+
+
+@pytest.mark.parametrize("value", ["yesterday", "2025-06-21T25:00:00", 20250621, None])
+def test_check_data_refuses_a_collection_time_the_audit_cannot_read_in_one_line_naming_the_file(
+    fake_dataset: Path, capsys, value
+):
+    from repro.data.audit import load_audit_data
+
+    path = _first_json(fake_dataset, 2)
+    _edit_json(path, lambda d: d.update(collection_time=value))
+    assert main(["check-data", f"dataset.out_dir={fake_dataset}"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(path) in err and f"collection_time {value!r} is not" in err
+    with pytest.raises(DatasetError, match="collection_time"):
+        load_audit_data(_root(fake_dataset))
+
+
+def test_a_collection_time_that_check_data_accepts_is_one_the_audit_reads(fake_dataset: Path):
+    from repro.data.audit import load_audit_data
+
+    path = _first_json(fake_dataset, 2)
+    sample_id = json.loads(path.read_text())["sample_id"]
+    _edit_json(path, lambda d: d.update(collection_time="2025-06-21 17:28:27"))  # space-separated ISO
+    assert main(["check-data", f"dataset.out_dir={_root(fake_dataset).parent}"]) == 0
+    data = load_audit_data(_root(fake_dataset))
+    assert np.isfinite(data.duration_s[data.sample_ids.index(sample_id)])
 
 
 def test_reading_does_not_modify_the_dataset(fake_dataset: Path, tmp_path: Path):

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from repro.data.format import parse_collection_time
 from repro.data.splits import TRAIN, TRAIN_10, VAL
 
 PIXELS_PX = 16
@@ -174,7 +175,7 @@ def _small_frames(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _seconds(time_text: str) -> float:
-    return dt.datetime.fromisoformat(time_text).replace(tzinfo=dt.UTC).timestamp()
+    return parse_collection_time(time_text).replace(tzinfo=dt.UTC).timestamp()
 
 
 def load_audit_data(data_root: Path, splits_dir: Path | None = None, workers: int = 4) -> AuditData:

@@ -28,7 +28,7 @@ from pathlib import Path, PurePosixPath
 
 import numpy as np
 
-from repro.data.format import DATA_DIR_NAME, metadata_relpath, sample_id_for
+from repro.data.format import DATA_DIR_NAME, metadata_relpath, parse_collection_time, sample_id_for
 from repro.data.splits import (
     TRAIN,
     TRAIN_5,
@@ -157,7 +157,7 @@ def log_from_csvs(files: dict[str, bytes]) -> CollectionLog:
                     sample_id=sid,
                     ball_count=int(row["ball_count"]),
                     start=parse_sample_id(sid),
-                    end=dt.datetime.fromisoformat(row["collection_time"]),
+                    end=parse_collection_time(row["collection_time"]),
                     splits=(),
                 )
         rows[split] = tuple(ids)

@@ -76,6 +76,19 @@ def sequence_document(
     }
 
 
+def parse_collection_time(value: object) -> dt.datetime:
+    """A sequence's `collection_time`, the end of its recording: an ISO 8601 string (`datetime.fromisoformat`,
+    as `sequence_document` writes it); a `ValueError` naming the value otherwise."""
+    try:
+        if isinstance(value, str):
+            return dt.datetime.fromisoformat(value)
+    except ValueError:
+        pass
+    raise ValueError(
+        f"collection_time {value!r} is not an ISO 8601 date and time (YYYY-MM-DDTHH:MM:SS.ffffff)"
+    )
+
+
 def csv_row(doc: dict[str, Any]) -> dict[str, Any]:
     """The split-CSV row of a sequence document. `json_path` is relative to the data root's parent."""
     rel = metadata_relpath(doc["ball_count"], doc["sample_id"])

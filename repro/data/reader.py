@@ -25,6 +25,7 @@ from repro.data.format import (
     JSON_KEYS,
     N_JOINTS,
     SPLITS_DIR_NAME,
+    parse_collection_time,
     resolve_image_path,
 )
 from repro.data.splits import SPLITS, VAL, check_split, split_csv_name
@@ -279,6 +280,10 @@ def read_sequence(
         raise _fail(json_path, f"sample_id {doc['sample_id']!r} disagrees with {row}: {sample_id!r}")
     if doc["ball_count"] != ball_count:
         raise _fail(json_path, f"ball_count {doc['ball_count']!r} disagrees with {row}: {ball_count}")
+    try:
+        parse_collection_time(doc["collection_time"])  # the audit's durations are read from it
+    except ValueError as err:
+        raise _fail(json_path, str(err)) from err
     frames = doc["frames"]
     if not isinstance(frames, list) or not frames:
         raise _fail(json_path, "frames is not a non-empty list")
@@ -374,11 +379,20 @@ def read_dataset(
             ids.append(sid)
         membership[split] = tuple(ids)
     if VAL in membership:
-        train_ids = set().union(*(set(v) for k, v in membership.items() if k != VAL))
-        leaked = sorted(set(membership[VAL]) & train_ids)
+        val_ids = set(membership[VAL])
+        leaked: dict[str, list[str]] = {}  # sample_id -> the training CSVs that list it
+        for split, ids in membership.items():
+            if split != VAL:
+                for sid in val_ids.intersection(ids):
+                    leaked.setdefault(sid, []).append(split_csv_name(split))
         if leaked:
+            listed = "; ".join(
+                f"{sid} in {split_csv_name(VAL)} and {', '.join(leaked[sid])}" for sid in sorted(leaked)[:5]
+            )
             raise DatasetError(
-                splits_dir, f"sample(s) in both validation and training: {', '.join(leaked[:5])}"
+                splits_dir,
+                f"sample(s) in both validation and training: {listed}"
+                + (f" (and {len(leaked) - 5} more)" if len(leaked) > 5 else ""),
             )
     return BallCountingDataset(
         data_root=data_root, splits_dir=splits_dir, sequences=sequences, splits=membership
