@@ -5,6 +5,7 @@ longer keeps the store locked for the KILLED mark."""
 
 from __future__ import annotations
 
+import shutil
 import sqlite3
 import time
 from pathlib import Path
@@ -98,3 +99,39 @@ def test_a_write_interrupted_by_a_signal_does_not_keep_the_store_locked(tracker,
     t0 = time.perf_counter()
     retry(tracker.client.set_terminated, run_id, "KILLED", attempts=3)
     assert status(tracker, run_id) == "KILLED" and time.perf_counter() - t0 < 30
+
+
+def test_a_copied_store_keeps_the_files_of_its_runs_inside_the_copy(tmp_path):
+    a, b = tmp_path / "a" / "runs", tmp_path / "b" / "runs"
+    original = Tracker(f"sqlite:///{a / 'mlflow.db'}", a / "mlartifacts", "repro-test")
+    old_run = original.create_run("k1", "old", {}, {})
+    original.log_dict(old_run, {"seed": 1}, "config.json")
+    original.terminate(old_run, "FINISHED")
+    shutil.copytree(a, b)
+    in_a = sorted(a.rglob("*"))
+    copy = Tracker(f"sqlite:///{b / 'mlflow.db'}", b / "mlartifacts", "repro-test")
+    new_run = copy.create_run("k2", "new", {}, {})
+    (tmp_path / "best.pt").write_bytes(b"weights")
+    copy.log_artifact(new_run, tmp_path / "best.pt", "checkpoints")
+    copy.log_dict(old_run, {"epoch": 2}, "later.json")  # a recorded run, its files copied too
+    run_dir = b / "mlartifacts" / "repro-test" / new_run / "artifacts"
+    assert (run_dir / "checkpoints" / "best.pt").read_bytes() == b"weights"
+    assert (b / "mlartifacts" / "repro-test" / old_run / "artifacts" / "later.json").is_file()
+    assert copy.list_artifacts(old_run) == ["config.json", "later.json"]
+    assert sorted(a.rglob("*")) == in_a  # nothing new in the original
+    reopened = Tracker(f"sqlite:///{a / 'mlflow.db'}", a / "mlartifacts", "repro-test")
+    assert reopened.list_artifacts(old_run) == ["config.json"] and not reopened.find_runs("k2")
+
+
+def test_a_run_whose_files_are_only_at_the_recorded_location_keeps_it(tmp_path):
+    a, b = tmp_path / "a" / "runs", tmp_path / "b" / "runs"
+    original = Tracker(f"sqlite:///{a / 'mlflow.db'}", a / "mlartifacts", "repro-test")
+    run_id = original.create_run("k1", "old", {}, {})
+    original.log_dict(run_id, {"seed": 1}, "config.json")
+    b.mkdir(parents=True)
+    shutil.copy(a / "mlflow.db", b / "mlflow.db")  # the store without its artifacts
+    moved = Tracker(f"sqlite:///{b / 'mlflow.db'}", b / "mlartifacts", "repro-test")
+    assert moved.list_artifacts(run_id) == ["config.json"]  # read where they are
+    new_run = moved.create_run("k2", "new", {}, {})
+    moved.log_dict(new_run, {"seed": 2}, "config.json")
+    assert (b / "mlartifacts" / "repro-test" / new_run / "artifacts" / "config.json").is_file()

@@ -19,9 +19,11 @@ import hashlib
 import json
 import os
 import random
+import sqlite3
 import subprocess
 import time
 import traceback
+import urllib.parse
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
@@ -253,8 +255,61 @@ def open_store(uri: str) -> MlflowClient:
     return client
 
 
+def _local_path(uri: str) -> Path | None:
+    """The folder of a `file:` URI or a plain path; None for a remote location (s3://, ...)."""
+    parsed = urllib.parse.urlparse(uri)
+    if parsed.scheme == "file":
+        return Path(urllib.parse.unquote(parsed.path))
+    return Path(uri) if not parsed.scheme else None
+
+
+def repoint_artifacts(uri: str, experiment_id: str, recorded: str, location: Path) -> None:
+    """Point an experiment of the SQLite store `uri` at the artifact folder `location`: its new runs write
+    there, and its recorded runs read and write there too, except a run whose files are at the ``recorded``
+    location and not under `location` (a store copied or moved with its `runs/` has them all under `location`).
+
+    MLflow records artifact locations as absolute URIs and has no call that changes them, so the store's
+    `experiments` and `runs` tables are updated in one transaction."""
+    if not uri.startswith("sqlite:///"):
+        return
+    location.mkdir(parents=True, exist_ok=True)
+    prefix = recorded.rstrip("/") + "/"
+    moved: list[str] = []
+    con = sqlite3.connect(uri.removeprefix("sqlite:///"), timeout=30)
+    try:
+        with con:
+            con.execute(
+                "UPDATE experiments SET artifact_location = ? WHERE experiment_id = ?",
+                (location.as_uri(), int(experiment_id)),
+            )
+            rows = con.execute(
+                "SELECT run_uuid, artifact_uri FROM runs WHERE experiment_id = ?", (int(experiment_id),)
+            ).fetchall()
+            for run_id, artifact_uri in rows:
+                old, relative = _local_path(artifact_uri), artifact_uri.removeprefix(prefix)
+                if artifact_uri == relative or old is None:  # not under the recorded location
+                    continue
+                if (location / relative).is_dir() or not old.is_dir():
+                    con.execute(
+                        "UPDATE runs SET artifact_uri = ? WHERE run_uuid = ?",
+                        ((location / relative).as_uri(), run_id),
+                    )
+                    moved.append(run_id)
+    finally:
+        con.close()
+    # MLflow keeps each run's artifact repository in a cache of the process keyed by the run id alone
+    from mlflow.tracking._tracking_service import utils
+
+    for run_id in moved:
+        getattr(utils, "_artifact_repos_cache", {}).pop(run_id, None)
+
+
 class Tracker:
-    """A thin, retrying layer over `MlflowClient` for one experiment."""
+    """A thin, retrying layer over `MlflowClient` for one experiment.
+
+    The experiment's artifacts are kept under ``artifact_root``: a store copied or moved with its `runs/`
+    folder, whose recorded locations are the original folder's, is re-pointed there on opening
+    (`repoint_artifacts`), so that no run of the copy writes into the original."""
 
     def __init__(self, uri: str, artifact_root: str | Path, experiment_name: str) -> None:
         self.uri = uri
@@ -264,10 +319,13 @@ class Tracker:
         self._keys_upgraded = False  # `upgrade_run_keys` has run on this store
 
     def _experiment(self, artifact_root: Path) -> str:
+        location = (artifact_root / self.experiment_name).resolve()
         exp = retry(self.client.get_experiment_by_name, self.experiment_name)
         if exp is not None:
+            recorded = _local_path(exp.artifact_location)
+            if recorded is not None and not recorded.resolve().is_relative_to(artifact_root.resolve()):
+                retry(repoint_artifacts, self.uri, exp.experiment_id, exp.artifact_location, location)
             return exp.experiment_id
-        location = (artifact_root / self.experiment_name).resolve()
         location.mkdir(parents=True, exist_ok=True)
         try:
             return retry(
