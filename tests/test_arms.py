@@ -40,11 +40,13 @@ def test_a_history_validated_every_epoch_is_read_as_if_validated_every_fifth():
     assert sub["max/val/last_real_accuracy"] == pytest.approx(0.15)
 
 
-def test_every_declared_arm_composes_and_an_unknown_study_is_refused():
+def test_every_declared_arm_is_its_own_run_under_a_budget_profile_and_an_unknown_study_is_refused(tiny):
+    """Under profile cpu-curve (the cpu profile with a step budget) every arm composes, and no arm's length or
+    validation cadence is overwritten by the budget: the arms of a study have as many run keys as arms."""
     for name, declared in arms.STUDIES.items():
         assert declared, name
-        for arm in declared:
-            arms.compose_checked("train", arms.arm_overrides(arm, ["profile=cpu"]))
+        cells = arms.arm_cells(declared, ["profile=cpu-curve", f"dataset.out_dir={tiny}"])
+        assert len({c.key for c in cells}) == len(declared), name
     with pytest.raises(ValueError, match="arms.study='nope'"):
         arms.study("nope")
 
@@ -65,6 +67,46 @@ def test_the_reference_arm_is_the_grids_own_cell_and_an_override_is_another_run(
     a, b = arms.arm_cells([ref, other], _base(tiny))
     assert a.key == cell.key
     assert b.key != cell.key
+
+
+def test_under_a_budget_profile_an_arm_is_keyed_as_its_own_repro_train_and_the_grids_cell(
+    tiny, tmp_path, monkeypatch
+):
+    """Profile cpu-curve gives the run's length in optimizer steps, turned into epochs at each fraction: an
+    arm's key is the key `repro train` runs the arm's overrides under, and the grid's key of the same cell."""
+    from types import SimpleNamespace
+
+    from repro.config import compose
+    from repro.grid.sweep import grid_cells
+    from repro.training import train as train_module
+
+    monkeypatch.setenv("REPRO_RUNS_DIR", str(tmp_path / "runs"))
+    base = ["profile=cpu-curve", f"dataset.out_dir={tiny}", "tracking.system_metrics=false"]
+    declared = [
+        arms.Arm("reference", "E3", fraction=0.1),
+        arms.Arm("reference", "E3", fraction=0.5),
+        arms.Arm("constant", "E3", ("scheduler=constant",), fraction=0.5),
+    ]
+    cells = arms.arm_cells(declared, base)
+    keyed: list[str] = []
+
+    class Keyed:  # stands in for the MLflow run: keeps the key `repro train` computed, trains nothing
+        def __init__(self, tracker, key, *args, **kwargs) -> None:
+            keyed.append(key)
+
+        def __enter__(self):
+            return SimpleNamespace(training=False, state="skipped", run_id=None, best={})
+
+        def __exit__(self, *exc) -> bool:
+            return False
+
+    monkeypatch.setattr(train_module, "TrackedRun", Keyed)
+    for cell in cells:
+        assert train_module.train(compose("train", list(cell.overrides))).run_key == cell.key
+    assert keyed == [c.key for c in cells] and len(set(keyed)) == 3
+    grid = compose("train", [*base, "grid.rows=[E3]", "grid.seeds=[2048]"])
+    grid_keys = {(c.row, c.fraction, c.seed): c.key for c in grid_cells(grid, base[1:])}
+    assert grid_keys[("E3", 0.1, 2048)] == cells[0].key and grid_keys[("E3", 0.5, 2048)] == cells[1].key
 
 
 def _finished(tracker: Tracker, cell: arms.ArmCell, h: pd.DataFrame) -> None:

@@ -10,7 +10,7 @@ paired bootstrap interval over the validation sequences (`repro.stats`). Two stu
 
 `repro arms arms.study=recipe` prints the `repro train` command of every arm without a finished run (``arms.run=true``
 trains them, one after another, each in its own process) and writes ``arms_<study>_<condition>.md`` into
-``table.out_dir``. An arm is found in the store by its run key (`repro.training.tracking.run_key`), so an arm
+``table.out_dir``. An arm is found in the store by its run key (`repro.training.build.cell_key`), so an arm
 whose overrides are empty is the grid's own cell and is never trained twice.
 """
 
@@ -32,12 +32,20 @@ from repro import readings, stats
 from repro.overrides import compose_checked
 from repro.store import RunRecord, load_runs
 from repro.training.convergence import STATUS_TAG
-from repro.training.tracking import Tracker, dataset_condition, run_key
+from repro.training.tracking import Tracker, dataset_condition
 
-VAL_EVERY_EPOCH = ("trainer.check_val_every_n_epoch=1", "tracking.checkpoint_every_n_epochs=50")
-# Profile cpu-curve's budget (750 steps, validated every 15) at 50 and 100 % data, in the cpu profile's terms
-CURVE_50 = ("trainer.max_epochs=50", "trainer.check_val_every_n_epoch=1")
-CURVE_100 = ("trainer.max_epochs=25", "trainer.check_val_every_n_epoch=1")
+# A run's length and validation cadence are given in optimizer steps (`budget.*`, turned into epochs at the arm's
+# fraction by `repro.training.build.cell_key`), so that an arm means the same run under the cpu profile and under a
+# budget profile (cpu-curve), whose budget would otherwise overwrite `trainer.max_epochs`. The cpu profile's
+# 10 % cell is 3 optimizer steps an epoch: 750 steps are its 250 epochs, 2250 steps three times as many.
+VAL_EVERY_EPOCH = (
+    "budget.val_every_steps=null",
+    "trainer.check_val_every_n_epoch=1",
+    "tracking.checkpoint_every_n_epochs=50",
+)
+THREE_TIMES = ("budget.steps=2250",)
+# Profile cpu-curve's budget (conf/profile/cpu-curve.yaml): 750 optimizer steps, validated every 15
+CURVE = ("budget.steps=750", "budget.val_every_steps=15")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,28 +77,28 @@ STUDIES: dict[str, tuple[Arm, ...]] = {
     "gap": (
         Arm("the profile (64 px, 750 optimizer steps)", "E3"),
         Arm("joints only (E3-joints)", "E3-joints"),
-        Arm("joints only, three times the optimizer steps", "E3-joints", ("trainer.max_epochs=750",)),
-        # validated every 15 epochs (50 validations, as many as the profile's run): every 5 would add 100
-        # validations, about 15 minutes on two AVX2 cores, to a run of about 35
+        Arm("joints only, three times the optimizer steps", "E3-joints", THREE_TIMES),
+        # validated every 45 steps, 15 epochs at 10 % (50 validations, as many as the profile's run): every 5
+        # epochs would add 100 validations, about 15 minutes on two AVX2 cores, to a run of about 35
         Arm(
             "three times the optimizer steps (validated every 15 epochs)",
             "E3",
-            ("trainer.max_epochs=750", "trainer.check_val_every_n_epoch=15"),
+            (*THREE_TIMES, "budget.val_every_steps=45"),
         ),
         Arm("the profile (64 px, 750 optimizer steps)", "V1"),
         Arm("every padded frame (V1-allframes, the official V1)", "V1-allframes"),
-        Arm("three times the optimizer steps", "V1", ("trainer.max_epochs=750",)),
+        Arm("three times the optimizer steps", "V1", THREE_TIMES),
         Arm("the paper's image size (224 px)", "V1", ("data.image_size=224",)),
-        # the cells of profile cpu-curve at 50 and 100 % (its 750 steps validated every 15: one run key each)
-        Arm("50 % data, the same 750 optimizer steps", "E3", CURVE_50, fraction=0.5),
-        Arm("joints only (E3-joints)", "E3-joints", ("trainer.max_epochs=50",), fraction=0.5),
-        Arm("50 % data, the same 750 optimizer steps", "V1", CURVE_50, fraction=0.5),
-        Arm("100 % data, the same 750 optimizer steps", "E3", CURVE_100, fraction=1.0),
-        Arm("100 % data, the same 750 optimizer steps", "V1", CURVE_100, fraction=1.0),
+        # the cells of profile cpu-curve at 50 and 100 % (its budget: one run key each)
+        Arm("50 % data, the same 750 optimizer steps", "E3", CURVE, fraction=0.5),
+        Arm("joints only (E3-joints)", "E3-joints", ("budget.steps=750",), fraction=0.5),
+        Arm("50 % data, the same 750 optimizer steps", "V1", CURVE, fraction=0.5),
+        Arm("100 % data, the same 750 optimizer steps", "E3", CURVE, fraction=1.0),
+        Arm("100 % data, the same 750 optimizer steps", "V1", CURVE, fraction=1.0),
         Arm(
             "100 % data, three times the optimizer steps",
             "E3",
-            ("trainer.max_epochs=75", "trainer.check_val_every_n_epoch=1"),
+            (*THREE_TIMES, "budget.val_every_steps=15"),
             fraction=1.0,
         ),
     ),
@@ -117,13 +125,6 @@ def arm_overrides(arm: Arm, base: Sequence[str]) -> list[str]:
     ]
 
 
-def _fingerprint(cfg: DictConfig) -> str:
-    """The dataset's content hash as a run key holds it, without building a cache at the arm's image size."""
-    from repro.training.train import build_datamodule
-
-    return build_datamodule(cfg).read().fingerprint()
-
-
 @dataclasses.dataclass(frozen=True)
 class ArmCell:
     """An arm as a store cell (`repro.store.CellLike`)."""
@@ -138,15 +139,17 @@ class ArmCell:
 
 
 def arm_cells(arms: Sequence[Arm], base: Sequence[str]) -> list[ArmCell]:
+    """Each arm as a store cell, keyed as its own `repro train` keys it (`repro.training.build.cell_key`)."""
+    from repro.training.build import cell_key, dataset_fingerprint
+
     cells, fingerprints = [], {}
     for arm in arms:
         overrides = arm_overrides(arm, base)
         cfg = compose_checked("train", overrides)
         where = (str(cfg.data.root), str(cfg.data.get("splits_dir")), float(cfg.data.fraction))
         if where not in fingerprints:
-            fingerprints[where] = _fingerprint(cfg)
-        key = run_key(OmegaConf.to_container(cfg, resolve=True), fingerprints[where])
-        cells.append(ArmCell(arm, key, tuple(overrides)))
+            fingerprints[where] = dataset_fingerprint(cfg)  # without building a cache at the arm's image size
+        cells.append(ArmCell(arm, cell_key(cfg, fingerprints[where]), tuple(overrides)))
     return cells
 
 

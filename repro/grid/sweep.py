@@ -39,7 +39,7 @@ from omegaconf import DictConfig, OmegaConf
 from repro.config import conf_dir
 from repro.overrides import OverrideError, compose_checked
 from repro.process import EXIT_CODES, SignalInterrupt, parent_gone, signal_self, watch_parent
-from repro.training.tracking import Tracker, run_key
+from repro.training.tracking import Tracker
 
 LAUNCHERS = ("local", "slurm", "submitit_local")
 
@@ -63,7 +63,7 @@ def grid_cells(cfg: DictConfig, overrides: Sequence[str] = ()) -> list[Cell]:
     """The grid of a composed config (`cfg.grid`), with each cell's run key. Every cell is composed (and its
     values checked) before the dataset's cache is read: an override that does not apply to a row is an
     `OverrideError` naming the key and the row, raised before anything is built."""
-    from repro.training.build import apply_budget
+    from repro.training.build import cell_key
     from repro.training.train import build_datamodule
 
     profile = str(cfg.profile_name)
@@ -79,13 +79,9 @@ def grid_cells(cfg: DictConfig, overrides: Sequence[str] = ()) -> list[Cell]:
             cell_cfg = compose_checked("train", [*base, *overrides])
         except OverrideError as err:
             raise _row_error(err, str(row), base) from err
-        apply_budget(cell_cfg)  # a step budget's epochs at this fraction, as the job's `train` does
         composed.append((str(row), float(fraction), int(seed), cell_cfg))
     fingerprint = build_datamodule(cfg).load_cache().meta["fingerprint"]
-    return [
-        Cell(row, fraction, seed, run_key(OmegaConf.to_container(c, resolve=True), fingerprint), c)
-        for row, fraction, seed, c in composed
-    ]
+    return [Cell(row, fraction, seed, cell_key(c, fingerprint), c) for row, fraction, seed, c in composed]
 
 
 def row_fractions(grid: DictConfig, row: str) -> list[float]:

@@ -31,12 +31,15 @@ from repro.overrides import OverrideError
 from repro.progress import lightning_progress_bar
 from repro.training.modules import CountingModule, build_module
 from repro.training.speed import trainer_precision
+from repro.training.tracking import run_key
 
 __all__ = [
     "EpochPlan",
     "apply_budget",
     "callbacks_from_config",
+    "cell_key",
     "datamodule_from_config",
+    "dataset_fingerprint",
     "epoch_plan",
     "module_from_config",
     "train_sequences",
@@ -195,3 +198,23 @@ def apply_budget(cfg: DictConfig) -> EpochPlan | None:
     cfg.trainer.max_epochs = plan.epochs
     cfg.trainer.check_val_every_n_epoch = plan.val_every_epochs
     return plan
+
+
+# --- a run's key ----------------------------------------------------------------------------------------------
+
+
+def dataset_fingerprint(cfg: DictConfig) -> str:
+    """The content hash of a run's dataset, as its run key holds it (the cache's `fingerprint`), without
+    building the cache."""
+    return datamodule_from_config(cfg).read().fingerprint()
+
+
+def cell_key(cfg: DictConfig, fingerprint: str | None = None) -> str:
+    """The run key of a composed run config, the key `repro train` runs it under: its step budget applied
+    (`apply_budget`, written into ``cfg``), then `repro.training.tracking.run_key` of the resolved config and
+    its dataset's ``fingerprint`` (default: `dataset_fingerprint`). `repro train`, the grid's cells
+    (`repro.grid.sweep.grid_cells`) and the studies' arms (`repro.grid.arms.arm_cells`) are keyed here."""
+    apply_budget(cfg)
+    if fingerprint is None:
+        fingerprint = dataset_fingerprint(cfg)
+    return run_key(OmegaConf.to_container(cfg, resolve=True), fingerprint)

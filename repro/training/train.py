@@ -27,7 +27,13 @@ from repro.config import repo_root
 from repro.data.format import DATA_DIR_NAME
 from repro.data.reader import dataset_label
 from repro.data.splits import split_for_fraction
-from repro.training.build import apply_budget, callbacks_from_config, module_from_config, trainer_from_config
+from repro.training.build import (
+    apply_budget,
+    callbacks_from_config,
+    cell_key,
+    module_from_config,
+    trainer_from_config,
+)
 from repro.training.build import datamodule_from_config as build_datamodule  # the name the CLI imports
 from repro.training.callbacks import AtomicModelCheckpoint, EpochMetricsLogger
 from repro.training.runlog import route_to_file
@@ -39,7 +45,6 @@ from repro.training.tracking import (
     git_state,
     package_versions,
     run_identity,
-    run_key,
     run_tags,
     upgrade_run_keys,
 )
@@ -95,7 +100,7 @@ def train(cfg: DictConfig) -> TrainResult:
     container: dict[str, Any] = OmegaConf.to_container(cfg, resolve=True)  # type: ignore[assignment]
     dm = build_datamodule(cfg)
     fingerprint = str(dm.load_cache().meta["fingerprint"])
-    key = run_key(container, fingerprint)
+    key = cell_key(cfg, fingerprint)
     t = cfg.tracking
     # Lightning's, PyTorch's and MLflow's log lines and warnings go to the run's log file (artifact logs/train.log)
     with route_to_file(run_log_path(cfg, key)):
