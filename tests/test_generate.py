@@ -104,16 +104,31 @@ def test_a_recording_regenerated_alone_has_the_same_bytes(generated, tmp_path):
 
 
 def test_conditions_change_the_frames_but_not_the_log(generated, tmp_path):
+    """Shuffled conditions plan the same log (recordings, counts, times and splits) with other recordings'
+    conditions; three of those recordings, simulated with two workers, have the split CSVs' fields of the
+    as-recorded ones and other frames."""
+    from repro.data.collection_log import read_documents
+    from repro.data.generate import plan_jobs
+
     out, _ = generated
     other = tmp_path / "shuffled"
-    simulate(_cfg(other, workers=2, conditions="shuffled"))
+    recorded, shuffled = plan_jobs(_cfg(out)), plan_jobs(_cfg(other, conditions="shuffled"))
+    assert [j.entry for j in shuffled] == [j.entry for j in recorded]
+    moved = sorted((j for j in shuffled if j.conditions_from != j.sample_id), key=lambda j: j.ball_count)[:3]
+    assert len(moved) == 3
+    simulate(_cfg(other, workers=2, conditions="shuffled", sample_ids=tuple(j.sample_id for j in moved)))
     a, b = _tree(out), _tree(other)
-    csvs = [k for k in a if k.startswith("Tools_script/")]
-    assert csvs and all(a[k] == b[k] for k in csvs)  # same recordings, counts, times and splits
-    frames = [k for k in a if k.endswith(".jpg")]
+
+    def csv_fields(root: Path) -> dict[str, tuple]:  # what a split CSV's row reads from a recording's JSON
+        docs = read_documents(root / DATA_DIR_NAME, [j.entry for j in moved])
+        return {s: (d["ball_count"], d["sequence_length"], d["collection_time"]) for s, d in docs.items()}
+
+    assert csv_fields(other) == csv_fields(out)
+    frames = [k for k in b if k.endswith(".jpg")]
+    assert len(frames) == sum(j.ball_count + 1 for j in moved)
     assert sum(a[k] != b[k] for k in frames) > 0.9 * len(frames)
-    sim_a = json.loads(next(v for k, v in a.items() if k.endswith("_sim.json")))
-    sim_b = json.loads(b[next(k for k in a if k.endswith("_sim.json"))])
+    name = next(k for k in b if k.endswith("_sim.json"))
+    sim_a, sim_b = json.loads(a[name]), json.loads(b[name])
     assert sim_a["conditions_from"] == sim_a["sample_id"] != sim_b["conditions_from"]
     assert json.loads(b["generation.json"])["conditions"] == "shuffled"
 

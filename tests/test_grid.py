@@ -61,8 +61,9 @@ def tiny(tmp_path: Path) -> Path:
 
 
 def _grid_cmd(dataset: Path, *extra: str) -> list[str]:
+    # no wall-time estimate (it trains the slowest cell first; test_operations.py times it)
     return [sys.executable, "-m", "repro.cli", "grid", "profile=smoke", f"dataset.out_dir={dataset}",
-            "tracking.system_metrics=false", *extra]  # fmt: skip
+            "tracking.system_metrics=false", "grid.estimate_steps=0", *extra]  # fmt: skip
 
 
 def _runs(runs_dir: Path) -> list:

@@ -25,9 +25,11 @@ def tiny_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _grid_cmd(dataset: Path, *extra: str) -> list[str]:
-    # long enough (200 epochs) that nothing finishes before the signal
+    # long enough (200 epochs) that nothing finishes before the signal; no wall-time estimate (it trains the
+    # slowest cell first; test_wall_time_estimate_times_the_slowest_cell times it)
     return [sys.executable, "-m", "repro.cli", "grid", "profile=smoke", f"dataset.out_dir={dataset}",
-            "grid.rows=[E3]", "trainer.max_epochs=200", "tracking.system_metrics=false", *extra]  # fmt: skip
+            "grid.rows=[E3]", "trainer.max_epochs=200", "tracking.system_metrics=false", "grid.estimate_steps=0",
+            *extra]  # fmt: skip
 
 
 def _runs(runs_dir: Path) -> list:

@@ -4,7 +4,6 @@ from the wall-time estimate."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
@@ -34,8 +33,8 @@ def batch32_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return write_fake_dataset(tmp_path_factory.mktemp("paper") / "fake", total=PAPER_BATCH_TOTAL)
 
 
-def _paper_cfg(runs: Path, dataset: Path, row: str) -> Any:
-    os.environ["REPRO_RUNS_DIR"] = str(runs)
+def _paper_cfg(env: pytest.MonkeyPatch, runs: Path, dataset: Path, row: str) -> Any:
+    env.setenv("REPRO_RUNS_DIR", str(runs))  # read when the config's paths resolve: while it trains
     return compose(
         "train",
         [
@@ -84,7 +83,7 @@ def test_paper_shapes_train_on_the_cpu_through_the_train_path(tmp_path, batch32_
     real_builder = train_mod.module_from_config
     monkeypatch.setattr(train_mod, "module_from_config", recording_module)
     runs = tmp_path / "runs"
-    results = {row: train_mod.train(_paper_cfg(runs, batch32_data, row)) for row in ("E3", "V1")}
+    results = {row: train_mod.train(_paper_cfg(monkeypatch, runs, batch32_data, row)) for row in ("E3", "V1")}
 
     client = MlflowClient(f"sqlite:///{runs / 'mlflow.db'}")
     for row, result in results.items():

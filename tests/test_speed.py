@@ -3,7 +3,6 @@ output, the same state dict, the same loss curve over the first 100 steps within
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -67,9 +66,10 @@ def curve_difference(curve: np.ndarray, reference: np.ndarray) -> float:
 def cfg(tmp_path_factory):
     root = tmp_path_factory.mktemp("speed")
     dataset = write_fake_dataset(root / "fake", total=40)
-    os.environ["REPRO_RUNS_DIR"] = str(root / "runs")
-    return compose("train", ["profile=smoke", "experiment=E3", f"dataset.out_dir={dataset}",
-                             "data.fraction=1.0", "tracking.system_metrics=false"])  # fmt: skip
+    with pytest.MonkeyPatch.context() as env:  # the module's store, restored after the module
+        env.setenv("REPRO_RUNS_DIR", str(root / "runs"))
+        yield compose("train", ["profile=smoke", "experiment=E3", f"dataset.out_dir={dataset}",
+                                "data.fraction=1.0", "tracking.system_metrics=false"])  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -125,6 +125,7 @@ def test_the_benchmark_runs_the_configured_precision_and_prices_the_checkpoint(c
 
     from omegaconf import OmegaConf
 
+    from repro.training import bench
     from repro.training.bench import report, run_benchmark
     from repro.training.build import datamodule_from_config as build_datamodule
 
@@ -143,7 +144,14 @@ def test_the_benchmark_runs_the_configured_precision_and_prices_the_checkpoint(c
     assert ep["checkpoint_every_n_epochs"] == 5
     assert ep["checkpoint_s_per_epoch"] == pytest.approx(ep["checkpoint_write_s"] / 5)
     text = report(result)
-    assert "must stay >= 2.5x" in text and "every 5 epoch(s)" in text and result["precision"] in text
+    assert "every 5 epoch(s)" in text and result["precision"] in text
+    # the bound: 2.5x the reference-style step, judged on the measured speed-up
+    assert result["speedup_bound"] == bench.SPEEDUP_BOUND == 2.5
+    assert bench.meets_speedup_bound(result) is (result["speedup"] >= 2.5)
+    for speedup, held in ((2.49, False), (2.5, True), (3.1, True)):
+        judged = {**result, "speedup": speedup}
+        assert bench.meets_speedup_bound(judged) is held
+        assert ("BELOW the bound" in report(judged)) is not held and "must stay >= 2.5x" in report(judged)
     assert json.loads((tmp_path / "bench.json").read_text())["speedup"] == pytest.approx(result["speedup"])
 
 

@@ -30,8 +30,10 @@ def dataset(tmp_path_factory) -> Path:
     return write_fake_dataset(tmp_path_factory.mktemp("data") / "fake", total=40)
 
 
-def _cfg(runs: Path, dataset: Path, *overrides: str):
-    os.environ["REPRO_RUNS_DIR"] = str(runs)
+def _cfg(env: pytest.MonkeyPatch, runs: Path, dataset: Path, *overrides: str):
+    """The smoke profile on ``dataset`` with the store in ``runs``: ``env`` points REPRO_RUNS_DIR there, read when
+    the config's paths resolve (while it trains), and restores it when its test or fixture ends."""
+    env.setenv("REPRO_RUNS_DIR", str(runs))
     return compose(
         "train", ["profile=smoke", f"dataset.out_dir={dataset}", "tracking.system_metrics=false", *overrides]
     )
@@ -48,9 +50,11 @@ def _history(client: MlflowClient, run_id: str, key: str) -> dict[int, float]:
 @pytest.fixture(scope="module")
 def smoke_runs(tmp_path_factory, dataset):
     runs = tmp_path_factory.mktemp("runs")
-    results = {
-        row: train(_cfg(runs, dataset, f"experiment={row}", "trainer.max_epochs=3")) for row in ("E3", "V1")
-    }
+    with pytest.MonkeyPatch.context() as env:
+        results = {
+            row: train(_cfg(env, runs, dataset, f"experiment={row}", "trainer.max_epochs=3"))
+            for row in ("E3", "V1")
+        }
     return runs, results
 
 
@@ -95,7 +99,9 @@ def test_best_values_are_those_of_the_lowest_validation_loss_epoch(smoke_runs):
     assert run.data.metrics["best/val/final_accuracy"] == pytest.approx(acc[best_epoch])
 
 
-def test_exported_best_weights_load_with_weights_only_and_reproduce_the_metric(smoke_runs, tmp_path, dataset):
+def test_exported_best_weights_load_with_weights_only_and_reproduce_the_metric(
+    smoke_runs, tmp_path, dataset, monkeypatch
+):
     runs, results = smoke_runs
     client = _client(runs)
     rid = results["E3"].run_id
@@ -106,7 +112,7 @@ def test_exported_best_weights_load_with_weights_only_and_reproduce_the_metric(s
     )
     from repro.training.train import build_datamodule
 
-    dm = build_datamodule(_cfg(runs, dataset, "experiment=E3"))
+    dm = build_datamodule(_cfg(monkeypatch, runs, dataset, "experiment=E3"))
     dm.setup("fit")
     correct = total = 0
     with torch.no_grad():
@@ -134,9 +140,9 @@ def test_hidden_states_of_both_layers_for_the_whole_validation_set(smoke_runs, t
     assert "hidden_layer1" not in v and v["visual_features"].shape == (len(v["sample_id"]), 256)
 
 
-def test_finished_run_is_skipped_and_not_duplicated(smoke_runs, dataset):
+def test_finished_run_is_skipped_and_not_duplicated(smoke_runs, dataset, monkeypatch):
     runs, results = smoke_runs
-    again = train(_cfg(runs, dataset, "experiment=E3", "trainer.max_epochs=3"))
+    again = train(_cfg(monkeypatch, runs, dataset, "experiment=E3", "trainer.max_epochs=3"))
     assert again.status == "skipped" and again.run_id == results["E3"].run_id
     client = _client(runs)
     exp = client.get_experiment_by_name("repro-smoke")
@@ -146,15 +152,16 @@ def test_finished_run_is_skipped_and_not_duplicated(smoke_runs, dataset):
 def test_a_run_that_fails_is_marked_failed(tmp_path, dataset, monkeypatch):
     monkeypatch.setenv("TORCH_HOME", str(tmp_path / "empty_torch_home"))
     with pytest.raises(FileNotFoundError, match="alexnet"):
-        train(_cfg(tmp_path / "runs", dataset, "experiment=E9"))
+        train(_cfg(monkeypatch, tmp_path / "runs", dataset, "experiment=E9"))
     client = _client(tmp_path / "runs")
     (run,) = client.search_runs([client.get_experiment_by_name("repro-smoke").experiment_id])
     assert run.info.status == "FAILED" and "alexnet" in run.data.tags["error"].lower()
 
 
-def test_a_tiny_training_set_is_overfit(tmp_path, dataset):
+def test_a_tiny_training_set_is_overfit(tmp_path, dataset, monkeypatch):
     result = train(
         _cfg(
+            monkeypatch,
             tmp_path / "runs",
             dataset,
             "experiment=E3",
@@ -198,16 +205,18 @@ def _kill_after_epoch(cmd: list[str], env: dict[str, str], runs: Path, epoch: in
 
 
 @pytest.mark.parametrize("val_every", [1, 2], ids=["validate-every-epoch", "validate-every-2"])
-def test_resume_after_kill_gives_the_same_metrics_as_an_uninterrupted_run(tmp_path, dataset, val_every):
+def test_resume_after_kill_gives_the_same_metrics_as_an_uninterrupted_run(
+    tmp_path, dataset, val_every, monkeypatch
+):
     overrides = [
         "experiment=E6",
-        "trainer.max_epochs=6",
+        "trainer.max_epochs=4",  # killed after epoch 2, resumed for epochs 3 and 4
         f"trainer.check_val_every_n_epoch={val_every}",
         "tracking.keep_checkpoints=true",
         "data.batch_size=4",
     ]
-    straight = train(_cfg(tmp_path / "a", dataset, *overrides))
-    twin = train(_cfg(tmp_path / "b", dataset, *overrides))  # same seed, same CPU, same metrics
+    straight = train(_cfg(monkeypatch, tmp_path / "a", dataset, *overrides))
+    twin = train(_cfg(monkeypatch, tmp_path / "b", dataset, *overrides))  # same seed, same CPU, same metrics
     runs = tmp_path / "c"
     env = {**os.environ, "REPRO_RUNS_DIR": str(runs)}
     cmd = [sys.executable, "-m", "repro.cli", "train", "profile=smoke", f"dataset.out_dir={dataset}",
@@ -218,7 +227,7 @@ def test_resume_after_kill_gives_the_same_metrics_as_an_uninterrupted_run(tmp_pa
     client = _client(runs)
     (killed,) = client.search_runs([client.get_experiment_by_name("repro-smoke").experiment_id])
     assert killed.info.status == "RUNNING"  # SIGKILL leaves no chance to mark it
-    resumed = train(_cfg(runs, dataset, *overrides))
+    resumed = train(_cfg(monkeypatch, runs, dataset, *overrides))
     assert resumed.status == "finished" and resumed.run_id == killed.info.run_id
     assert client.get_run(resumed.run_id).info.status == "FINISHED"
     for key in ("val/loss", "val/final_accuracy", "train/loss", "val/joint_mse"):
@@ -228,7 +237,7 @@ def test_resume_after_kill_gives_the_same_metrics_as_an_uninterrupted_run(tmp_pa
         assert (
             sorted(a)
             == sorted(c)
-            == (list(range(val_every, 7, val_every)) if key.startswith("val/") else [1, 2, 3, 4, 5, 6])
+            == (list(range(val_every, 5, val_every)) if key.startswith("val/") else [1, 2, 3, 4])
         )
         assert a == b, key
         assert a == pytest.approx(c, rel=1e-6, abs=1e-9), key

@@ -12,7 +12,8 @@ count, not absolute times):
   clipping 1.0, the run's optimiser; printed as a ratio of the floor, with a profile of where the rest goes;
 - reference: what the official trainer does (docs/official_code.md §2-§5): the padded [B, 11, 3, S, S] images through the
   encoder (B*11 frames), a per-step Python loop over the LSTM layers with length-1 inputs, the same heads and
-  loss, clipping, the optimiser; the package's speed-up over it must stay >= 2.5x;
+  loss, clipping, the optimiser; the package's speed-up over it must stay >= `SPEEDUP_BOUND` (2.5x; the
+  report says whether it does, the command does not fail on it);
 - the options, each alone on top of the package step (and on the floor): bf16 autocast (on CPUs with native
   bf16), channels_last, torch.compile of the encoder, and 1 vs all threads.
 
@@ -39,6 +40,9 @@ from repro.models import embodied_losses, padded_images, reference_embodied_forw
 from repro.training import speed
 from repro.training.build import datamodule_from_config, module_from_config, trainer_from_config
 from repro.training.callbacks import checkpoint_interval
+
+# The package's training step against the reference-style step (the official trainer's): the least speed-up
+SPEEDUP_BOUND = 2.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -233,6 +237,7 @@ def run_benchmark(
         "reference_sequences_per_s": n_sequences / med["reference"],
         "floor_sequences_per_s": n_sequences / med["floor"],
         "speedup": med["reference"] / med["package"],
+        "speedup_bound": SPEEDUP_BOUND,
         "step_over_floor": med["package"] / med["floor"],
         "torch_threads": threads,
         "native_bf16": speed.native_bf16(),
@@ -373,6 +378,16 @@ def loss_curve(
     return losses
 
 
+def meets_speedup_bound(result: dict[str, Any]) -> bool:
+    """Whether a benchmark's package step is at least `SPEEDUP_BOUND` times as fast as the reference-style step."""
+    return float(result["speedup"]) >= SPEEDUP_BOUND
+
+
+def speedup_verdict(result: dict[str, Any]) -> str:
+    held = "holds" if meets_speedup_bound(result) else "BELOW the bound"
+    return f"must stay >= {SPEEDUP_BOUND}x: {held}"
+
+
 def report(result: dict[str, Any]) -> str:
     med = {k: statistics.median(result[f"{k}_epoch_s"]) for k in ("package", "reference", "floor")}
     lines = [
@@ -388,7 +403,7 @@ def report(result: dict[str, Any]) -> str:
         f"config's precision: {result.get('precision_setting', result.get('precision', '32-true'))})",
         f"  reference {result['reference_sequences_per_s']:8.1f} sequences/s  {med['reference']:.2f} s  (the "
         "official trainer's step, 32-true)",
-        f"  speed-up over the reference-style step: {result['speedup']:.2f}x (must stay >= 2.5x)",
+        f"  speed-up over the reference-style step: {result['speedup']:.2f}x ({speedup_verdict(result)})",
     ]
     prof = result.get("profile")
     if prof:
