@@ -86,9 +86,9 @@ bench: setup  ## training throughput: package step vs reference-style step, one 
 # The paper profile on a GPU before its grid: exits 2 at once (before simulating) where there is no CUDA.
 EPOCHS ?= 3
 gpu-check: setup  ## on a GPU: E3 and V1 of the paper profile for EPOCHS=3 epochs; step time, throughput, peak memory, precision, the 144-run estimate -> runs/gpu-check/
-	$(BIN)/python -m repro.training.gpu_check --probe
+	$(BIN)/python -m repro.grid.gpu_check --probe
 	$(REPRO) simulate
-	$(BIN)/python -m repro.training.gpu_check --epochs $(EPOCHS)
+	$(BIN)/python -m repro.grid.gpu_check --epochs $(EPOCHS)
 
 figures: setup  ## every figure and Table 2 of the paper, claims.md, from the tracked runs (PROFILE=auto|cpu|paper, CONDITIONS=...) -> paper_figures/
 	$(REPRO) figures profile=$(PROFILE) dataset.conditions=$(CONDITIONS)

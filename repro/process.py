@@ -121,3 +121,14 @@ class SignalInterrupt:
 
 def _keyboard_interrupt(signum: int) -> KeyboardInterrupt:
     return KeyboardInterrupt(signal.Signals(signum).name)
+
+
+def peak_host_memory_mb(workers: int = 0) -> float:
+    """This process's peak resident memory, plus `workers` times the largest of its finished children's (the
+    DataLoader workers of a fit run in this process), in MiB. Linux reports ru_maxrss in KiB. Pages the workers
+    share with this process are counted in each: an upper bound, which is what a memory request needs."""
+    import resource
+
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return (own + max(0, workers) * child) / 1024

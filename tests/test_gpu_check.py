@@ -1,4 +1,4 @@
-"""`make gpu-check` (repro.training.gpu_check): without CUDA it says so and exits 2; with `--allow-cpu` it trains
+"""`make gpu-check` (repro.grid.gpu_check): without CUDA it says so and exits 2; with `--allow-cpu` it trains
 E3 and V1 on tiny data and writes the table of step times, throughput, memory, precision and the grid's
 estimate."""
 
@@ -9,7 +9,7 @@ import json
 import pytest
 import torch
 
-from repro.training import gpu_check
+from repro.grid import gpu_check
 from tests.conftest import write_fake_dataset
 
 

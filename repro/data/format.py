@@ -33,6 +33,9 @@ CSV_COLUMNS: tuple[str, ...] = (
 JSON_KEYS: tuple[str, ...] = ("sample_id", "ball_count", "sequence_length", "collection_time", "frames")
 FRAME_KEYS: tuple[str, ...] = ("image_path", "joints", "label", "timestamp")
 N_JOINTS = 7  # Franka Panda joint1..joint7
+# A dataset's conditions (`dataset.conditions`): whose time and placement epoch each recording's lab conditions
+# come from (`repro.data.generate.plan_jobs`; docs/simulation.md "The lab over the week")
+CONDITIONS = ("as_recorded", "shuffled", "fixed")
 
 
 def folder_name(ball_count: int) -> str:

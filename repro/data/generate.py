@@ -41,6 +41,7 @@ from repro.data.collection_log import (
 )
 from repro.data.errors import DatasetConfigError, DatasetError
 from repro.data.format import (
+    CONDITIONS,
     DATA_DIR_NAME,
     SPLITS_DIR_NAME,
     image_relpath,
@@ -56,7 +57,6 @@ MANIFEST_FILE = "manifest.json"
 # Version of the simulated lab (scene, lab model, camera response, layouts). Part of a dataset's identity, so a
 # dataset made by another version is never mistaken for this one.
 SIM_VERSION = 2
-CONDITIONS = ("as_recorded", "shuffled", "fixed")
 # The real log's clock is the lab's local time, British Summer Time; frame timestamps are POSIX seconds of it.
 LAB_TIMEZONE = dt.timezone(dt.timedelta(hours=1), "BST")
 FRAME_TAIL_S = 0.5  # from the last frame to the end of a recording (the log's collection_time), at most

@@ -200,12 +200,11 @@ def _shown(path: str | Path) -> str:
 
 def paper_table1() -> tuple[dict[tuple[str, float], float], dict[tuple[str, float], float]]:
     """The paper's Table 1: (row, fraction) -> accuracy (%) and -> joint MSE (x10^2), for the ticks on the bars."""
-    from repro.grid.table import paper_table
-    from repro.reference import REFERENCE_DIR
+    from repro.reference import REFERENCE_DIR, by_fraction
 
-    paper = paper_table(REFERENCE_DIR / "paper_table1.csv")
-    acc = {(r.row, float(r.fraction)): float(r.paper_acc) for r in paper.itertuples()}
-    mse = {(r.row, float(r.fraction)): float(r.paper_mse) for r in paper.itertuples()}
+    paper = list(by_fraction(REFERENCE_DIR / "paper_table1.csv"))
+    acc = {(str(r["model"]), float(f)): float(r[f"acc{tag}_mean"]) for r, f, tag in paper}
+    mse = {(str(r["model"]), float(f)): float(r[f"mse{tag}_mean"]) for r, f, tag in paper}
     return acc, mse
 
 

@@ -1,6 +1,6 @@
 """`make gpu-check`: the paper profile on this machine's GPU, measured before its grid is started.
 
-    python -m repro.training.gpu_check [--epochs 3] [--estimate-steps 5] [--allow-cpu] [key=value ...]
+    python -m repro.grid.gpu_check [--epochs 3] [--estimate-steps 5] [--allow-cpu] [key=value ...]
 
 Trains E3 and V1 under `profile=paper` at 10 % data for a few epochs (the run's builders of
 `repro.training.build`, nothing tracked), and measures for each the median training step, the throughput
@@ -108,7 +108,7 @@ def check_model(cfg: Any) -> ModelCheck:
     import lightning as L
     import torch
 
-    from repro.grid.sweep import peak_host_memory_mb
+    from repro.process import peak_host_memory_mb
     from repro.training.build import datamodule_from_config, module_from_config, trainer_from_config
     from repro.training.speed import apply_options
 
@@ -197,7 +197,7 @@ def markdown(models: Sequence[ModelCheck], grid: dict[str, Any], epochs: int) ->
 
 def parse_args(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
     parser = argparse.ArgumentParser(
-        prog="python -m repro.training.gpu_check", description=__doc__.split("\n")[0]
+        prog="python -m repro.grid.gpu_check", description=__doc__.split("\n")[0]
     )
     parser.add_argument("--epochs", type=int, default=3, help="epochs of E3 and of V1 (default 3)")
     parser.add_argument(

@@ -38,7 +38,14 @@ from omegaconf import DictConfig, OmegaConf
 
 from repro.config import conf_dir
 from repro.overrides import OverrideError, compose_checked
-from repro.process import EXIT_CODES, SignalInterrupt, parent_gone, signal_self, watch_parent
+from repro.process import (
+    EXIT_CODES,
+    SignalInterrupt,
+    parent_gone,
+    peak_host_memory_mb,
+    signal_self,
+    watch_parent,
+)
 from repro.training.tracking import Tracker
 
 LAUNCHERS = ("local", "slurm", "submitit_local")
@@ -568,17 +575,6 @@ def estimate_wall_time(cell: Cell, steps: int = 5) -> WallTimeEstimate:
         peak_host_mb=peak_host_mb,
         device=device,
     )
-
-
-def peak_host_memory_mb(workers: int = 0) -> float:
-    """This process's peak resident memory, plus `workers` times the largest of its finished children's (the
-    DataLoader workers of a fit run in this process), in MiB. Linux reports ru_maxrss in KiB. Pages the workers
-    share with this process are counted in each: an upper bound, which is what a memory request needs."""
-    import resource
-
-    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return (own + max(0, workers) * child) / 1024
 
 
 # --- the SLURM requests: from the estimate, not constants --------------------------------------------

@@ -552,7 +552,7 @@ def condition_runs(
     (its cells ``keys``), and every other condition's cells composed with ``dataset.conditions=<c>`` and the
     same overrides (each condition's run keys hold its own dataset's content hash)."""
     from repro.config import compose
-    from repro.data.generate import CONDITIONS
+    from repro.data.format import CONDITIONS
     from repro.grid.sweep import grid_cells
 
     configured = str(cfg.dataset.get("conditions") or DEFAULT_CONDITION)

@@ -24,7 +24,7 @@ import json
 import os
 import random
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import lightning as L
 import numpy as np
@@ -34,7 +34,10 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 
 from repro import readings
 from repro.training import convergence
-from repro.training.tracking import Tracker
+from repro.training.early_stop import early_stop_settings
+
+if TYPE_CHECKING:
+    from repro.training.tracking import Tracker
 
 
 class TrainingRun(Protocol):
@@ -274,7 +277,7 @@ class PlateauStop(L.Callback):
         min_epochs: int | None = None,
         stop_unlearned: bool = False,
     ) -> None:
-        settings = self.settings(patience_fraction, min_epochs, stop_unlearned)
+        settings = early_stop_settings(patience_fraction, min_epochs, stop_unlearned)
         self.tracker = run.tracker
         self.run_id = str(run.run_id)
         self.patience_fraction = float(settings["patience_fraction"])
@@ -288,28 +291,6 @@ class PlateauStop(L.Callback):
         ] = {}  # epoch -> the validation's loss and reported accuracies
         self.stopped_epoch = 0
         self.reason = ""
-
-    @staticmethod
-    def settings(
-        patience_fraction: float | None = None, min_epochs: int | None = None, stop_unlearned: bool = False
-    ) -> dict[str, Any]:
-        """The settings in effect (None: the convergence rule's), checked: what the run key holds
-        (`repro.training.tracking.run_identity`), so a run keyed with them trained with them."""
-        fraction = (
-            convergence.ConvergenceRule().patience_fraction
-            if patience_fraction is None
-            else patience_fraction
-        )
-        if not 0 < float(fraction) < 1:
-            raise ValueError(f"callbacks.early_stop.patience_fraction must lie in (0, 1), not {fraction!r}")
-        minimum = 0 if min_epochs is None else int(min_epochs)
-        if minimum < 0:
-            raise ValueError(f"callbacks.early_stop.min_epochs must be >= 0 or null, not {min_epochs!r}")
-        return {
-            "patience_fraction": float(fraction),
-            "min_epochs": minimum,
-            "stop_unlearned": bool(stop_unlearned),
-        }
 
     def plateau(self, history: pd.DataFrame, counts: np.ndarray | None) -> str | None:
         """Why the run has plateaued at the last epoch of ``history`` (index: validated epochs), or None."""

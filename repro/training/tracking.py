@@ -34,6 +34,7 @@ from mlflow.tracking import MlflowClient
 
 from repro import provenance
 from repro.data.cache import CACHE_VERSION
+from repro.training.early_stop import early_stop_settings
 
 T = TypeVar("T")
 RUN_KEY_TAG = "repro.run_key"
@@ -159,10 +160,8 @@ def _early_stop_identity(spec: Mapping[str, Any] | None) -> dict[str, Any] | Non
     its class and the settings in effect (the convergence rule's where the config says null) enter the key."""
     if not spec:
         return None
-    from repro.training.callbacks import PlateauStop
-
     given = {k: spec[k] for k in ("patience_fraction", "min_epochs", "stop_unlearned") if k in spec}
-    return {"_target_": str(spec.get("_target_")), **PlateauStop.settings(**given)}
+    return {"_target_": str(spec.get("_target_")), **early_stop_settings(**given)}
 
 
 def _trainer_identity(section: Mapping[str, Any] | None) -> dict[str, Any]:
