@@ -33,6 +33,9 @@ CSV_COLUMNS: tuple[str, ...] = (
 JSON_KEYS: tuple[str, ...] = ("sample_id", "ball_count", "sequence_length", "collection_time", "frames")
 FRAME_KEYS: tuple[str, ...] = ("image_path", "joints", "label", "timestamp")
 N_JOINTS = 7  # Franka Panda joint1..joint7
+# A dataset's conditions (`dataset.conditions`): whose time and placement epoch each recording's lab conditions
+# come from (`repro.data.generate.plan_jobs`; docs/simulation.md "The lab over the week")
+CONDITIONS = ("as_recorded", "shuffled", "fixed")
 
 
 def folder_name(ball_count: int) -> str:
@@ -74,6 +77,19 @@ def sequence_document(
         "collection_time": collection_time.isoformat(),
         "frames": frames,
     }
+
+
+def parse_collection_time(value: object) -> dt.datetime:
+    """A sequence's `collection_time`, the end of its recording: an ISO 8601 string (`datetime.fromisoformat`,
+    as `sequence_document` writes it); a `ValueError` naming the value otherwise."""
+    try:
+        if isinstance(value, str):
+            return dt.datetime.fromisoformat(value)
+    except ValueError:
+        pass
+    raise ValueError(
+        f"collection_time {value!r} is not an ISO 8601 date and time (YYYY-MM-DDTHH:MM:SS.ffffff)"
+    )
 
 
 def csv_row(doc: dict[str, Any]) -> dict[str, Any]:

@@ -38,8 +38,15 @@ from omegaconf import DictConfig, OmegaConf
 
 from repro.config import conf_dir
 from repro.overrides import OverrideError, compose_checked
-from repro.process import EXIT_CODES, SignalInterrupt, parent_gone, signal_self, watch_parent
-from repro.training.tracking import Tracker, run_key
+from repro.process import (
+    EXIT_CODES,
+    SignalInterrupt,
+    parent_gone,
+    peak_host_memory_mb,
+    signal_self,
+    watch_parent,
+)
+from repro.training.tracking import Tracker
 
 LAUNCHERS = ("local", "slurm", "submitit_local")
 
@@ -63,7 +70,7 @@ def grid_cells(cfg: DictConfig, overrides: Sequence[str] = ()) -> list[Cell]:
     """The grid of a composed config (`cfg.grid`), with each cell's run key. Every cell is composed (and its
     values checked) before the dataset's cache is read: an override that does not apply to a row is an
     `OverrideError` naming the key and the row, raised before anything is built."""
-    from repro.training.build import apply_budget
+    from repro.training.build import cell_key
     from repro.training.train import build_datamodule
 
     profile = str(cfg.profile_name)
@@ -79,13 +86,9 @@ def grid_cells(cfg: DictConfig, overrides: Sequence[str] = ()) -> list[Cell]:
             cell_cfg = compose_checked("train", [*base, *overrides])
         except OverrideError as err:
             raise _row_error(err, str(row), base) from err
-        apply_budget(cell_cfg)  # a step budget's epochs at this fraction, as the job's `train` does
         composed.append((str(row), float(fraction), int(seed), cell_cfg))
     fingerprint = build_datamodule(cfg).load_cache().meta["fingerprint"]
-    return [
-        Cell(row, fraction, seed, run_key(OmegaConf.to_container(c, resolve=True), fingerprint), c)
-        for row, fraction, seed, c in composed
-    ]
+    return [Cell(row, fraction, seed, cell_key(c, fingerprint), c) for row, fraction, seed, c in composed]
 
 
 def row_fractions(grid: DictConfig, row: str) -> list[float]:
@@ -572,17 +575,6 @@ def estimate_wall_time(cell: Cell, steps: int = 5) -> WallTimeEstimate:
         peak_host_mb=peak_host_mb,
         device=device,
     )
-
-
-def peak_host_memory_mb(workers: int = 0) -> float:
-    """This process's peak resident memory, plus `workers` times the largest of its finished children's (the
-    DataLoader workers of a fit run in this process), in MiB. Linux reports ru_maxrss in KiB. Pages the workers
-    share with this process are counted in each: an upper bound, which is what a memory request needs."""
-    import resource
-
-    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return (own + max(0, workers) * child) / 1024
 
 
 # --- the SLURM requests: from the estimate, not constants --------------------------------------------
