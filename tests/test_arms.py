@@ -63,7 +63,7 @@ def test_the_reference_arm_is_the_grids_own_cell_and_an_override_is_another_run(
     cfg = compose("train", _base(tiny))
     (cell, *_) = grid_cells(cfg, _base(tiny)[1:])
     ref = arms.Arm("the profile", cell.row, fraction=cell.fraction, seed=cell.seed)
-    other = arms.Arm("constant", cell.row, ("scheduler=constant",), fraction=cell.fraction, seed=cell.seed)
+    other = arms.Arm("cosine", cell.row, ("scheduler=cosine",), fraction=cell.fraction, seed=cell.seed)
     a, b = arms.arm_cells([ref, other], _base(tiny))
     assert a.key == cell.key
     assert b.key != cell.key
@@ -85,7 +85,7 @@ def test_under_a_budget_profile_an_arm_is_keyed_as_its_own_repro_train_and_the_g
     declared = [
         arms.Arm("reference", "E3", fraction=0.1),
         arms.Arm("reference", "E3", fraction=0.5),
-        arms.Arm("constant", "E3", ("scheduler=constant",), fraction=0.5),
+        arms.Arm("cosine", "E3", ("scheduler=cosine",), fraction=0.5),
     ]
     cells = arms.arm_cells(declared, base)
     keyed: list[str] = []
@@ -118,7 +118,7 @@ def _finished(tracker: Tracker, cell: arms.ArmCell, h: pd.DataFrame) -> None:
 
 
 def _study(base: list[str], tmp_path: Path, monkeypatch) -> tuple[list[arms.ArmCell], Tracker]:
-    """Declare study `test`: three arms of one cell (reference, constant rate, gate), with a finished run of
+    """Declare study `test`: three arms of one cell (reference, cosine rate, gate), with a finished run of
     the reference only; its cells under the command line ``base``, and the store's tracker."""
     from repro.config import compose
 
@@ -127,7 +127,7 @@ def _study(base: list[str], tmp_path: Path, monkeypatch) -> tuple[list[arms.ArmC
     row, fraction, seed = "E3", float(cfg.grid.fractions[0]), int(cfg.grid.seeds[0])
     declared = (
         arms.Arm("reference", row, fraction=fraction, seed=seed),
-        arms.Arm("constant", row, ("scheduler=constant",), fraction=fraction, seed=seed),
+        arms.Arm("cosine", row, ("scheduler=cosine",), fraction=fraction, seed=seed),
         arms.Arm("gate", row, ("model.modality_gate=true",), fraction=fraction, seed=seed),
     )
     monkeypatch.setitem(arms.STUDIES, "test", declared)
@@ -152,9 +152,9 @@ def test_the_report_reads_each_arm_from_its_own_run_and_a_missing_arm_fails_the_
     assert code == 1
     text = (out_dir / "arms_test_as_recorded.md").read_text()
     lines = {line.split(" | ")[0].lstrip("| "): line for line in text.splitlines() if line.startswith("| ")}
-    # reference: best (lowest loss) at epoch 10, 60.0 %; the constant-rate arm: best at epoch 5, 70.0 %
+    # reference: best (lowest loss) at epoch 10, 60.0 %; the cosine arm: best at epoch 5, 70.0 %
     assert " 10 | 60.0 |" in lines["reference"] and lines["reference"].count("reference") == 2
-    assert " 5 | 70.0 |" in lines["constant"]
+    assert " 5 | 70.0 |" in lines["cosine"]
     assert "(no finished run)" in lines["gate"]
     printed = capsys.readouterr().out
     assert "model.modality_gate=true" in printed and "incomplete: 1 of 3 arms" in printed
@@ -172,7 +172,7 @@ def test_arms_run_trains_only_the_missing_arms_and_a_failed_training_fails_the_c
     cells, tracker = _study(base, tmp_path, monkeypatch)
     trained: list[list[str]] = []
 
-    def train(argv: list[str]) -> int:  # stands in for the `repro train` process: the constant arm trains
+    def train(argv: list[str]) -> int:  # stands in for the `repro train` process: the cosine arm trains
         assert argv[1:4] == ["-m", "repro.cli", "train"]
         overrides = tuple(argv[4:])
         trained.append(overrides)
@@ -189,6 +189,6 @@ def test_arms_run_trains_only_the_missing_arms_and_a_failed_training_fails_the_c
         tuple(cells[2].overrides),
     ]  # the reference had a finished run
     lines = (out_dir / "arms_test_as_recorded.md").read_text()
-    assert "| constant | " in lines and " 5 | 70.0 |" in lines
+    assert "| cosine | " in lines and " 5 | 70.0 |" in lines
     assert "| gate | E3-" in lines and "(no finished run)" in lines
     assert "incomplete: 1 of 3 arms" in capsys.readouterr().out

@@ -263,6 +263,6 @@ def test_the_closeup_condition_shows_the_visited_ball_about_twice_as_wide(record
     assert cfg.dataset.out_dir != compose("simulate", []).dataset.out_dir  # beside the twin, never over it
     with CountingRecorder(W, H, view_distance_m=tuple(cfg.dataset.view_distance_m)) as near:
         close = near.record(3, 11)
-    ratio = np.nanmedian(close.visited_ball_diameter_px[1:]) / np.nanmedian(three_balls.visited_ball_diameter_px[1:])
-    assert 1.6 < ratio < 3.2  # depth 0.30 against 0.65 m on average
-    assert close.labels.tolist() == three_balls.labels.tolist()  # the same count and labels: only the view moves
+    near_px, far_px = close.visited_ball_diameter_px[1:], three_balls.visited_ball_diameter_px[1:]
+    assert 1.6 < np.nanmedian(near_px) / np.nanmedian(far_px) < 3.2  # depth 0.30 against 0.65 m on average
+    assert close.labels.tolist() == three_balls.labels.tolist()  # the same labels: only the view moves

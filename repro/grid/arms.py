@@ -65,14 +65,14 @@ class Arm:
 # One question per arm; each row's and fraction's first arm is the reference (the profile as it is).
 STUDIES: dict[str, tuple[Arm, ...]] = {
     "recipe": (
-        Arm("the profile (cosine, validated every 5, dropout 0.3, no gate)", "E3"),
+        Arm("the profile (constant rate, validated every 5, dropout 0.3, no gate)", "E3"),
         Arm("validated every epoch", "E3", VAL_EVERY_EPOCH, every=5),
-        Arm("constant learning rate", "E3", ("scheduler=constant",)),
+        Arm("cosine learning rate (official code)", "E3", ("scheduler=cosine",)),
         Arm("LSTM dropout 0.1 (official code)", "E3", ("model.lstm_dropout=0.1",)),
         Arm("modality gate on (official code)", "E3", ("model.modality_gate=true",)),
-        Arm("the profile (cosine, validated every 5)", "V1"),
+        Arm("the profile (constant rate, validated every 5)", "V1"),
         Arm("validated every epoch", "V1", VAL_EVERY_EPOCH, every=5),
-        Arm("constant learning rate", "V1", ("scheduler=constant",)),
+        Arm("cosine learning rate (official code)", "V1", ("scheduler=cosine",)),
     ),
     "gap": (
         Arm("the profile (64 px, 750 optimizer steps)", "E3"),
