@@ -14,7 +14,7 @@ analyses -> figures):
 6. runs: the store's reader (`repro.store`) and the grid (its cells, the sweep, the GPU check, the studies,
    Table 1), which read what training wrote;
 7. analysis: jPCA, selectivity, geometry;
-8. figures: the figure stage;
+8. figures: the figure stage and the claims (`repro.claims`, the verdicts it writes beside the figures);
 9. commands: `repro.cli`.
 """
 
@@ -35,7 +35,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("training", ("repro.training",)),
     ("runs", ("repro.store", "repro.grid")),
     ("analysis", ("repro.analysis",)),
-    ("figures", ("repro.figures",)),
+    ("figures", ("repro.figures", "repro.claims")),
     ("commands", ("repro.cli",)),
 ]  # fmt: skip
 
