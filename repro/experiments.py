@@ -22,8 +22,9 @@ from collections.abc import Iterable, Mapping
 from typing import Any
 
 from repro import readings as _readings
+from repro.kinds import KINDS
 
-KIND_LABELS = {"embodied": "embodied", "single_image": "single image", "sequence_pooling": "sequence pooling"}
+KIND_LABELS = {name: k.label for name, k in KINDS.items()}  # repro/kinds.py
 CURRICULUM_LABELS = {"easy_to_hard": "easy→hard", "hard_to_easy": "hard→easy", "random": "random"}
 # How Table 1 spells the curricula (plain ASCII arrows, as in the paper's table).
 CURRICULUM_TABLE_NAMES = {"easy_to_hard": "Easy->Hard", "hard_to_easy": "Hard->Easy", "random": "Random"}

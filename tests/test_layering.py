@@ -5,7 +5,8 @@ two modules import each other.
 The layers, lowest first, follow the data flow (simulate -> dataset -> DataModule -> LightningModule -> MLflow ->
 analyses -> figures):
 
-1. base: `repro.config`, `repro.process`, `repro.progress`, `repro.provenance`, `repro.readings`, `repro.stats`,
+1. base: `repro.config`, `repro.kinds` (the model kinds), `repro.process`, `repro.progress`, `repro.provenance`,
+   `repro.readings`, `repro.stats`,
    `repro.aggregate`, `repro.experiments` (the row catalogue), `repro.reference` (the paper's numbers);
 2. sim: the simulator;
 3. data: the dataset, its reader, cache and DataModule, the simulation driver, `repro.overrides`;
@@ -27,7 +28,7 @@ from pathlib import Path
 REPRO = Path(__file__).resolve().parents[1] / "repro"
 
 LAYERS: list[tuple[str, tuple[str, ...]]] = [
-    ("base", ("repro.config", "repro.process", "repro.progress", "repro.provenance", "repro.readings",
+    ("base", ("repro.config", "repro.kinds", "repro.process", "repro.progress", "repro.provenance", "repro.readings",
               "repro.stats", "repro.aggregate", "repro.experiments", "repro.reference")),
     ("sim", ("repro.sim",)),
     ("data", ("repro.data", "repro.overrides")),

@@ -37,6 +37,8 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from repro.config import conf_dir
+from repro.kinds import KINDS
+from repro.kinds import kind as model_kind
 from repro.overrides import OverrideError, compose_checked
 from repro.process import (
     EXIT_CODES,
@@ -340,7 +342,7 @@ def run_cell(cfg: DictConfig) -> str:
 
 
 # --- the wall-time estimate ------------------------------------------------------------------------
-MODEL_COST = {"single_image": 1, "sequence_pooling": 2, "embodied": 3}  # ranks rows by cost per step
+MODEL_COST = {name: k.cost for name, k in KINDS.items()}  # ranks rows by cost per step (repro/kinds.py)
 
 
 def slowest_cell(cells: Sequence[Cell]) -> Cell:
@@ -351,7 +353,8 @@ def slowest_cell(cells: Sequence[Cell]) -> Cell:
     def cost(c: Cell) -> tuple[Any, ...]:
         kind = str(c.cfg.model.kind) if c.cfg else ""
         random_init = not bool(OmegaConf.select(c.cfg, "model.pretrained", default=False)) if c.cfg else True
-        return (c.fraction, MODEL_COST.get(kind, 3), random_init, c.row, c.seed)
+        cost_rank = model_kind(kind).cost if c.cfg else max(MODEL_COST.values())  # an unknown kind: one line
+        return (c.fraction, cost_rank, random_init, c.row, c.seed)
 
     return max(cells, key=cost)
 

@@ -73,6 +73,7 @@ import numpy as np
 import pandas as pd
 
 from repro import readings
+from repro.kinds import KINDS
 
 PREFIX = "convergence/"
 STATUS_TAG = "convergence"
@@ -432,7 +433,7 @@ class ConvergenceDiagnostic(L.Callback):
 # --- reading it back: the tables and figures ----------------------------------------------------------
 NOT_CONVERGED_MARK = "†"  # a cell with a seed that has not converged
 UNKNOWN_MARK = "?"  # a cell with a seed whose convergence cannot be told (the diagnosis failed: it says why)
-PER_STEP_KINDS = {"embodied": True, "single_image": False, "sequence_pooling": False}
+PER_STEP_KINDS = {name: k.per_step for name, k in KINDS.items()}  # repro/kinds.py
 
 
 def run_convergence(run: Any) -> Diagnosis:

@@ -19,6 +19,7 @@ import torch
 from hydra.utils import instantiate
 from torch import Tensor, nn
 
+from repro.kinds import KINDS, MODEL_KINDS
 from repro.models import (
     embodied_losses,
     final_frame_index,
@@ -28,7 +29,6 @@ from repro.models import (
 )
 from repro.training.metrics import CountingMetrics, gather_steps, true_final_steps
 
-MODEL_KINDS = ("embodied", "single_image", "sequence_pooling")
 MOTOR_INPUTS = ("raw", "zscore", "change")
 ZERO_INPUTS = ("none", "joints", "all")  # `model.zero_inputs`: what the embodied model is given as zeros
 
@@ -319,9 +319,7 @@ MODULE_SETTINGS = (
     "zero_inputs",
 )
 NETWORKS = {  # the network of each kind, for exported weights written before `model._target_` existed
-    "embodied": "repro.models.EmbodiedCountingModel",
-    "single_image": "repro.models.SingleImageClassifier",
-    "sequence_pooling": "repro.models.SequencePoolingClassifier",
+    **{name: k.network for name, k in KINDS.items()},  # repro/kinds.py
 }
 
 
