@@ -6,17 +6,19 @@ from __future__ import annotations
 
 from typing import Any
 
-from repro.training import convergence
-
 
 def early_stop_settings(
     patience_fraction: float | None = None, min_epochs: int | None = None, stop_unlearned: bool = False
 ) -> dict[str, Any]:
     """The settings in effect (None: the convergence rule's patience fraction, and no minimum of epochs); a value
     out of range is a `ValueError` naming its key."""
-    fraction = (
-        convergence.ConvergenceRule().patience_fraction if patience_fraction is None else patience_fraction
-    )
+    if (
+        patience_fraction is None
+    ):  # imported here: the rule's module brings Lightning, the store's readers do not
+        from repro.training.convergence import ConvergenceRule
+
+        patience_fraction = ConvergenceRule().patience_fraction
+    fraction = patience_fraction
     if not 0 < float(fraction) < 1:
         raise ValueError(f"callbacks.early_stop.patience_fraction must lie in (0, 1), not {fraction!r}")
     minimum = 0 if min_epochs is None else int(min_epochs)
