@@ -62,7 +62,7 @@ anchor:                         # `repro anchor`: the twin against the real reco
   out_dir: ${repo_root:}/paper_figures/anchor
 
 arms:                           # `repro arms`: studies of single runs beside the grid (repro/grid/arms.py)
-  study: recipe                 # recipe (docs/findings.md "The recipe") | gap (docs/findings.md "The gap decomposed")
+  study: recipe                 # recipe (docs/findings.md "The recipe") | gap (docs/findings.md "The gap decomposed") | motor | resolution
   run: false                    # true: first train the study's arms that have no finished run
 
 grid:                           # what `repro grid` sweeps (each profile sets its own)

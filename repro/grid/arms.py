@@ -3,10 +3,12 @@
 An *arm* is one cell of the profile (a catalogue row, a data fraction, a seed) with a few overrides: the cpu
 profile's E3 with a constant learning rate, V1 at 224 px, and so on. A *study* is a list of arms; the first arm
 of each row and fraction is its reference, and every other arm of that row and fraction is set beside it, with a
-paired bootstrap interval over the validation sequences (`repro.stats`). Two studies are declared here:
+paired bootstrap interval over the validation sequences (`repro.stats`). The studies:
 
 - ``recipe``: the recipe choices of the cpu profile (docs/discrepancies.md "The recipe");
-- ``gap``: where the distance to the paper's Table 1 comes from (docs/discrepancies.md "The gap decomposed").
+- ``gap``: where the distance to the paper's Table 1 comes from (docs/discrepancies.md "The gap decomposed");
+- ``motor``: the joints' form (`model.motor_input` raw | zscore | change) for E3, E3-joints and E6;
+- ``resolution``: E3 and the frames-only E3 at 64 and 128 px (the encoder's map 1x1 against 3x3).
 
 `repro arms arms.study=recipe` prints the `repro train` command of every arm without a finished run (``arms.run=true``
 trains them, one after another, each in its own process) and writes ``arms_<study>_<condition>.md`` into
@@ -101,6 +103,21 @@ STUDIES: dict[str, tuple[Arm, ...]] = {
             (*THREE_TIMES, "budget.val_every_steps=15"),
             fraction=1.0,
         ),
+    ),
+    # the form the joints enter the model in (`model.motor_input`, conf/model/embodied.yaml): does a model
+    # that can read its joints count better, and does shuffling them (E6) then cost accuracy?
+    "motor": tuple(
+        Arm(f"joints as {form}" + (" (official)" if form == "raw" else ""), row, () if form == "raw" else
+            (f"model.motor_input={form}",))
+        for row in ("E3", "E3-joints", "E6")
+        for form in ("raw", "zscore", "change")
+    ),
+    # the encoder's map: AlexNet's features leave a 1x1 map at 64 px, 3x3 at 128 px, 6x6 at 224 px
+    "resolution": (
+        Arm("the profile (64 px, a 1x1 map)", "E3"),
+        Arm("128 px (a 3x3 map)", "E3", ("data.image_size=128",)),
+        Arm("the profile (64 px, a 1x1 map)", "E3-frames"),
+        Arm("128 px (a 3x3 map)", "E3-frames", ("data.image_size=128",)),
     ),
 }
 
