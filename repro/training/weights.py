@@ -2,7 +2,9 @@
 
 Each file is a plain dict of tensors and primitive values, loaded with `torch.load(weights_only=True)`:
 `{"kind", "model", "max_count", "joint_dim", "epoch", "state_dict"}` where `state_dict` is the network's
-(`EmbodiedCountingModel`, `SingleImageClassifier` or `SequencePoolingClassifier`).
+(`EmbodiedCountingModel`, `SingleImageClassifier` or `SequencePoolingClassifier`), and for an embodied run
+whose joints are standardised (`model.motor_input` zscore | change) `motor_shift` and `motor_scale`, the
+statistics the module applies to the joints before the network sees them.
 """
 
 from __future__ import annotations
@@ -27,6 +29,9 @@ def export_from_checkpoint(ckpt_path: Path, out_path: Path, kind: str) -> dict[s
         "epoch": int(ckpt["epoch"]) + 1,
         "state_dict": state,
     }
+    for name in ("motor_shift", "motor_scale"):  # EmbodiedModule's buffers, outside the network
+        if name in ckpt["state_dict"] and hp["model"].get("motor_input", "raw") != "raw":
+            payload[name] = ckpt["state_dict"][name]
     out_path.parent.mkdir(parents=True, exist_ok=True)
     torch.save(payload, out_path)
     return payload
