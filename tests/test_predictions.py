@@ -81,6 +81,23 @@ def test_the_validation_split_rescored_through_the_module_equals_the_logged_best
         for reading in ("last_real", "padded_final", "all_steps"):
             assert at.loc["val", reading] == pytest.approx(at.loc["val (logged)", reading], abs=1e-6)
         assert at.loc["train", "sequences"] > 0
+    # the last network, against the last epoch's logged validation
+    args = [
+        "--experiment",
+        "repro-smoke",
+        "--rows",
+        "E3",
+        "--fraction",
+        "1",
+        "--out",
+        str(out),
+        "--checkpoint",
+        "last",
+    ]
+    assert predictions.main(args) == 0
+    last = pd.read_csv(out / "predictions_last_train_val.csv").set_index("split")
+    for reading in ("last_real", "padded_final", "all_steps"):
+        assert last.loc["val", reading] == pytest.approx(last.loc["val (logged)", reading], abs=1e-6)
     steps = pd.read_csv(out / "predictions_steps.csv")
     assert set(steps.row) == {"E3"}  # V1 has no per-step predictions
     assert (out / "predictions.png").stat().st_size > 0 and "| E3 | train |" in (

@@ -42,9 +42,12 @@ def run_config(record: Any) -> dict[str, Any]:
         return json.loads(record._store().download(record.run_id, "config.json", tmp).read_text())
 
 
-def evaluate(record: Any, splits: Sequence[str] = ("train", "val")) -> dict[str, dict[str, np.ndarray]]:
+def evaluate(
+    record: Any, splits: Sequence[str] = ("train", "val"), which: str = "best"
+) -> dict[str, dict[str, np.ndarray]]:
     """Per split, the capture arrays (`ball_count`, `sequence_length`, `final_pred`, `step_pred` ...) of the run's
-    best network over that split, computed by its own LightningModule in the precision it trained in."""
+    ``which`` network (`checkpoints/<which>.pt`: best | last) over that split, computed by its own
+    LightningModule in the precision it trained in."""
     import torch
     from omegaconf import OmegaConf
     from torch.utils.data import DataLoader
@@ -58,7 +61,9 @@ def evaluate(record: Any, splits: Sequence[str] = ("train", "val")) -> dict[str,
     dm = datamodule_from_config(cfg)
     dm.setup("fit")
     module = module_from_config(cfg)
-    payload = torch.load(record.artifact_file("checkpoints/best.pt"), map_location="cpu", weights_only=True)
+    payload = torch.load(
+        record.artifact_file(f"checkpoints/{which}.pt"), map_location="cpu", weights_only=True
+    )
     module.net.load_state_dict(payload["state_dict"], strict=True)
     if getattr(module, "motor_input", "raw") != "raw":
         shift, scale = motor_statistics(record, payload, len(cfg.data.joint_indices))
@@ -102,10 +107,10 @@ def split_readings(arrays: dict[str, np.ndarray]) -> dict[str, float]:
     return out
 
 
-def run_lines(record: Any) -> tuple[list[dict], pd.DataFrame]:
-    """(train/val accuracy lines, per-step profile of the best capture) of one run."""
+def run_lines(record: Any, which: str = "best") -> tuple[list[dict], pd.DataFrame]:
+    """(train/val accuracy lines, per-step profile of the ``which`` capture: best | last) of one run."""
     meta = {"row": record.row, "seed": record.seed, "scheduler": record.scheduler, "run_id": record.run_id}
-    splits = evaluate(record)
+    splits = evaluate(record, which=which)
     lines = []
     for split, arrays in splits.items():
         lines.append(
@@ -116,11 +121,11 @@ def run_lines(record: Any) -> tuple[list[dict], pd.DataFrame]:
             **meta,
             "split": "val (logged)",
             "sequences": math.nan,
-            **{r: 100.0 * record.reading(r, "best") for r in readings.READINGS},
-            readings.LAST_REAL_MANY: 100.0 * record.best.get(f"best/{readings.LAST_REAL_MANY_KEY}", math.nan),
+            **{r: 100.0 * record.reading(r, which) for r in readings.READINGS},
+            readings.LAST_REAL_MANY: 100.0 * logged_many(record, which),
         }
     )
-    capture = record.hidden_states("best")
+    capture = record.hidden_states("best" if which == "best" else record.last_capture())
     if "step_pred" in capture:
         profile = pa.step_profile(capture["step_pred"], capture["ball_count"], capture["sequence_length"])
         profile.insert(0, "row", record.row)
@@ -130,6 +135,14 @@ def run_lines(record: Any) -> tuple[list[dict], pd.DataFrame]:
     return lines, profile
 
 
+def logged_many(record: Any, which: str) -> float:
+    """The logged accuracy on 5+ balls at the last real frame, at the best validation or the last epoch."""
+    if which == "best":
+        return record.best.get(f"best/{readings.LAST_REAL_MANY_KEY}", math.nan)
+    column = record.history.get(readings.LAST_REAL_MANY_KEY)
+    return float(column.dropna().iloc[-1]) if column is not None and column.notna().any() else math.nan
+
+
 def render_markdown(acc: pd.DataFrame, steps: pd.DataFrame, facts: dict[str, str]) -> str:
     cols = [*readings.READINGS, readings.LAST_REAL_MANY]
     labels = [readings.READINGS[r].label for r in readings.READINGS] + ["last real frame, 5+ balls"]
@@ -137,13 +150,13 @@ def render_markdown(acc: pd.DataFrame, steps: pd.DataFrame, facts: dict[str, str
         "# Where the count is lost: per-step predictions and training-set accuracy",
         "",
         f"Runs: experiment `{facts['experiment']}`, {facts['fraction']} % data, schedule {facts['scheduler']}, "
-        f"rows {facts['rows']}; best checkpoint (lowest validation loss). Machine: {facts['machine']}. "
+        f"rows {facts['rows']}; {facts['checkpoint']}. Machine: {facts['machine']}. "
         "Written by `python -m repro.figures.predictions` (module docstring: what is computed).",
         "",
-        "## Training-set against validation accuracy at the best checkpoint",
+        f"## Training-set against validation accuracy at the {facts['which']} checkpoint",
         "",
         "Mean (sd) over seeds, in %. `train`: the training split read as validation reads it; `val`: the "
-        "validation split re-scored through the same path; `val (logged)`: what the run logged at its best "
+        "validation split re-scored through the same path; `val (logged)`: what the run logged at that "
         "validation.",
         "",
         "| row | split | seeds | " + " | ".join(labels) + " |",
@@ -160,7 +173,7 @@ def render_markdown(acc: pd.DataFrame, steps: pd.DataFrame, facts: dict[str, str
     if not steps.empty:
         out += [
             "",
-            "## Per-step predictions of the best capture (validation)",
+            f"## Per-step predictions of the {facts['which']} capture (validation)",
             "",
             "Share of predictions at each step, mean over seeds, in %: at real step t the label is t (`below`: the "
             "count did not advance, a visit read as a repeat); at padded steps the label is the sequence's count "
@@ -218,7 +231,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--fraction", type=float, default=0.1)
     p.add_argument("--scheduler", default="constant", help="constant | cosine")
     p.add_argument("--out", type=Path, default=OUT_DIR)
-    p.add_argument("--name", default="predictions", help="file stem of the outputs")
+    p.add_argument(
+        "--checkpoint", choices=("best", "last"), default="best", help="best: lowest validation loss"
+    )
+    p.add_argument(
+        "--name", default=None, help="file stem of the outputs (default: predictions, predictions_last)"
+    )
     args = p.parse_args(argv)
     rows = [r for r in args.rows.split(",") if r]
     root = runs_dir()
@@ -235,13 +253,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     acc_lines, profiles = [], []
     for record in runs:
         print(f"[predictions] {record.label} ({record.scheduler})", flush=True)
-        lines, profile = run_lines(record)
+        lines, profile = run_lines(record, args.checkpoint)
         acc_lines += lines
         profiles.append(profile)
     acc = pd.DataFrame(acc_lines)
     steps = pd.concat([p for p in profiles if not p.empty], ignore_index=True) if profiles else pd.DataFrame()
     args.out.mkdir(parents=True, exist_ok=True)
-    stem = args.out / args.name
+    stem = args.out / (args.name or ("predictions" if args.checkpoint == "best" else "predictions_last"))
     acc.to_csv(f"{stem}_train_val.csv", index=False, float_format="%.2f")
     steps.to_csv(f"{stem}_steps.csv", index=False, float_format="%.4f")
     facts = {
@@ -250,6 +268,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         "scheduler": args.scheduler,
         "rows": ", ".join(dict.fromkeys(r.row for r in runs)),
         "machine": machine(),
+        "which": args.checkpoint,
+        "checkpoint": "best checkpoint (lowest validation loss)"
+        if args.checkpoint == "best"
+        else "last epoch",
     }
     Path(f"{stem}.md").write_text(render_markdown(acc, steps, facts))
     written = [f"{stem}.md", f"{stem}_train_val.csv", f"{stem}_steps.csv"]
