@@ -208,7 +208,7 @@ def plot_twin_vs_real(
             real = meta["source"] == "real"
             colour = "black" if real else meta.get("colour", twin_colours[twins % len(twin_colours)])
             twins += 0 if real else 1
-            name = "real" if real else f"twin s{meta['seed']}"
+            name = "real" if real else meta.get("legend", f"twin s{meta['seed']}")
             for reading in FAMILY_READINGS[meta["family"]][:2]:
                 ax.plot(
                     curve["epoch"],
@@ -241,7 +241,9 @@ def plot_twin_vs_real(
         ax.set_xlabel("epoch")
         ax.set_ylabel("validation accuracy (%)")
         ax.set_ylim(0, 101)
-        ax.legend(fontsize=6.5, loc="lower right")
+        handles, labels = ax.get_legend_handles_labels()
+        unique = dict(zip(labels, handles, strict=True))  # curves sharing a legend name (seeds) listed once
+        ax.legend(unique.values(), unique.keys(), fontsize=6.5, loc="lower right")
     for ax in list(axes.flat)[len(panels) :]:
         ax.axis("off")
     fig.text(0.01, 0.01, footer, fontsize=6.5, va="bottom", wrap=True)
@@ -439,6 +441,7 @@ def main(cfg: Any) -> int:
                     "family": "embodied",
                     "steps_per_epoch": _steps_per_epoch(r, sequences),
                     "log": r.run_id,
+                    "legend": f"twin, {scheduler_name(r.params.get('scheduler._target_', ''))} (each seed)",
                     "colour": SCHEDULE_COLOURS.get(
                         scheduler_name(r.params.get("scheduler._target_", "")), "grey"
                     ),
