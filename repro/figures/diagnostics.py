@@ -210,8 +210,10 @@ def run(
     sequences_64: int = 0,
     sizes: Sequence[int] = SIZES,
     log=print,  # noqa: ANN001
+    dataset_dir: str = DATASET,
 ) -> tuple[pd.DataFrame, dict]:
-    """Every row of ``frames.csv`` and the run's facts (machine, dataset, subsets, time)."""
+    """Every row of ``frames.csv`` and the run's facts (machine, dataset, subsets, time); ``dataset_dir`` the
+    simulated dataset's folder under ``runs_dir/data`` (`sim-closeup-as_recorded` for the close-up control)."""
     import torch
 
     from repro.data.cache import build_cache
@@ -219,7 +221,9 @@ def run(
     from repro.data.splits import VAL
 
     start = time.monotonic()
-    root = runs_dir / "data" / DATASET
+    root = runs_dir / "data" / dataset_dir
+    if not root.is_dir():
+        raise FileNotFoundError(f"{root}: no simulated dataset there (`repro simulate` writes it)")
     dataset = read_dataset(root / "ball_data_collection", root / "Tools_script")
     caches = {s: build_cache(dataset, s, runs_dir / "cache", progress=False) for s in sorted({64, *sizes})}
     val = caches[64].splits[VAL]
@@ -434,6 +438,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--size", type=int, action="append", help="image sizes (px), repeatable (default: 64, 224)"
     )
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--dataset", default=DATASET, help=f"simulated dataset folder under runs/data/ (default {DATASET})"
+    )
     parser.add_argument("--out-dir", type=Path, default=None, help="default: paper_figures/diagnostics/")
     args = parser.parse_args(argv)
     import torch
@@ -449,6 +456,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.seed,
             args.sequences_64,
             args.size or SIZES,
+            dataset_dir=args.dataset,
         )
     except (FileNotFoundError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
