@@ -192,3 +192,50 @@ def test_arms_run_trains_only_the_missing_arms_and_a_failed_training_fails_the_c
     assert "| cosine | " in lines and " 5 | 70.0 |" in lines
     assert "| gate | E3-" in lines and "(no finished run)" in lines
     assert "incomplete: 1 of 3 arms" in capsys.readouterr().out
+
+
+class _SeedRun:
+    """A finished run as the report reads it: its readings, its per-sequence scores and its tags."""
+
+    def __init__(self, best: float, last: float, scores: np.ndarray, status: str = "converged"):
+        from repro.readings import READINGS, metric_name
+
+        self.values = {metric_name(r, "best"): best for r in READINGS}
+        self.values.update({metric_name(r, "last"): last for r in READINGS})
+        self.scores, self.tags, self.history = scores, {"convergence": status}, pd.DataFrame()
+
+    def readings(self) -> dict[str, float]:
+        return self.values
+
+    def sequence_scores(self, reading: str) -> tuple[np.ndarray, np.ndarray]:
+        return np.arange(self.scores.size), self.scores
+
+
+def test_a_study_over_seeds_is_summarised_per_arm_and_paired_against_its_own_rows_reference_seed_by_seed():
+    """Arms of three seeds: the over-seeds table gives each arm's mean (sd) over its finished seeds, and its
+    difference from the reference arm of its own row (`against`), paired seed by seed over the sequences: a
+    missing seed is counted, not averaged in, and a single-seed study writes no such table."""
+    n = 40
+    ones, half = np.ones(n), np.r_[np.ones(n // 2), np.zeros(n // 2)]
+    cells, found = [], {}
+    for name, over in (("raw", ()), ("zscore", ("model.motor_input=zscore",))):
+        for seed in (1, 2, 3):
+            arm = arms.Arm(name, "E3-joints", over, seed=seed, against="E3-joints")
+            cell = arms.ArmCell(arm, f"{name}{seed}", ())
+            cells.append(cell)
+            if name == "zscore" and seed == 3:
+                continue  # not finished
+            base = 0.5 if name == "raw" else 1.0
+            found[cell.key] = _SeedRun(base + 0.01 * seed, base, half if name == "raw" else ones)
+    text = arms.over_seeds(cells, found)
+    lines = {line.split(" | ")[0].lstrip("| "): line for line in text.splitlines() if line.startswith("| ")}
+    assert "| raw | E3-joints | 10 % | 3 of 3 | 52.0 (1.0) | 50.0 (0.0) |" in lines["raw"]
+    assert lines["raw"].endswith("| reference | 3 of 3 |")
+    assert "| 2 of 3 | 101.5 (0.7) | 100.0 (0.0) |" in lines["zscore"]
+    assert (
+        "+50.0 " in lines["zscore"]
+        and "(2 seeds)" in lines["zscore"]
+        and lines["zscore"].endswith("| 2 of 2 |")
+    )
+    one_seed = [c for c in cells if c.arm.seed == 1]
+    assert arms.over_seeds(one_seed, found) == ""

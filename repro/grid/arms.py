@@ -5,9 +5,10 @@ profile's E3 with a constant learning rate, V1 at 224 px, and so on. A *study* i
 of each row and fraction is its reference, and every other arm of that row and fraction is set beside it, with a
 paired bootstrap interval over the validation sequences (`repro.stats`). The studies:
 
-- ``recipe``: the recipe choices of the cpu profile (docs/discrepancies.md "The recipe");
-- ``gap``: where the distance to the paper's Table 1 comes from (docs/discrepancies.md "The gap decomposed");
-- ``motor``: the joints' form (`model.motor_input` raw | zscore | change) for E3, E3-joints and E6;
+- ``recipe``: the recipe choices of the cpu profile (docs/findings.md "The recipe");
+- ``gap``: where the distance to the paper's Table 1 comes from (docs/findings.md "The gap decomposed");
+- ``motor``: the joints' form (`model.motor_input` raw | zscore | change) for E3, E3-joints and E6, three seeds,
+  each row against its own raw joints (an over-seeds table follows the per-run one);
 - ``resolution``: E3 and the frames-only E3 at 64 and 128 px (the encoder's map 1x1 against 3x3).
 
 `repro arms arms.study=recipe` prints the `repro train` command of every arm without a finished run (``arms.run=true``
@@ -33,7 +34,7 @@ from omegaconf import DictConfig, OmegaConf
 from repro import readings, stats
 from repro.overrides import compose_checked
 from repro.store import RunRecord, load_runs
-from repro.training.convergence import STATUS_TAG
+from repro.training.convergence import CONVERGED, STATUS_TAG
 from repro.training.tracking import Tracker, dataset_condition
 
 # A run's length and validation cadence are given in optimizer steps (`budget.*`, turned into epochs at the arm's
@@ -58,6 +59,12 @@ class Arm:
     fraction: float = 0.1
     seed: int = 2048
     every: int | None = None  # also read this arm's history as if validated only every n epochs
+    # the row whose first arm is this arm's reference (default: the row's base, E3 of E3-joints)
+    against: str | None = None
+
+    @property
+    def reference_row(self) -> str:
+        return self.against or self.row.split("-")[0]
 
     @property
     def cell(self) -> str:
@@ -106,11 +113,19 @@ STUDIES: dict[str, tuple[Arm, ...]] = {
     ),
     # the form the joints enter the model in (`model.motor_input`, conf/model/embodied.yaml): does a model
     # that can read its joints count better, and does shuffling them (E6) then cost accuracy?
+    # Three seeds, so that the differences have intervals over seeds as well as sequences; each row is set
+    # against its own raw joints.
     "motor": tuple(
-        Arm(f"joints as {form}" + (" (official)" if form == "raw" else ""), row, () if form == "raw" else
-            (f"model.motor_input={form}",))
+        Arm(
+            f"joints as {form}" + (" (official)" if form == "raw" else ""),
+            row,
+            () if form == "raw" else (f"model.motor_input={form}",),
+            seed=seed,
+            against=row,
+        )
         for row in ("E3", "E3-joints", "E6")
         for form in ("raw", "zscore", "change")
+        for seed in (2048, 4096, 8192)
     ),
     # the encoder's map: AlexNet's features leave a 1x1 map at 64 px, 3x3 at 128 px, 6x6 at 224 px
     "resolution": (
@@ -198,20 +213,19 @@ def report(arms: Sequence[ArmCell], found: dict[str, RunRecord], study_name: str
         f"Study `{study_name}` ({condition}): accuracy (%) of one run per arm, under every reading "
         f'(docs/discrepancies.md "The read-out"); `best` is the lowest validation loss, `last` the last '
         f"epoch, `max` the highest over validations. The difference is the last real frame at the best "
-        f"checkpoint, against the first arm of the same row and data fraction, paired over the validation "
+        f"checkpoint, against the first arm of the same row, data fraction and seed, paired over the validation "
         f"sequences (one seed: the interval is the sequences' sampling error only).",
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
     ]
-    refs: dict[tuple[str, float], RunRecord] = {}
+    refs: dict[tuple[str, float, int], RunRecord] = {}
     for cell in arms:
         arm, run = cell.arm, found.get(cell.key)
-        base_row = arm.row.split("-")[0]
         if run is None:
             lines.append(f"| {arm.name} | {arm.cell} | (no finished run) |" + " |" * (len(head) - 3))
             continue
-        ref = refs.setdefault((base_row, arm.fraction), run)
+        ref = refs.setdefault((arm.reference_row, arm.fraction, arm.seed), run)
         values = run.readings()
         epochs = int(run.history.index.max()) if len(run.history) else 0
         cols = [arm.name, arm.cell, str(epochs), str(int(values.get("best/epoch", 0)))]
@@ -231,6 +245,62 @@ def report(arms: Sequence[ArmCell], found: dict[str, RunRecord], study_name: str
             sel.append(str(int(sub.get("best/epoch", 0))))
             sel += [_pct(sub.get(readings.metric_name(r, s), math.nan)) for r, s in COLUMNS]
             lines.append("| " + " | ".join([*sel, "(same run)", "", ""]) + " |")
+    return "\n".join(lines) + "\n" + over_seeds(arms, found)
+
+
+def over_seeds(arms: Sequence[ArmCell], found: dict[str, RunRecord]) -> str:
+    """Each arm over its seeds, where a study has arms of more than one seed: mean (sd over seeds) of every
+    reading at the best checkpoint and at the last epoch, and the difference (last real frame, best checkpoint)
+    from the reference arm, paired over the seeds both have and over the validation sequences, with a 95 %
+    bootstrap interval (`repro.stats.paired_difference`). Empty when every arm has one seed."""
+    groups: dict[tuple[str, str, float], list[ArmCell]] = {}
+    for cell in arms:
+        groups.setdefault((cell.arm.name, cell.arm.row, cell.arm.fraction), []).append(cell)
+    if all(len({c.arm.seed for c in group}) < 2 for group in groups.values()):
+        return ""
+    reference: dict[tuple[str, float], tuple[str, str, float]] = {}
+    for key, group in groups.items():
+        reference.setdefault((group[0].arm.reference_row, key[2]), key)
+    cols = [(r, s) for r in readings.READINGS for s in ("best", "last")]
+    head = ["arm", "row", "data", "seeds", *[f"{readings.READINGS[r].label}, {s}" for r, s in cols]]
+    head += ["diff vs reference [95 % CI]", "converged"]
+    lines = [
+        "",
+        "Over seeds: mean (sd over seeds) of each arm's finished runs; the difference is paired over the seeds "
+        "that the arm and its reference both have, and over the validation sequences.",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    for key, group in groups.items():
+        name, row, fraction = key
+        runs = {c.arm.seed: found[c.key] for c in group if c.key in found}
+        ref_key = reference[(group[0].arm.reference_row, fraction)]
+        ref_runs = {c.arm.seed: found[c.key] for c in groups[ref_key] if c.key in found}
+        values = [run.readings() for run in runs.values()]
+        out = [name, row, f"{round(100 * fraction)} %", f"{len(runs)} of {len(group)}"]
+        for r, s in cols:
+            xs = np.array([v.get(readings.metric_name(r, s), math.nan) for v in values], dtype=float)
+            xs = 100 * xs[np.isfinite(xs)]
+            out.append(
+                "-"
+                if not xs.size
+                else f"{xs.mean():.1f}" + (f" ({xs.std(ddof=1):.1f})" if xs.size > 1 else "")
+            )
+        if ref_key == key:
+            diff = "reference"
+        else:
+            a, b = [], []
+            for seed in sorted(set(runs) & set(ref_runs)):
+                sa = _scores(runs[seed], readings.DEFAULT_READING)
+                sb = _scores(ref_runs[seed], readings.DEFAULT_READING)
+                if sa is not None and sb is not None and np.array_equal(sa[0], sb[0]):
+                    a.append(sa[1])
+                    b.append(sb[1])
+            diff = f"{stats.paired_difference(a, b).text()} ({len(a)} seeds)" if a else "(no aligned capture)"
+        converged = sum(run.tags.get(STATUS_TAG) == CONVERGED for run in runs.values())
+        out += [diff, f"{converged} of {len(runs)}"]
+        lines.append("| " + " | ".join(out) + " |")
     return "\n".join(lines) + "\n"
 
 
