@@ -34,7 +34,7 @@ from omegaconf import DictConfig, OmegaConf
 from repro import readings, stats
 from repro.overrides import compose_checked
 from repro.store import RunRecord, load_runs
-from repro.training.convergence import CONVERGED, STATUS_TAG
+from repro.training.convergence import CONVERGED, STATUS_TAG, run_floors
 from repro.training.tracking import Tracker, dataset_condition
 
 # A run's length and validation cadence are given in optimizer steps (`budget.*`, turned into epochs at the arm's
@@ -208,13 +208,17 @@ def report(arms: Sequence[ArmCell], found: dict[str, RunRecord], study_name: str
     reference (last real frame at the best checkpoint) with a 95 % bootstrap interval over sequences."""
     head = ["arm", "cell", "epochs", "best epoch"]
     head += [f"{readings.READINGS[r].label}, {s}" for r, s in COLUMNS]
-    head += ["diff vs reference [95 % CI]", "converged", "wall s"]
+    head += ["5+ balls, best", "floor", "vs floor", "diff vs reference [95 % CI]", "converged", "wall s"]
     lines = [
         f"Study `{study_name}` ({condition}): accuracy (%) of one run per arm, under every reading "
         f'(docs/discrepancies.md "The read-out"); `best` is the lowest validation loss, `last` the last '
         f"epoch, `max` the highest over validations. The difference is the last real frame at the best "
         f"checkpoint, against the first arm of the same row, data fraction and seed, paired over the validation "
-        f"sequences (one seed: the interval is the sequences' sampling error only).",
+        f"sequences (one seed: the interval is the sequences' sampling error only). `5+ balls` is the last real "
+        f"frame on the sequences of {readings.MANY_BALLS} balls and up, at the best checkpoint (a step-only "
+        f"predictor scores 0 % there); `floor` is the step-only floor of the last real frame on the run's "
+        f"validation counts (`repro.training.convergence.run_floors`), `vs floor` the best checkpoint's accuracy "
+        f"minus it: a number below its floor is not a result.",
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
@@ -230,6 +234,7 @@ def report(arms: Sequence[ArmCell], found: dict[str, RunRecord], study_name: str
         epochs = int(run.history.index.max()) if len(run.history) else 0
         cols = [arm.name, arm.cell, str(epochs), str(int(values.get("best/epoch", 0)))]
         cols += [_pct(values.get(readings.metric_name(r, s), math.nan)) for r, s in COLUMNS]
+        cols += _floor_columns(run, values)
         diff = "reference"
         if ref is not run:
             a, b = _scores(run, readings.DEFAULT_READING), _scores(ref, readings.DEFAULT_READING)
@@ -244,13 +249,24 @@ def report(arms: Sequence[ArmCell], found: dict[str, RunRecord], study_name: str
             sel = [f"{arm.name}, selected as if validated every {arm.every}", arm.cell, str(epochs)]
             sel.append(str(int(sub.get("best/epoch", 0))))
             sel += [_pct(sub.get(readings.metric_name(r, s), math.nan)) for r, s in COLUMNS]
-            lines.append("| " + " | ".join([*sel, "(same run)", "", ""]) + " |")
+            lines.append("| " + " | ".join([*sel, "", "", "", "(same run)", "", ""]) + " |")
     return "\n".join(lines) + "\n" + over_seeds(arms, found)
+
+
+def _floor_columns(run: RunRecord, values: dict[str, float]) -> list[str]:
+    """The 5+ balls accuracy at the best checkpoint, the run's step-only floor of the default reading, and the
+    best checkpoint's distance from it (points)."""
+    many = run.best.get(f"best/{readings.LAST_REAL_MANY_KEY}", math.nan) if run.best else math.nan
+    floor = run_floors(run).get(readings.DEFAULT_READING, math.nan)
+    acc = values.get(readings.metric_name(readings.DEFAULT_READING, readings.DEFAULT_SELECTION), math.nan)
+    over = "-" if not (math.isfinite(floor) and math.isfinite(acc)) else f"{100 * (acc - floor):+.1f}"
+    return [_pct(many), _pct(floor), over]
 
 
 def over_seeds(arms: Sequence[ArmCell], found: dict[str, RunRecord]) -> str:
     """Each arm over its seeds, where a study has arms of more than one seed: mean (sd over seeds) of every
-    reading at the best checkpoint and at the last epoch, and the difference (last real frame, best checkpoint)
+    reading at the best checkpoint and at the last epoch, the mean distance from the step-only floor (last real
+    frame, best checkpoint), and the difference (last real frame, best checkpoint)
     from the reference arm, paired over the seeds both have and over the validation sequences, with a 95 %
     bootstrap interval (`repro.stats.paired_difference`). Empty when every arm has one seed."""
     groups: dict[tuple[str, str, float], list[ArmCell]] = {}
@@ -263,7 +279,7 @@ def over_seeds(arms: Sequence[ArmCell], found: dict[str, RunRecord]) -> str:
         reference.setdefault((group[0].arm.reference_row, key[2]), key)
     cols = [(r, s) for r in readings.READINGS for s in ("best", "last")]
     head = ["arm", "row", "data", "seeds", *[f"{readings.READINGS[r].label}, {s}" for r, s in cols]]
-    head += ["diff vs reference [95 % CI]", "converged"]
+    head += ["vs floor", "diff vs reference [95 % CI]", "converged"]
     lines = [
         "",
         "Over seeds: mean (sd over seeds) of each arm's finished runs; the difference is paired over the seeds "
@@ -287,6 +303,13 @@ def over_seeds(arms: Sequence[ArmCell], found: dict[str, RunRecord]) -> str:
                 if not xs.size
                 else f"{xs.mean():.1f}" + (f" ({xs.std(ddof=1):.1f})" if xs.size > 1 else "")
             )
+        best = readings.metric_name(readings.DEFAULT_READING, readings.DEFAULT_SELECTION)
+        over = [
+            v.get(best, math.nan) - run_floors(run).get(readings.DEFAULT_READING, math.nan)
+            for v, run in zip(values, runs.values(), strict=True)
+        ]
+        over = 100 * np.array([x for x in over if math.isfinite(x)])
+        out.append(f"{over.mean():+.1f}" if over.size else "-")
         if ref_key == key:
             diff = "reference"
         else:
