@@ -9,7 +9,8 @@ paired bootstrap interval over the validation sequences (`repro.stats`). The stu
 - ``gap``: where the distance to the paper's Table 1 comes from (docs/findings.md "The gap decomposed");
 - ``motor``: the joints' form (`model.motor_input` raw | zscore | change) for E3, E3-joints and E6, three seeds,
   each row against its own raw joints (an over-seeds table follows the per-run one);
-- ``resolution``: E3 and the frames-only E3 at 64 and 128 px (the encoder's map 1x1 against 3x3).
+- ``resolution``: E3 and the frames-only E3 at 64 and 128 px (the encoder's map 1x1 against 3x3), and E3 at the
+  paper's 224 px (6x6).
 
 `repro arms arms.study=recipe` prints the `repro train` command of every arm without a finished run (``arms.run=true``
 trains them, one after another, each in its own process) and writes ``arms_<study>_<condition>.md`` into
@@ -131,6 +132,7 @@ STUDIES: dict[str, tuple[Arm, ...]] = {
     "resolution": (
         Arm("the profile (64 px, a 1x1 map)", "E3"),
         Arm("128 px (a 3x3 map)", "E3", ("data.image_size=128",)),
+        Arm("224 px, the paper's (a 6x6 map)", "E3", ("data.image_size=224",)),
         Arm("the profile (64 px, a 1x1 map)", "E3-frames"),
         Arm("128 px (a 3x3 map)", "E3-frames", ("data.image_size=128",)),
     ),
