@@ -265,9 +265,17 @@ def _floor_columns(run: RunRecord, values: dict[str, float]) -> list[str]:
     return [_pct(many), _pct(floor), over]
 
 
+def _mean_sd(values: Sequence[float]) -> str:
+    """Mean (sd over seeds) in %, of the finite values (fractions)."""
+    xs = 100 * np.array([x for x in values if math.isfinite(x)], dtype=float)
+    if not xs.size:
+        return "-"
+    return f"{xs.mean():.1f}" + (f" ({xs.std(ddof=1):.1f})" if xs.size > 1 else "")
+
+
 def over_seeds(arms: Sequence[ArmCell], found: dict[str, RunRecord]) -> str:
     """Each arm over its seeds, where a study has arms of more than one seed: mean (sd over seeds) of every
-    reading at the best checkpoint and at the last epoch, the mean distance from the step-only floor (last real
+    reading at every selection and of the 5+ balls accuracy at the best checkpoint, the mean distance from the step-only floor (last real
     frame, best checkpoint), and the difference (last real frame, best checkpoint)
     from the reference arm, paired over the seeds both have and over the validation sequences, with a 95 %
     bootstrap interval (`repro.stats.paired_difference`). Empty when every arm has one seed."""
@@ -279,9 +287,8 @@ def over_seeds(arms: Sequence[ArmCell], found: dict[str, RunRecord]) -> str:
     reference: dict[tuple[str, float], tuple[str, str, float]] = {}
     for key, group in groups.items():
         reference.setdefault((group[0].arm.reference_row, key[2]), key)
-    cols = [(r, s) for r in readings.READINGS for s in ("best", "last")]
-    head = ["arm", "row", "data", "seeds", *[f"{readings.READINGS[r].label}, {s}" for r, s in cols]]
-    head += ["vs floor", "diff vs reference [95 % CI]", "converged"]
+    head = ["arm", "row", "data", "seeds", *[f"{readings.READINGS[r].label}, {s}" for r, s in COLUMNS]]
+    head += ["5+ balls, best", "vs floor", "diff vs reference [95 % CI]", "converged"]
     lines = [
         "",
         "Over seeds: mean (sd over seeds) of each arm's finished runs; the difference is paired over the seeds "
@@ -297,14 +304,11 @@ def over_seeds(arms: Sequence[ArmCell], found: dict[str, RunRecord]) -> str:
         ref_runs = {c.arm.seed: found[c.key] for c in groups[ref_key] if c.key in found}
         values = [run.readings() for run in runs.values()]
         out = [name, row, f"{round(100 * fraction)} %", f"{len(runs)} of {len(group)}"]
-        for r, s in cols:
-            xs = np.array([v.get(readings.metric_name(r, s), math.nan) for v in values], dtype=float)
-            xs = 100 * xs[np.isfinite(xs)]
-            out.append(
-                "-"
-                if not xs.size
-                else f"{xs.mean():.1f}" + (f" ({xs.std(ddof=1):.1f})" if xs.size > 1 else "")
-            )
+        many = [r.best.get(f"best/{readings.LAST_REAL_MANY_KEY}", math.nan) for r in runs.values()]
+        for xs in [[v.get(readings.metric_name(r, s), math.nan) for v in values] for r, s in COLUMNS] + [
+            many
+        ]:
+            out.append(_mean_sd(xs))
         best = readings.metric_name(readings.DEFAULT_READING, readings.DEFAULT_SELECTION)
         over = [
             v.get(best, math.nan) - run_floors(run).get(readings.DEFAULT_READING, math.nan)
