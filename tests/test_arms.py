@@ -242,3 +242,36 @@ def test_a_study_over_seeds_is_summarised_per_arm_and_paired_against_its_own_row
     )
     one_seed = [c for c in cells if c.arm.seed == 1]
     assert arms.over_seeds(one_seed, found) == ""
+
+
+def test_a_stored_runs_tags_give_its_grid_cells_key_and_an_arm_of_the_same_cell_another(
+    tiny, tmp_path, monkeypatch
+):
+    """`plain_cell_key` recomputes from a run's tags (profile, row, fraction, seed, dataset, condition and its
+    dataset fingerprint) the key of the grid's own cell: a plain run matches it, an arm of the same (row,
+    fraction, seed) does not (a table counting it would average a study's arm into a grid cell), and tags
+    that name no cell give None."""
+    from repro.training.build import plain_cell_key
+
+    monkeypatch.setenv("REPRO_RUNS_DIR", str(tmp_path / "runs"))
+    ref = arms.Arm("the profile", "E3", fraction=0.1, seed=2048)
+    other = arms.Arm("joints as changes", "E3", ("model.motor_input=change",), fraction=0.1, seed=2048)
+    a, b = arms.arm_cells([ref, other], _base(tiny))
+    from repro.config import compose
+    from repro.training.build import dataset_fingerprint
+
+    fingerprint = dataset_fingerprint(compose("train", list(a.overrides)))
+    tags = {
+        "profile": "smoke",
+        "row": "E3",
+        "fraction": "0.1",
+        "seed": "2048",
+        "dataset": "paper",
+        "condition": "as_recorded",
+        "dataset_fingerprint": fingerprint,
+    }
+    plain = plain_cell_key(tags, (f"dataset.out_dir={tiny}", "tracking.system_metrics=false"))
+    assert plain == a.key and plain != b.key
+    assert plain_cell_key({**tags, "seed": "4096"}, (f"dataset.out_dir={tiny}",)) not in (None, a.key)
+    assert plain_cell_key({k: v for k, v in tags.items() if k != "profile"}) is None
+    assert plain_cell_key({**tags, "row": "no-such-row"}) is None

@@ -71,7 +71,19 @@ def test_the_validation_split_rescored_through_the_module_equals_the_logged_best
         train(compose("train", [*base, f"experiment={row}", *extra]))
     out = tmp_path / "out"
     code = predictions.main(
-        ["--experiment", "repro-smoke", "--rows", "E3,V1", "--fraction", "1", "--out", str(out)]
+        [
+            "--experiment",
+            "repro-smoke",
+            "--rows",
+            "E3,V1",
+            "--fraction",
+            "1",
+            "--out",
+            str(out),
+            "--any-run",
+            "--dataset",
+            "tiny",
+        ]
     )
     assert code == 0
     acc = pd.read_csv(out / "predictions_train_val.csv")
@@ -93,6 +105,9 @@ def test_the_validation_split_rescored_through_the_module_equals_the_logged_best
         str(out),
         "--checkpoint",
         "last",
+        "--any-run",
+        "--dataset",
+        "tiny",
     ]
     assert predictions.main(args) == 0
     last = pd.read_csv(out / "predictions_last_train_val.csv").set_index("split")

@@ -239,3 +239,32 @@ def test_each_schedule_keeps_its_own_run_of_a_seed() -> None:
         "cosine": ["k-cos"],
     }
     assert (cells["cosine"][0].row, cells["cosine"][0].seed) == ("E3", 2048)
+
+
+def test_a_studys_arm_of_a_seed_and_another_datasets_run_are_not_the_profiles_run() -> None:
+    """With ``plain`` (a run's plain cell key under its schedule), a newer arm of the same seed (another joint
+    form) does not hide the profile's run, and a run on another dataset (the close-up control) is not read."""
+    from types import SimpleNamespace
+
+    from repro.training.tracking import RUN_KEY_TAG
+
+    def run(key: str, dataset: str = "paper"):
+        tags = {"row": "E3", "fraction": "0.1", "seed": "2048", "dataset": dataset, RUN_KEY_TAG: key}
+        return SimpleNamespace(
+            info=SimpleNamespace(status="FINISHED"),
+            data=SimpleNamespace(
+                tags=tags, params={"scheduler._target_": "torch.optim.lr_scheduler.ConstantLR"}
+            ),
+        )
+
+    def plain(tags, extra):  # the plain cell's key: "k-<dataset>-<schedule>"
+        assert extra == ("scheduler=constant",)
+        return f"k-{tags['dataset']}-constant"
+
+    runs = [run("k-arm"), run("k-closeup-constant", "closeup"), run("k-paper-constant")]  # newest first
+    assert [c.key for c in anchor.schedule_cells(runs, ["E3"], 0.1, plain=plain)["constant"]] == [
+        "k-paper-constant"
+    ]
+    assert [c.key for c in anchor.schedule_cells(runs, ["E3"], 0.1)["constant"]] == ["k-arm"]
+    closeup = anchor.schedule_cells(runs, ["E3"], 0.1, dataset="closeup", plain=plain)
+    assert [c.key for c in closeup["constant"]] == ["k-closeup-constant"]

@@ -20,7 +20,7 @@ store and the reference data.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -296,10 +296,19 @@ def _steps_per_epoch(record: Any, sequences: Mapping[float, int]) -> int:
     return max(1, math.ceil(math.ceil(sequences[round(record.fraction, 3)] / batch) / accumulate))
 
 
-def schedule_cells(runs: Iterable[Any], rows: Iterable[str], fraction: float) -> dict[str, list[Any]]:
-    """The finished MLflow runs of ``rows`` at ``fraction`` as cells (row, fraction, seed, key) per schedule: a
-    store reader keeps one run per (row, fraction, seed), so each schedule is read on its own and a constant-rate
-    run never hides the cosine run of the same seed. ``runs`` newest first; the newest run of a cell counts."""
+def schedule_cells(
+    runs: Iterable[Any],
+    rows: Iterable[str],
+    fraction: float,
+    dataset: str = "paper",
+    plain: Callable[[Mapping[str, str], Sequence[str]], str | None] | None = None,
+) -> dict[str, list[Any]]:
+    """The finished MLflow runs of ``rows`` at ``fraction`` on ``dataset`` (the runs' `dataset` tag) as cells
+    (row, fraction, seed, key) per schedule: a store reader keeps one run per (row, fraction, seed), so each
+    schedule is read on its own and a constant-rate run never hides the cosine run of the same seed. With
+    ``plain`` (`repro.training.build.plain_cell_key`), only a run whose key is its cell's plain key under its
+    schedule counts: a study's arm of the same seed (another joint form, another image size) is not the
+    profile's run. ``runs`` newest first; the newest run of a cell counts."""
     from types import SimpleNamespace
 
     from repro.training.tracking import RUN_KEY_TAG
@@ -312,10 +321,14 @@ def schedule_cells(runs: Iterable[Any], rows: Iterable[str], fraction: float) ->
             continue
         if not math.isclose(float(tags.get("fraction", "nan")), fraction):
             continue
+        if tags.get("dataset", "paper") != dataset:
+            continue
+        schedule = scheduler_name(params.get("scheduler._target_", ""))
+        if plain is not None and plain(tags, (f"scheduler={schedule}",)) != tags[RUN_KEY_TAG]:
+            continue
         cell = SimpleNamespace(
             row=tags["row"], fraction=fraction, seed=int(tags.get("seed", -1)), key=tags[RUN_KEY_TAG]
         )
-        schedule = scheduler_name(params.get("scheduler._target_", ""))
         out.setdefault(schedule, {}).setdefault((cell.row, cell.seed), cell)
     return {schedule: list(cells.values()) for schedule, cells in out.items()}
 
@@ -328,6 +341,7 @@ def main(cfg: Any) -> int:
     from repro.data.splits import VAL, split_for_fraction
     from repro.reference.real_logs import REAL_CURVES_CSV, SOURCE_COMMIT, SOURCE_REPO, load_real_curves
     from repro.store import load_runs
+    from repro.training.build import plain_cell_key
     from repro.training.tracking import Tracker
 
     out_dir = Path(str(cfg.anchor.out_dir))
@@ -396,7 +410,7 @@ def main(cfg: Any) -> int:
     tracker = Tracker(str(t.uri), t.artifact_root, "repro-cpu")
     stores = [
         load_runs(tracker, keys=cells, rows=list(SCHEDULE_ROWS))
-        for cells in schedule_cells(tracker.runs(), SCHEDULE_ROWS, 0.1).values()
+        for cells in schedule_cells(tracker.runs(), SCHEDULE_ROWS, 0.1, plain=plain_cell_key).values()
     ]
     runs = [
         r

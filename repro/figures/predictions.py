@@ -221,6 +221,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from repro.figures.anchor import schedule_cells
     from repro.figures.diagnostics import machine
     from repro.store import load_runs
+    from repro.training.build import plain_cell_key
     from repro.training.tracking import Tracker, sqlite_uri
 
     p = argparse.ArgumentParser(
@@ -230,6 +231,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--rows", default=",".join(ROWS))
     p.add_argument("--fraction", type=float, default=0.1)
     p.add_argument("--scheduler", default="constant", help="constant | cosine")
+    p.add_argument(
+        "--dataset",
+        default="paper",
+        help="the runs' dataset, its conf/dataset name (paper, closeup, tiny, real)",
+    )
+    p.add_argument(
+        "--any-run",
+        action="store_true",
+        help="read the newest finished run of each row and seed whatever its overrides (default: only the "
+        "profile's own cells, not a study's arms: repro.training.build.plain_cell_key)",
+    )
     p.add_argument("--out", type=Path, default=OUT_DIR)
     p.add_argument(
         "--checkpoint", choices=("best", "last"), default="best", help="best: lowest validation loss"
@@ -241,7 +253,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     rows = [r for r in args.rows.split(",") if r]
     root = runs_dir()
     tracker = Tracker(sqlite_uri(root / "mlflow.db"), root / "mlartifacts", args.experiment)
-    cells = schedule_cells(tracker.runs(), rows, args.fraction).get(args.scheduler, [])
+    cells = schedule_cells(
+        tracker.runs(),
+        rows,
+        args.fraction,
+        dataset=args.dataset,
+        plain=None if args.any_run else plain_cell_key,
+    ).get(args.scheduler, [])
     runs = load_runs(tracker, keys=cells, rows=rows).runs if cells else []
     if not runs:
         print(

@@ -15,8 +15,9 @@ that `apply_budget` turns into epochs for the run's data fraction before anythin
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -218,3 +219,44 @@ def cell_key(cfg: DictConfig, fingerprint: str | None = None) -> str:
     if fingerprint is None:
         fingerprint = dataset_fingerprint(cfg)
     return run_key(OmegaConf.to_container(cfg, resolve=True), fingerprint)
+
+
+def plain_cell_key(tags: Mapping[str, str], extra: Sequence[str] = ()) -> str | None:
+    """The run key that the grid cell named by a stored run's tags has: its profile, row, data fraction, seed,
+    dataset and condition with nothing else overridden (but ``extra``, e.g. `scheduler=cosine`), keyed as
+    `repro train` keys it (`cell_key`) on the run's own dataset fingerprint (its `dataset_fingerprint` tag), so
+    the dataset need not be on disk. A run whose key differs is a study's arm (`repro.grid.arms`: another image
+    size, another joint form, ...), which a table of the grid's cells must not count. None when the tags do not
+    name a cell or its config cannot be composed (a profile or row that no longer exists)."""
+    needed = ("profile", "row", "fraction", "seed", "dataset_fingerprint")
+    if any(not tags.get(k) for k in needed):
+        return None
+    return _plain_cell_key(
+        tuple(str(tags[k]) for k in needed),
+        str(tags.get("dataset", "paper")),
+        str(tags.get("condition", "as_recorded")),
+        tuple(extra),
+    )
+
+
+@functools.lru_cache(maxsize=4096)
+def _plain_cell_key(
+    named: tuple[str, ...], dataset: str, condition: str, extra: tuple[str, ...]
+) -> str | None:
+    from repro.overrides import compose_checked
+
+    profile, row, fraction, seed, fingerprint = named
+    overrides = [
+        f"profile={profile}",
+        f"experiment={row}",
+        f"data.fraction={fraction}",
+        f"seed={seed}",
+        f"dataset={dataset}",
+        f"dataset.conditions={condition}",
+        *extra,
+    ]
+    try:
+        cfg = compose_checked("train", overrides)
+        return cell_key(cfg, fingerprint)
+    except (OverrideError, ValueError, KeyError, OSError, LookupError):
+        return None
