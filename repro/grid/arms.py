@@ -133,8 +133,8 @@ STUDIES: dict[str, tuple[Arm, ...]] = {
         Arm("the profile (64 px, a 1x1 map)", "E3"),
         Arm("128 px (a 3x3 map)", "E3", ("data.image_size=128",)),
         Arm("224 px, the paper's (a 6x6 map)", "E3", ("data.image_size=224",)),
-        Arm("the profile (64 px, a 1x1 map)", "E3-frames"),
-        Arm("128 px (a 3x3 map)", "E3-frames", ("data.image_size=128",)),
+        Arm("the profile (64 px, a 1x1 map)", "E3-frames", against="E3-frames"),
+        Arm("128 px (a 3x3 map)", "E3-frames", ("data.image_size=128",), against="E3-frames"),
     ),
 }
 
