@@ -174,7 +174,8 @@ def runs_page_url(cfg: DictConfig) -> str:
     import json
     import logging
 
-    from repro.training.tracking import Tracker, retry
+    from repro.tracking.client import Tracker
+    from repro.tracking.retry import retry
 
     t = cfg.tracking
     logging.getLogger("mlflow").setLevel(logging.WARNING)  # no store INFO lines before the URL
@@ -190,12 +191,12 @@ def runs_page_url(cfg: DictConfig) -> str:
 def _table(cfg: DictConfig, overrides: Sequence[str] = ()) -> int:
     from repro.grid.sweep import grid_cells
     from repro.grid.table import condition_runs, every_profile, write_tables
-    from repro.store import load_runs
-    from repro.training.tracking import Tracker
+    from repro.tracking.client import Tracker
+    from repro.tracking.reader import load_runs
 
     tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
-    # The runs of this profile's grid as configured now, overrides included (`repro.store.load_runs`), and for a
-    # cell it has none of, another profile's finished runs (`every_profile`); the same grid under the other
+    # The runs of this profile's grid as configured now, overrides included (`repro.tracking.reader.load_runs`),
+    # and for a cell it has none of, another profile's finished runs (`every_profile`); the same grid under the other
     # dataset conditions beside it where those have runs.
     keys = grid_cells(cfg, _cell_overrides(overrides))
     found = every_profile(

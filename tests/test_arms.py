@@ -10,7 +10,7 @@ import pytest
 
 from repro.grid import arms
 from repro.readings import history_readings
-from repro.training.tracking import Tracker
+from repro.tracking.client import Tracker
 from tests.conftest import write_fake_dataset
 
 

@@ -9,12 +9,13 @@ import math
 import pytest
 from omegaconf import OmegaConf
 
-import repro.training.speed as speed
+import repro.tracking.settings as settings
 from repro.config import compose, repo_root
 from repro.grid.sweep import Cell, WallTimeEstimate, fraction_lines
 from repro.overrides import OverrideError
+from repro.tracking.client import Tracker
+from repro.tracking.identity import run_key
 from repro.training.build import apply_budget, epoch_plan
-from repro.training.tracking import Tracker, run_key
 from tests.conftest import write_fake_dataset
 
 FINGERPRINT = "manifest:" + "ab" * 32
@@ -42,7 +43,7 @@ def _key(cfg) -> str:
 
 @pytest.mark.parametrize("precision", sorted(KEY_BEFORE))
 def test_a_run_without_budget_or_early_stop_keeps_its_key(monkeypatch, precision):
-    monkeypatch.setattr(speed, "trainer_precision", lambda settings: precision)
+    monkeypatch.setattr(settings, "trainer_precision", lambda settings: precision)
     cfg = compose("train", [*CELL, "scheduler=cosine"])
     assert apply_budget(cfg) is None  # no budget: the config is left as it is
     assert _key(cfg) == KEY_BEFORE[precision]

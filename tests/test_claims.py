@@ -20,7 +20,7 @@ from repro.experiments import ACC, MSE
 from repro.experiments import row as catalogue_row
 from repro.figures.untrained import QuantityBaselines
 from repro.stats import Interval
-from repro.store import RunRecord
+from repro.tracking.reader import RunRecord
 from repro.training.convergence import RULE_VERSION
 
 PAPER = {(r, f): 50.0 for r in ("E1", "E2", "E3", "E4", "E5", "E6", "E9", "V1", "V2", "V3") for f in (0.1,)}

@@ -328,7 +328,6 @@ def test_attention_table_scores_every_sequence_with_the_trained_and_a_seeded_unt
     from repro.config import compose
     from repro.data.datamodule import SequenceDataset
     from repro.training.modules import build_network
-    from repro.training.weights import load_network
 
     model = OmegaConf.to_container(compose("train", ["profile=smoke", "experiment=V1"]).model, resolve=True)
     torch.manual_seed(123)  # the "trained" weights: another initialisation than the run's seed gives
@@ -348,7 +347,6 @@ def test_attention_table_scores_every_sequence_with_the_trained_and_a_seeded_unt
     runs[0] = dataclasses.replace(
         runs[0], params={"data.image_size": "64"}, artifacts=["checkpoints/best.pt"]
     )
-    runs[0].network = lambda which: load_network(weights)  # noqa: ARG005 - as RunRecord.network reads best.pt
     table = ball_attention.attention_table(runs, lambda size: val)
     assert set(table["run_id"]) == {"V17"} and len(table) == 3 * 2 * len(R.ATTENTION_LAYERS)
     assert set(table["weights"]) == set(ball_attention.WEIGHTS)

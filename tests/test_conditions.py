@@ -10,7 +10,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from repro.config import compose
-from repro.training.tracking import run_key, run_tags
+from repro.tracking.identity import run_key, run_tags
 
 ROOT = Path(__file__).resolve().parents[1]
 CELL = ["profile=cpu", "experiment=E3", "data.fraction=0.1", "seed=2048"]

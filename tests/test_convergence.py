@@ -340,7 +340,8 @@ def test_the_rates_printed_in_the_docs_are_the_ones_v5_gives():
 
 
 class StoredRun:
-    """A stand-in for `repro.store.RunRecord`: tags, a history and artifacts, as the store gives them."""
+    """A stand-in for `repro.tracking.reader.RunRecord`: tags, a history and artifacts, as the store gives
+    them."""
 
     def __init__(self, seed: int, history: pd.DataFrame | None = None, tags: dict | None = None,
                  confusion: Path | None = None) -> None:  # fmt: skip

@@ -237,8 +237,8 @@ def test_package_versions_name_each_package_once_in_order():
     from importlib import metadata
 
     from repro.provenance import package_versions
-    from repro.training.tracking import TRACKED_PACKAGES
-    from repro.training.tracking import package_versions as tracked
+    from repro.tracking.identity import TRACKED_PACKAGES
+    from repro.tracking.identity import package_versions as tracked
 
     assert package_versions(["numpy", "no-such-distribution"]) == {
         "numpy": metadata.version("numpy"),

@@ -17,8 +17,8 @@ from repro.models import (
     synthetic_batch,
 )
 from repro.models.earlier import EarlierCNN
+from repro.tracking.identity import run_key
 from repro.training.modules import build_module
-from repro.training.tracking import run_key
 
 ROOT = Path(__file__).resolve().parents[1]
 BALL_COUNTS = [1, 4, 10, 2]

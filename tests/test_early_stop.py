@@ -16,9 +16,9 @@ from mlflow.tracking import MlflowClient
 from omegaconf import OmegaConf
 
 from repro.config import compose
+from repro.tracking.identity import run_key
 from repro.training import convergence
 from repro.training.callbacks import PlateauStop
-from repro.training.tracking import run_key
 from tests.conftest import tiny_lightning_fit, write_fake_dataset
 
 VAL_COUNTS = np.repeat(

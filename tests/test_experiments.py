@@ -155,7 +155,7 @@ def test_a_new_row_is_one_declaration(monkeypatch, tmp_path: Path):
     with paper value "-" once it has a run; nothing else is edited."""
     from repro.figures.style import row_colour as figure_colour
     from repro.grid.table import paper_table, write_tables
-    from repro.training.tracking import Tracker
+    from repro.tracking.client import Tracker
 
     new = Row("E3-lr", "embodied", False, colour="#123456", variant_of="E3", note="lr 3e-4",
               overrides={"optim.lr": 3.0e-4})  # fmt: skip

@@ -8,7 +8,7 @@ import pytest
 from repro.experiments import ROW_ORDER
 from repro.figures import analyses, figure_map
 from repro.figures.analyses import AnalysisCache
-from repro.store import RunRecord
+from repro.tracking.reader import RunRecord
 
 
 class CapturedRun(RunRecord):

@@ -22,7 +22,7 @@ from repro.analysis import JPCA, NumberSelectivity  # noqa: E402
 from repro.experiments import row as catalogue_row
 from repro.figures import compute, fig2, fig5, plots, table2  # noqa: E402
 from repro.figures.style import PanelStatus, missing_panel, save_figure  # noqa: E402
-from repro.store import RunRecord  # noqa: E402
+from repro.tracking.reader import RunRecord  # noqa: E402
 
 
 def fake_run(
@@ -241,7 +241,7 @@ def test_save_figure_writes_png_and_pdf(tmp_path):
 def test_missing_reasons_name_failed_and_not_run_rows():
     from repro.figures.figure_map import missing_reasons
     from repro.figures.options import FigureOptions
-    from repro.store import Missing, StoreRuns
+    from repro.tracking.reader import Missing, StoreRuns
 
     found = StoreRuns(
         runs=[fake_run("E3", 0.1, 1, 0.5)],
@@ -390,7 +390,7 @@ def test_table2_has_numbers_for_the_runs_made_and_not_run_elsewhere(smoke_figure
 @pytest.mark.slow
 def test_an_empty_store_gives_every_file_with_missing_panels(tmp_path):
     from repro.figures.make import FigureOptions, make_figures
-    from repro.training.tracking import Tracker, sqlite_uri
+    from repro.tracking.client import Tracker, sqlite_uri
 
     tracker = Tracker(sqlite_uri(tmp_path / "mlflow.db"), tmp_path / "artifacts", "repro-empty")
     options = FigureOptions(render_setup=False)

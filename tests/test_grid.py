@@ -19,7 +19,8 @@ from scipy import stats
 
 from repro.cli import resolve_profile
 from repro.grid.table import paper_table, write_tables
-from repro.training.tracking import RUN_KEY_TAG, Tracker, open_store
+from repro.tracking.client import Tracker, open_store
+from repro.tracking.identity import RUN_KEY_TAG
 from tests.conftest import write_fake_dataset
 
 PAPER_CSV = Path(__file__).resolve().parents[1] / "repro" / "reference" / "paper_table1.csv"
@@ -291,7 +292,7 @@ def test_grid_stopped_by_a_signal_counts_killed_apart(tmp_path: Path, tiny: Path
         "from repro import cli\n"
         "from repro.config import compose\n"
         "from repro.grid import sweep\n"
-        "from repro.training.tracking import Tracker\n"
+        "from repro.tracking.client import Tracker\n"
         "from tests.test_grid import _cell_run\n"
         "over = sys.argv[2:]\n"
         "cfg = compose('train', ['profile=smoke', *over])\n"

@@ -19,8 +19,8 @@ from repro.models import (
     reference_embodied_forward,
     synthetic_batch,
 )
+from repro.tracking.identity import run_key
 from repro.training.modules import build_module, build_network
-from repro.training.tracking import run_key
 from repro.training.weights import export_from_checkpoint, load_network
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -214,7 +214,7 @@ def test_a_joints_only_run_trains_end_to_end_with_its_own_key(tmp_path, monkeypa
     from mlflow.tracking import MlflowClient
 
     from repro.config import compose
-    from repro.training.tracking import RUN_KEY_TAG
+    from repro.tracking.identity import RUN_KEY_TAG
     from repro.training.train import train
     from tests.conftest import write_fake_dataset
 

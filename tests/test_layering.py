@@ -3,7 +3,7 @@ module level or inside a function): each module imports only modules of its own 
 two modules import each other.
 
 The layers, lowest first, follow the data flow (simulate -> dataset -> DataModule -> LightningModule -> MLflow ->
-analyses -> figures):
+analyses -> figures), but for the MLflow store: training writes through it, so it sits below training:
 
 1. base: `repro.config`, `repro.kinds` (the model kinds), `repro.process`, `repro.progress`, `repro.provenance`,
    `repro.readings`, `repro.stats`,
@@ -11,12 +11,13 @@ analyses -> figures):
 2. sim: the simulator;
 3. data: the dataset, its reader, cache and DataModule, the simulation driver, `repro.overrides`;
 4. models: the networks;
-5. training: the LightningModule, the Trainer, the MLflow writer (`repro.training.tracking`);
-6. runs: the store's reader (`repro.store`) and the grid (its cells, the sweep, the GPU check, the studies,
-   Table 1), which read what training wrote;
-7. analysis: jPCA, selectivity, geometry;
-8. figures: the figure stage and the claims (`repro.claims`, the verdicts it writes beside the figures);
-9. commands: `repro.cli`.
+5. tracking: the MLflow store (`repro.tracking`: the retrying client, a run's identity and key and the settings
+   in effect it holds, key migration, a run's lifecycle, the one reader), which training writes through;
+6. training: the LightningModule, the Trainer, the callbacks that write a run to the store;
+7. runs: the grid (its cells, the sweep, the GPU check, the studies, Table 1), which reads what training wrote;
+8. analysis: jPCA, selectivity, geometry;
+9. figures: the figure stage and the claims (`repro.claims`, the verdicts it writes beside the figures);
+10. commands: `repro.cli`.
 """
 
 from __future__ import annotations
@@ -33,8 +34,9 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("sim", ("repro.sim",)),
     ("data", ("repro.data", "repro.overrides")),
     ("models", ("repro.models",)),
+    ("tracking", ("repro.tracking",)),
     ("training", ("repro.training",)),
-    ("runs", ("repro.store", "repro.grid")),
+    ("runs", ("repro.grid",)),
     ("analysis", ("repro.analysis",)),
     ("figures", ("repro.figures", "repro.claims")),
     ("commands", ("repro.cli",)),

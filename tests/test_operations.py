@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from repro.experiments import row_order
-from repro.training.tracking import open_store
+from repro.tracking.client import open_store
 from tests.conftest import write_fake_dataset
 
 REPO = Path(__file__).resolve().parents[1]
@@ -281,7 +281,7 @@ def test_mlflow_ui_runs_page_lists_the_runs_in_a_real_browser(tmp_path, tiny_dat
     run_name = f"V1-100pct-s{cfg.seed}"
     assert train(cfg).status == "finished"
     # an embodied run's joint error beside it, constructed (V1 has no joints; a column shows only a logged metric)
-    from repro.training.tracking import Tracker
+    from repro.tracking.client import Tracker
 
     tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
     e3 = tracker.create_run(

@@ -71,7 +71,7 @@ def test_committed_outputs_hold_no_absolute_path():
 
 def test_learning_curve_titles_do_not_overlap_at_saved_size():
     from repro.figures import supplementary
-    from repro.store import RunRecord
+    from repro.tracking.reader import RunRecord
 
     epochs = np.arange(5, 185, 5)
     conditions = []

@@ -213,7 +213,7 @@ def test_the_schedule_table_keeps_the_schedules_apart_and_shows_the_floor_distan
 def test_each_schedule_keeps_its_own_run_of_a_seed() -> None:
     from types import SimpleNamespace
 
-    from repro.training.tracking import RUN_KEY_TAG
+    from repro.tracking.identity import RUN_KEY_TAG
 
     def run(
         key: str, target: str, seed: int = 2048, status: str = "FINISHED", row: str = "E3", fraction="0.1"

@@ -11,17 +11,17 @@ import pytest
 from omegaconf import OmegaConf
 
 from repro.config import compose, conf_dir
-from repro.training.tracking import (
+from repro.tracking.client import Tracker
+from repro.tracking.identity import (
     CONDITION_TAG,
     KEY_SCHEME,
     KEY_SCHEME_TAG,
     RUN_KEY_TAG,
-    Tracker,
     run_identity,
     run_key,
     run_tags,
-    upgrade_run_keys,
 )
+from repro.tracking.migration import upgrade_run_keys
 
 FINGERPRINT = "manifest:" + "ab" * 32
 CELL = ["profile=cpu", "experiment=E3", "data.fraction=0.1", "seed=2048"]
@@ -213,11 +213,11 @@ def test_a_run_of_key_scheme_2_with_another_meaning_is_not_found_under_todays_ke
 def test_a_run_is_tagged_with_the_precision_it_trains_in(monkeypatch, resolved):
     """`auto-bf16` becomes bf16-mixed or 32-true by the machine's CPU: the tag records which, so a table can say
     which precision each number used (the setting alone does not)."""
-    import repro.training.speed as speed
-    from repro.store import RunRecord
-    from repro.training.tracking import PRECISION_TAG
+    import repro.tracking.settings as settings
+    from repro.tracking.identity import PRECISION_TAG
+    from repro.tracking.reader import RunRecord
 
-    monkeypatch.setattr(speed, "trainer_precision", lambda settings: resolved)
+    monkeypatch.setattr(settings, "trainer_precision", lambda settings: resolved)
     cfg = OmegaConf.to_container(compose("train", [*CELL, "trainer.precision=auto-bf16"]), resolve=True)
     tags = run_tags(cfg, FINGERPRINT)
     assert tags[PRECISION_TAG] == resolved

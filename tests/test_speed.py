@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from repro.config import compose
+from repro.tracking import settings
 from repro.training import speed
 from repro.training.bench import Variant, loss_curve
 from tests.conftest import write_fake_dataset
@@ -22,14 +23,14 @@ CPUINFO = "processor\t: 0\nmodel name\t: x\nflags\t\t: fpu sse2 avx2 {extra}\n\n
 def test_native_bf16_is_read_from_the_cpu_flags(tmp_path: Path, extra: str, native: bool):
     path = tmp_path / "cpuinfo"
     path.write_text(CPUINFO.format(extra=extra))
-    assert speed.native_bf16(path) is native
-    assert speed.precision_for("auto-bf16", "cpu", path) == ("bf16-mixed" if native else "32-true")
-    assert speed.precision_for("32-true", "cpu", path) == "32-true"
-    assert speed.precision_for("auto-bf16", "gpu", path) == "32-true"
-    assert speed.precision_for("auto-bf16", "auto", path) == (
+    assert settings.native_bf16(path) is native
+    assert settings.precision_for("auto-bf16", "cpu", path) == ("bf16-mixed" if native else "32-true")
+    assert settings.precision_for("32-true", "cpu", path) == "32-true"
+    assert settings.precision_for("auto-bf16", "gpu", path) == "32-true"
+    assert settings.precision_for("auto-bf16", "auto", path) == (
         "bf16-mixed" if native and not torch.cuda.is_available() else "32-true"
     )
-    assert not speed.native_bf16(tmp_path / "absent")
+    assert not settings.native_bf16(tmp_path / "absent")
 
 
 def _net():
@@ -88,7 +89,7 @@ def test_channels_last_gives_the_same_loss_curve_over_100_steps(cfg, fp32_curve)
 
 @pytest.mark.slow
 @pytest.mark.skipif(
-    not speed.native_bf16(), reason="bf16 autocast is an option only where the CPU has native bf16"
+    not settings.native_bf16(), reason="bf16 autocast is an option only where the CPU has native bf16"
 )
 def test_bf16_autocast_keeps_the_loss_curve_within_tolerance_over_100_steps(cfg, fp32_curve):
     curve = np.array(loss_curve(cfg, Variant("bf16", bf16=True), steps=100))
@@ -100,7 +101,7 @@ def test_bf16_autocast_keeps_the_loss_curve_within_tolerance_over_100_steps(cfg,
 def test_speed_options_stay_out_of_the_run_key_and_auto_bf16_enters_as_what_runs(monkeypatch):
     from omegaconf import OmegaConf
 
-    from repro.training.tracking import run_identity, run_key
+    from repro.tracking.identity import run_identity, run_key
 
     cell = ["profile=cpu", "experiment=E3", "data.fraction=0.1", "seed=2048"]
 
@@ -108,7 +109,7 @@ def test_speed_options_stay_out_of_the_run_key_and_auto_bf16_enters_as_what_runs
         return run_key(OmegaConf.to_container(compose("train", [*cell, *extra]), resolve=True), "manifest:x")
 
     assert key("speed.channels_last=true", "speed.compile=true") == key()
-    monkeypatch.setattr(speed, "native_bf16", lambda cpuinfo="": True)
+    monkeypatch.setattr(settings, "native_bf16", lambda cpuinfo="": True)
     cfg = OmegaConf.to_container(
         compose("train", [*cell, "trainer.precision=auto-bf16", "trainer.accelerator=cpu"]), resolve=True
     )
@@ -116,7 +117,7 @@ def test_speed_options_stay_out_of_the_run_key_and_auto_bf16_enters_as_what_runs
     assert key("trainer.precision=auto-bf16", "trainer.accelerator=cpu") == key(
         "trainer.precision=bf16-mixed", "trainer.accelerator=cpu"
     )
-    monkeypatch.setattr(speed, "native_bf16", lambda cpuinfo="": False)
+    monkeypatch.setattr(settings, "native_bf16", lambda cpuinfo="": False)
     assert key("trainer.precision=auto-bf16", "trainer.accelerator=cpu") == key("trainer.accelerator=cpu")
 
 
@@ -135,7 +136,7 @@ def test_the_benchmark_runs_the_configured_precision_and_prices_the_checkpoint(c
     result = run_benchmark(cfg, repeats=1, n_batches=1, options=False, out_path=tmp_path / "bench.json")
     # the package step and its floor in the precision a run of this config trains in; the reference in fp32
     assert result["precision_setting"] == "auto-bf16"
-    assert result["precision"] == speed.precision_for("auto-bf16", "cpu")
+    assert result["precision"] == settings.precision_for("auto-bf16", "cpu")
     dm = build_datamodule(cfg)
     dm.setup("fit")
     ep = result["epoch"]
@@ -169,6 +170,6 @@ def test_the_bench_and_the_run_build_the_same_trainer_from_the_config(monkeypatc
         assert trainer.gradient_clip_val == 0.5 and trainer.max_epochs in (cfg.trainer.max_epochs, 1)
         assert trainer.check_val_every_n_epoch == 3
     assert run.max_epochs == cfg.trainer.max_epochs and timed.max_epochs == 1 and timed.limit_val_batches == 0
-    monkeypatch.setattr(speed, "native_bf16", lambda cpuinfo="": True)
+    monkeypatch.setattr(settings, "native_bf16", lambda cpuinfo="": True)
     auto = compose("train", ["profile=smoke", "trainer.precision=auto-bf16", "trainer.accelerator=cpu"])
     assert trainer_from_config(auto).precision == "bf16-mixed"  # our one value, resolved in the builder

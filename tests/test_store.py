@@ -1,5 +1,5 @@
-"""The one reader of the MLflow store (`repro.store.load_runs`) on a constructed store: which runs count, one
-reason per missing cell, and the grid's progress, the tables and the figures saying the same."""
+"""The one reader of the MLflow store (`repro.tracking.reader.load_runs`) on a constructed store: which runs count,
+one reason per missing cell, and the grid's progress, the tables and the figures saying the same."""
 
 from __future__ import annotations
 
@@ -11,9 +11,10 @@ import pytest
 
 from repro.grid.sweep import Cell, grid_status
 from repro.grid.table import write_tables
-from repro.store import load_runs
-from repro.training.tracked_run import SKIPPED, RunDescription, TrackedRun
-from repro.training.tracking import KEY_SCHEME, KEY_SCHEME_TAG, Tracker
+from repro.tracking.client import Tracker
+from repro.tracking.identity import KEY_SCHEME, KEY_SCHEME_TAG
+from repro.tracking.lifecycle import SKIPPED, RunDescription, TrackedRun
+from repro.tracking.reader import load_runs
 
 PAPER_CSV = Path(__file__).resolve().parents[1] / "repro" / "reference" / "paper_table1.csv"
 WEIGHTS_ERROR = "PretrainedWeightsMissing: ImageNet AlexNet weights not found at /x"
@@ -164,7 +165,7 @@ def test_a_run_loaded_without_a_cache_folder_still_reads_its_small_artifacts(tmp
 
 
 def test_repro_train_skips_the_run_that_the_tables_count(store, tmp_path):
-    """One rule (`repro.training.tracking.counted_run`): the newest FINISHED run of a cell is the one the tables
+    """One rule (`repro.tracking.identity.counted_run`): the newest FINISHED run of a cell is the one the tables
     use and the one `repro train` finds finished."""
     tracker, cells, ids = store
     counted = [r.run_id for r in load_runs(tracker, keys=[cells["e3a"]]).runs]

@@ -12,7 +12,8 @@ import pytest
 
 from repro.data.ceilings import floors
 from repro.grid.table import every_profile, with_other_profiles, write_tables
-from repro.store import RunRecord, StoreRuns, load_runs
+from repro.tracking.client import Tracker
+from repro.tracking.reader import RunRecord, StoreRuns, load_runs
 from repro.training.convergence import (
     CONVERGED,
     NOT_CONVERGED_MARK,
@@ -20,7 +21,6 @@ from repro.training.convergence import (
     STILL_LEARNING,
     UNKNOWN_MARK,
 )
-from repro.training.tracking import Tracker
 
 PAPER_CSV = Path(__file__).resolve().parents[1] / "repro" / "reference" / "paper_table1.csv"
 

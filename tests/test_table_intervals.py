@@ -9,7 +9,7 @@ import pandas as pd
 
 from repro import stats
 from repro.grid.table import sequence_interval
-from repro.store import RunRecord
+from repro.tracking.reader import RunRecord
 
 IDS = np.array([f"s{i:03d}" for i in range(60)])
 

@@ -1,4 +1,4 @@
-"""The MLflow run's lifecycle (`repro.training.tracked_run.TrackedRun`) on a real store without training: the
+"""The MLflow run's lifecycle (`repro.tracking.lifecycle.TrackedRun`) on a real store without training: the
 decision (new, skip a FINISHED run, resume from last.ckpt, restart a run that died before its first checkpoint,
 busy), the end status (FINISHED, KILLED, FAILED with the error), and a write interrupted by a signal that no
 longer keeps the store locked for the KILLED mark."""
@@ -12,8 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from repro.training.tracked_run import BUSY, NEW, RESUMED, SKIPPED, RunDescription, TrackedRun
-from repro.training.tracking import Tracker, retry
+from repro.tracking.client import Tracker
+from repro.tracking.lifecycle import BUSY, NEW, RESUMED, SKIPPED, RunDescription, TrackedRun
+from repro.tracking.retry import retry
 
 
 @pytest.fixture

@@ -17,7 +17,7 @@ import torch
 from mlflow.tracking import MlflowClient
 
 from repro.config import compose
-from repro.training.tracking import RUN_KEY_TAG
+from repro.tracking.identity import RUN_KEY_TAG
 from repro.training.train import train
 from repro.training.weights import load_network
 from tests.conftest import tiny_lightning_fit, write_fake_dataset

@@ -30,7 +30,7 @@ from repro.claims.rules import (
     superiority,
 )
 from repro.claims.rules import equivalence as equivalent
-from repro.store import RunRecord, select
+from repro.tracking.reader import RunRecord, select
 
 Rule = Callable[[stats.Interval, str], Part]
 Comparison = tuple[str, str, Rule] | tuple[str, str, Rule, float]  # a, b, rule[, interval level]

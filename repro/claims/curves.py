@@ -39,7 +39,7 @@ from repro.claims.rules import (
     null,
     threshold,
 )
-from repro.store import RunRecord
+from repro.tracking.reader import RunRecord
 
 DEFAULT = readings.DEFAULT_READING
 

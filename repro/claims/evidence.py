@@ -28,7 +28,7 @@ from repro.aggregate import seed_stats, seed_values
 from repro.claims.rules import FRACTION, Floor, NotTestable
 from repro.data.ceilings import step_predictor
 from repro.experiments import MSE
-from repro.store import RunRecord, select
+from repro.tracking.reader import RunRecord, select
 from repro.training.convergence import STILL_LEARNING, Diagnosis, run_convergence
 
 CLOCK_ROW = "E3-clock"  # the embodied model trained on constant inputs: it can count only the steps

@@ -34,7 +34,7 @@ from repro.claims.rules import (
     Part,
     judge,
 )
-from repro.store import select
+from repro.tracking.reader import select
 
 # (label, value getter -> (value, ok), how ours shows it)
 HeadlineTest = tuple[str, Callable[[Callable[[str], float]], tuple[float, bool]], str]

@@ -31,7 +31,7 @@ from repro.claims.rules import (
     superiority,
     threshold,
 )
-from repro.store import RunRecord
+from repro.tracking.reader import RunRecord
 
 DEFAULT = readings.DEFAULT_READING
 

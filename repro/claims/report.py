@@ -20,7 +20,7 @@ from repro.claims.rules import (
     NotTestable,
     Outcome,
 )
-from repro.store import RunRecord
+from repro.tracking.reader import RunRecord
 
 FIELDS = ("verdict", "ours", "reason", "floor", "above_floor", "null", "null_verdict")
 

@@ -2,7 +2,7 @@
 
 Layers, each importing only those before it:
 
-- sources: `repro.store.load_runs` (the runs), `sources` (networks, frames, the set-up render, the dataset's
+- sources: `repro.tracking.reader.load_runs` (the runs), `sources` (networks, frames, the set-up render, the dataset's
   counts, the paper's values);
 - compute: `compute` (runs and capture arrays -> frames, arrays, fitted analyses; no drawing) and `analyses`
   (the cache that computes each fit of a run once); `table2` and `untrained` (Table 2 and the near-untrained

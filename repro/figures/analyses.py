@@ -23,7 +23,7 @@ import numpy as np
 
 from repro.figures import compute
 from repro.figures.compute import JPCA_VARIANTS
-from repro.store import RunRecord
+from repro.tracking.reader import RunRecord
 
 CAPTURES = ("last", "best", "first")  # which hidden-state capture of each run the figures analyse
 Capture = dict[str, np.ndarray]

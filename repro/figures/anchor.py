@@ -41,7 +41,7 @@ SCHEDULE_COLOURS = {"constant": "#d95f02", "cosine": "#1b9e77"}
 
 def scheduler_name(target: str) -> str:
     """``torch.optim.lr_scheduler.ConstantLR`` -> ``constant`` (the conf/scheduler/ file); other classes: their name."""
-    from repro.store import SCHEDULER_NAMES
+    from repro.tracking.reader import SCHEDULER_NAMES
 
     leaf = str(target).rsplit(".", 1)[-1]
     return SCHEDULER_NAMES.get(leaf, leaf or "none")
@@ -300,7 +300,7 @@ def schedule_cells(runs: Iterable[Any], rows: Iterable[str], fraction: float) ->
     run never hides the cosine run of the same seed. ``runs`` newest first; the newest run of a cell counts."""
     from types import SimpleNamespace
 
-    from repro.training.tracking import RUN_KEY_TAG
+    from repro.tracking.identity import RUN_KEY_TAG
 
     wanted = set(rows)
     out: dict[str, dict[tuple[str, int], Any]] = {}
@@ -325,8 +325,8 @@ def main(cfg: Any) -> int:
     from repro.data.reader import default_splits_dir
     from repro.data.splits import VAL, split_for_fraction
     from repro.reference.real_logs import REAL_CURVES_CSV, SOURCE_COMMIT, SOURCE_REPO, load_real_curves
-    from repro.store import load_runs
-    from repro.training.tracking import Tracker
+    from repro.tracking.client import Tracker
+    from repro.tracking.reader import load_runs
 
     out_dir = Path(str(cfg.anchor.out_dir))
     out_dir.mkdir(parents=True, exist_ok=True)

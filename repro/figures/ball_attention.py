@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 from repro.figures import compute
-from repro.store import RunRecord
+from repro.tracking.reader import RunRecord
 
 ROWS = ("E3", "V1")  # embodied against vision-only, the comparison of claim 10
 FRACTION = 0.1
@@ -113,6 +113,8 @@ def attention_table(
     """Every validation sequence's visited-ball share (`COLUMNS`) for every run of ``rows`` at ``fraction`` with
     a best checkpoint, trained and untrained; a reason (str) when nothing can be computed. A run that fails
     is left out (the claim then counts its seeds and says so)."""
+    from repro.training.weights import load_network
+
     if frames_source is None:
         return "no validation frames given to the figure stage (frames_source)"
     at = [r for r in runs if r.row in rows and math.isclose(r.fraction, fraction)]
@@ -133,7 +135,7 @@ def attention_table(
             if fingerprint and cached and fingerprint != cached:
                 why.append(f"{run.label}: the frame cache is not the run's dataset")
                 continue
-            trained, _ = run.network("best")
+            trained, _ = load_network(run.artifact_file("checkpoints/best.pt"))
             for weights, net in (("trained", trained), ("untrained", _untrained(run))):
                 shares = compute.visited_ball_shares(net, run.model_kind, val_set, balls)
                 parts.append(shares.assign(run_id=run.run_id, row=run.row, seed=run.seed, weights=weights))

@@ -34,7 +34,7 @@ from repro.figures.figure_map import (
 from repro.figures.options import FigureOptions
 from repro.figures.style import PanelStatus, pct
 from repro.reference import FRACTIONS, REFERENCE_DIR
-from repro.store import RunRecord, StoreRuns
+from repro.tracking.reader import RunRecord, StoreRuns
 
 Built = tuple[Any, Mapping[str, PanelStatus]]
 

@@ -28,7 +28,7 @@ from repro.analysis import (
     fit_hidden_states,
     ratio_distance_fits,
 )
-from repro.store import RunRecord
+from repro.tracking.reader import RunRecord
 
 # --- hidden states (Table 2, Fig. 5) ---
 STATE_STEPS = ("true_final", "padded_last")

@@ -36,7 +36,7 @@ from repro.figures.style import (
     shades,
     suptitle,
 )
-from repro.store import RunRecord
+from repro.tracking.reader import RunRecord
 
 
 def percent(share: float) -> str:

@@ -18,7 +18,7 @@ from repro.experiments import row as catalogue_row
 from repro.figures.plots import accuracy_bars, coverage_status, learning_curves
 from repro.figures.style import PanelStatus, footer, missing_panel, new_figure, pct, suptitle
 from repro.reference import FRACTIONS
-from repro.store import RunRecord
+from repro.tracking.reader import RunRecord
 
 ROWS = rows_in("fig3")
 SHUFFLED = {r: "////" for r in ROWS if catalogue_row(r).joint_shuffle}

@@ -26,7 +26,7 @@ from repro.figures.style import (
     row_label,
     suptitle,
 )
-from repro.store import RunRecord
+from repro.tracking.reader import RunRecord
 
 # Each in the catalogue's order: easy->hard, hard->easy, random
 PRETRAINED = tuple(r for r in rows_in("fig4") if catalogue_row(r).pretrained)

@@ -17,7 +17,7 @@ from repro.experiments import ROW_ORDER, is_embodied, row_index, rows_in
 from repro.experiments import row as catalogue_row
 from repro.figures.style import pct
 from repro.reference import FRACTIONS
-from repro.store import RunRecord, StoreRuns
+from repro.tracking.reader import RunRecord, StoreRuns
 
 ALL_ROWS = ROW_ORDER
 EMBODIED_ROWS = tuple(r for r in ROW_ORDER if is_embodied(r))
@@ -119,7 +119,7 @@ def groups(runs: Iterable[RunRecord]) -> dict[tuple[str, float], list[RunRecord]
 
 def missing_reasons(found: StoreRuns) -> tuple[dict[str, str], dict[tuple[str, float], str]]:
     """Why a row (no finished run at any fraction) or a (row, fraction) cell has nothing to show, in the store
-    reader's words (`repro.store.Missing`), as the tables say it."""
+    reader's words (`repro.tracking.reader.Missing`), as the tables say it."""
     rows: dict[str, str] = {}
     cells: dict[tuple[str, float], str] = {}
     for row in ROW_ORDER:

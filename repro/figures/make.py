@@ -1,6 +1,6 @@
 """`repro figures`: every figure of the paper and Table 2, regenerated from the tracked runs alone.
 
-    MLflow store -> repro.store.load_runs -> sources -> compute (analyses, cached) -> drawing -> report
+    MLflow store -> repro.tracking.reader.load_runs -> sources -> compute (analyses, cached) -> drawing -> report
 
 This module only orchestrates: it loads the runs, builds the shared `builders.Stage`, runs Table 2 and then
 each figure's builder (`repro.figures.builders`) under the report's guard, and writes the headline numbers,
@@ -27,7 +27,7 @@ from repro.figures.figure_map import SPECS
 from repro.figures.options import FigureOptions
 from repro.figures.report import Report, headline_numbers, table2_status, write_claims
 from repro.figures.sources import FrameSource
-from repro.store import RunRecord, StoreRuns, load_runs
+from repro.tracking.reader import RunRecord, StoreRuns, load_runs
 
 __all__ = ["FigureOptions", "make_figures"]
 
@@ -44,7 +44,7 @@ def make_figures(
 ) -> dict[str, Path]:
     """Regenerate every figure and Table 2 from the finished runs of ``tracker``'s experiment.
 
-    tracker: a `repro.training.tracking.Tracker` on the store and experiment (one per profile).
+    tracker: a `repro.tracking.client.Tracker` on the store and experiment (one per profile).
     out_dir: where the files go (`paper_figures/`, or the smoke profile's folder).
     cache_dir: where artifacts (hidden states, weights) are downloaded to.
     frames_source: image size -> validation `SequenceDataset` (frames for Grad-CAM and the split counts of the

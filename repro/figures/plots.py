@@ -28,7 +28,7 @@ from repro.figures.style import (
     row_label,
 )
 from repro.reference import FRACTIONS
-from repro.store import RunRecord
+from repro.tracking.reader import RunRecord
 from repro.training.convergence import cell_convergence
 
 ABSENT_GREY = "#d9d9d9"  # a count absent from the validation set

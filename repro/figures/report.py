@@ -22,7 +22,7 @@ from repro.figures.analyses import Captures
 from repro.figures.figure_map import FIGURES, SPECS, family
 from repro.figures.sources import store_provenance
 from repro.figures.style import PanelStatus, missing_panel, new_figure, pct, save_figure
-from repro.store import RunRecord
+from repro.tracking.reader import RunRecord
 
 
 class Report:

@@ -18,7 +18,7 @@ import numpy as np
 from repro.config import repo_root, runs_dir, sim_environment
 from repro.figures import compute
 from repro.figures.style import pct
-from repro.store import RunRecord
+from repro.tracking.reader import RunRecord
 
 FrameSource = Callable[[int], Any]  # image size (px) -> validation `SequenceDataset` over the frame cache
 
@@ -59,6 +59,7 @@ def gradcam_data(
     """Fig. 2c's maps: Grad-CAM of the first seed of each of ``rows`` at `fraction`, from each run's exported
     network (`checkpoints/last.pt`, or `best.pt` with capture=best) on validation frames of the run's dataset.
     Returns the maps, the runs used and the footer's note."""
+    from repro.training.weights import load_network
 
     f = options.fraction
     weights = "best" if options.capture == "best" else "last"
@@ -104,7 +105,7 @@ def gradcam_data(
                     f"the frame cache ({cached[:20]}) is not the run's dataset ({fingerprint[:20]})"
                 )
                 continue
-            net, _ = run.network(weights)
+            net, _ = load_network(run.artifact_file(f"checkpoints/{weights}.pt"))
             picks = compute.gradcam_sequences(val_set, compute.GRADCAM_COUNTS)
             overlays, preds, fr, sid = compute.compute_gradcam(net, run.model_kind, val_set, picks)
         except Exception as err:  # noqa: BLE001 - one model's failure is shown in its row

@@ -35,7 +35,7 @@ from repro.figures.style import (
     suptitle,
 )
 from repro.readings import metric_label
-from repro.store import RunRecord
+from repro.tracking.reader import RunRecord
 from repro.training.convergence import cell_convergence
 
 NCOLS = 6

@@ -30,9 +30,10 @@ from omegaconf import DictConfig, OmegaConf
 
 from repro import readings, stats
 from repro.overrides import compose_checked
-from repro.store import RunRecord, load_runs
+from repro.tracking.client import Tracker
+from repro.tracking.identity import dataset_condition
+from repro.tracking.reader import RunRecord, load_runs
 from repro.training.convergence import STATUS_TAG
-from repro.training.tracking import Tracker, dataset_condition
 
 # A run's length and validation cadence are given in optimizer steps (`budget.*`, turned into epochs at the arm's
 # fraction by `repro.training.build.cell_key`), so that an arm means the same run under the cpu profile and under a
@@ -127,7 +128,7 @@ def arm_overrides(arm: Arm, base: Sequence[str]) -> list[str]:
 
 @dataclasses.dataclass(frozen=True)
 class ArmCell:
-    """An arm as a store cell (`repro.store.CellLike`)."""
+    """An arm as a store cell (`repro.tracking.reader.CellLike`)."""
 
     arm: Arm
     key: str

@@ -48,7 +48,7 @@ from repro.process import (
     signal_self,
     watch_parent,
 )
-from repro.training.tracking import Tracker
+from repro.tracking.client import Tracker
 
 LAUNCHERS = ("local", "slurm", "submitit_local")
 
@@ -165,7 +165,7 @@ def _row_error(err: OverrideError, row: str, base: list[str]) -> OverrideError:
 def grid_status(tracker: Tracker, cells: list[Cell]) -> dict[str, Any]:
     """Counts of done / running / failed / killed / left cells, and the wall times of finished runs, as the
     store reader counts them (`repro.store.load_runs`, the same reader as the tables' and the figures')."""
-    from repro.store import load_runs
+    from repro.tracking.reader import load_runs
 
     found = load_runs(tracker, cells)
     status: dict[str, Any] = {"done": len(found.runs), "running": 0, "failed": 0, "killed": 0, "left": 0}
@@ -892,7 +892,7 @@ def grid_exit_status(status: dict[str, Any], total: int) -> int:
 
 def _cells_left(tracker: Tracker, cells: list[Cell]) -> list[Cell]:
     """The cells without a FINISHED run (the store reader's `missing`)."""
-    from repro.store import load_runs
+    from repro.tracking.reader import load_runs
 
     missing = {(m.row, round(m.fraction, 6), m.seed) for m in load_runs(tracker, cells).missing}
     return [c for c in cells if (c.row, round(c.fraction, 6), c.seed) in missing]

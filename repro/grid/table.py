@@ -37,7 +37,9 @@ from repro.experiments import (
 from repro.experiments import row as catalogue_row
 from repro.reference import FRACTIONS, by_fraction
 from repro.stats import bootstrap_ci, hedges_g, welch
-from repro.store import CellLike, StoreRuns, failure_reason, load_runs, select
+from repro.tracking.client import Tracker
+from repro.tracking.identity import CONDITION_TAG, DEFAULT_CONDITION
+from repro.tracking.reader import CellLike, StoreRuns, failure_reason, load_runs, select
 from repro.training.convergence import (
     NOT_CONVERGED_MARK,
     UNKNOWN_MARK,
@@ -45,7 +47,6 @@ from repro.training.convergence import (
     run_convergence,
     run_floors,
 )
-from repro.training.tracking import CONDITION_TAG, DEFAULT_CONDITION, Tracker
 
 __all__ = [
     "ACC",

@@ -37,6 +37,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from repro.models import embodied_losses, padded_images, reference_embodied_forward
+from repro.tracking import settings
 from repro.training import speed
 from repro.training.build import datamodule_from_config, module_from_config, trainer_from_config
 from repro.training.callbacks import checkpoint_interval
@@ -56,7 +57,7 @@ class Variant:
 
 def variants(threads: int) -> list[Variant]:
     out = [Variant("fp32"), Variant("channels_last", channels_last=True)]
-    if speed.native_bf16():
+    if settings.native_bf16():
         out.append(Variant("bf16 autocast", bf16=True))
         out.append(Variant("bf16 + channels_last", bf16=True, channels_last=True))
     out.append(Variant("torch.compile (encoder)", compile=True))
@@ -115,7 +116,7 @@ def _trainer(cfg: DictConfig, precision: str) -> L.Trainer:
 
 def _precision(cfg: DictConfig) -> str:
     """The precision the run config trains in on this machine (`auto-bf16` resolved by the CPU's flags)."""
-    return speed.precision_for(str(cfg.trainer.precision), "cpu")
+    return settings.precision_for(str(cfg.trainer.precision), "cpu")
 
 
 def _package_epoch(module: Any, batches: list[dict[str, Any]], cfg: DictConfig, precision: str = "") -> float:
@@ -240,7 +241,7 @@ def run_benchmark(
         "speedup_bound": SPEEDUP_BOUND,
         "step_over_floor": med["package"] / med["floor"],
         "torch_threads": threads,
-        "native_bf16": speed.native_bf16(),
+        "native_bf16": settings.native_bf16(),
         "precision_setting": str(cfg.trainer.precision),
         "precision": precision,
         "machine": f"{platform.processor() or platform.machine()}, {threads} threads",
@@ -332,7 +333,7 @@ def paired_floor_ratios(
     fp32 = _module(cfg)
     out: dict[str, dict[str, float]] = {}
     options = [Variant("fp32 (control)"), Variant("channels_last", channels_last=True)]
-    if speed.native_bf16():
+    if settings.native_bf16():
         options += [
             Variant("bf16 autocast", bf16=True),
             Variant("bf16 + channels_last", bf16=True, channels_last=True),

@@ -29,9 +29,9 @@ from repro.data.reader import default_splits_dir, read_split_csv
 from repro.data.splits import split_csv_name, split_for_fraction
 from repro.overrides import OverrideError
 from repro.progress import lightning_progress_bar
+from repro.tracking.identity import run_key
+from repro.tracking.settings import trainer_precision
 from repro.training.modules import CountingModule, build_module
-from repro.training.speed import trainer_precision
-from repro.training.tracking import run_key
 
 __all__ = [
     "EpochPlan",
@@ -88,7 +88,7 @@ def trainer_from_config(cfg: DictConfig, callbacks: Sequence[L.Callback] = (), *
     """The Lightning Trainer of `trainer:` (conf/trainer/default.yaml: its `_target_` and Trainer arguments),
     with ``callbacks`` and ``overrides`` (Trainer arguments that replace the config's, e.g. the estimate's
     `max_epochs=2`). `precision: auto-bf16` becomes the precision this machine runs it in
-    (`repro.training.speed.trainer_precision`)."""
+    (`repro.tracking.settings.trainer_precision`)."""
     section = OmegaConf.to_container(cfg.trainer, resolve=True)
     assert isinstance(section, dict)
     settings = {**section, **overrides}
@@ -211,7 +211,7 @@ def dataset_fingerprint(cfg: DictConfig) -> str:
 
 def cell_key(cfg: DictConfig, fingerprint: str | None = None) -> str:
     """The run key of a composed run config, the key `repro train` runs it under: its step budget applied
-    (`apply_budget`, written into ``cfg``), then `repro.training.tracking.run_key` of the resolved config and
+    (`apply_budget`, written into ``cfg``), then `repro.tracking.identity.run_key` of the resolved config and
     its dataset's ``fingerprint`` (default: `dataset_fingerprint`). `repro train`, the grid's cells
     (`repro.grid.sweep.grid_cells`) and the studies' arms (`repro.grid.arms.arm_cells`) are keyed here."""
     apply_budget(cfg)

@@ -33,15 +33,15 @@ import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 
 from repro import readings
+from repro.tracking.settings import early_stop_settings
 from repro.training import convergence
-from repro.training.early_stop import early_stop_settings
 
 if TYPE_CHECKING:
-    from repro.training.tracking import Tracker
+    from repro.tracking.client import Tracker
 
 
 class TrainingRun(Protocol):
-    """What the callbacks that write to the store are given (`repro.training.tracked_run.TrackedRun`)."""
+    """What the callbacks that write to the store are given (`repro.tracking.lifecycle.TrackedRun`)."""
 
     tracker: Tracker
     run_id: str | None

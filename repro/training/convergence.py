@@ -74,6 +74,7 @@ import pandas as pd
 
 from repro import readings
 from repro.kinds import KINDS
+from repro.tracking.settings import PATIENCE_FRACTION
 
 PREFIX = "convergence/"
 STATUS_TAG = "convergence"
@@ -106,7 +107,8 @@ NULL_DRAWS, NULL_SEED = 20000, 20261223  # the flat curves a trend's critical va
 class ConvergenceRule:
     # The window: the last 35 % of the epochs (88 of 250). A best checkpoint that has stood that long is the
     # plateau's; the window also holds 18 validations at every 5 epochs, enough for a slope's standard error.
-    patience_fraction: float = 0.35
+    # Defined with the early stop's settings (`repro.tracking.settings`): its default patience, which a key holds.
+    patience_fraction: float = PATIENCE_FRACTION
     trend_alpha: float = (
         0.025  # one-sided false-alarm rate of the trend test on a flat curve of independent noise
     )
@@ -437,8 +439,8 @@ PER_STEP_KINDS = {name: k.per_step for name, k in KINDS.items()}  # repro/kinds.
 
 
 def run_convergence(run: Any) -> Diagnosis:
-    """A stored run's diagnosis (a `repro.store.RunRecord`): the one it recorded, or for a run from before the
-    diagnostic or recorded under another version of the rule, `diagnose` on its history with the validation
+    """A stored run's diagnosis (a `repro.tracking.reader.RunRecord`): the one it recorded, or for a run from before
+    the diagnostic or recorded under another version of the rule, `diagnose` on its history with the validation
     counts of its last validation confusion matrix (its model kind saying whether it predicts per step). When
     that cannot be made (no usable history, an unreadable artifact), a DIAGNOSIS_FAILED diagnosis whose reason
     is the error (`Diagnosis.of_error`): never None, never an exception."""

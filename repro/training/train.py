@@ -4,7 +4,7 @@
 
 Compose (Hydra, conf/train.yaml), build the DataModule, the LightningModule, the callbacks and the Trainer from
 their config sections (`repro.training.build`), fit, export the weights. The run's MLflow lifecycle is a
-`repro.training.tracked_run.TrackedRun`, keyed by the run key (docs/training.md "Run identity"): running the same
+`repro.tracking.lifecycle.TrackedRun`, keyed by the run key (docs/training.md "Run identity"): running the same
 command again skips a FINISHED run, resumes an interrupted one from its last checkpoint into the same MLflow
 run, and restarts one that died before its first checkpoint. A run that raises is marked FAILED (KILLED on
 Ctrl-C or SIGTERM), never FINISHED.
@@ -27,6 +27,10 @@ from repro.config import repo_root
 from repro.data.format import DATA_DIR_NAME
 from repro.data.reader import dataset_label
 from repro.data.splits import split_for_fraction
+from repro.tracking.client import Tracker
+from repro.tracking.identity import flatten, git_state, package_versions, run_identity, run_tags
+from repro.tracking.lifecycle import RunDescription, SystemMetrics, TrackedRun
+from repro.tracking.migration import upgrade_run_keys
 from repro.training.build import (
     apply_budget,
     callbacks_from_config,
@@ -38,16 +42,6 @@ from repro.training.build import datamodule_from_config as build_datamodule  # t
 from repro.training.callbacks import AtomicModelCheckpoint, EpochMetricsLogger
 from repro.training.runlog import route_to_file
 from repro.training.speed import apply_options
-from repro.training.tracked_run import RunDescription, SystemMetrics, TrackedRun
-from repro.training.tracking import (
-    Tracker,
-    flatten,
-    git_state,
-    package_versions,
-    run_identity,
-    run_tags,
-    upgrade_run_keys,
-)
 from repro.training.weights import export_from_checkpoint
 
 __all__ = ["TrainResult", "build_datamodule", "main", "run_log_path", "run_name", "train"]

@@ -11,16 +11,16 @@
 The decision, made on entering:
 
 - another process holds the cell's lock file (`<checkpoint root>/<key>.lock`): BUSY, nothing is touched;
-- the cell has a run that counts (`repro.training.tracking.counted_run`: the newest FINISHED one) and
+- the cell has a run that counts (`repro.tracking.identity.counted_run`: the newest FINISHED one) and
   `skip_finished`: SKIPPED, with that run's id and best metrics;
 - an unfinished run and `last.ckpt` in the checkpoint folder, and `resume`: RESUMED into the newest unfinished
   run from `last.ckpt` (the other unfinished runs are deleted);
 - otherwise NEW: unfinished runs (one that died before its first checkpoint) are deleted, the checkpoint folder
   is emptied and a run is created from `describe()` (tags, params, dict artifacts).
 
-Every store write goes through `repro.training.tracking.retry`. The end-status writes after an interrupt first
-release the store connection that an interrupted write may have left open
-(`repro.training.tracking.release_interrupted_writes`).
+Every store write goes through `repro.tracking.retry.retry` (the `repro.tracking.client.Tracker`'s). The
+end-status writes after an interrupt first release the store connection that an interrupted write may have left
+open (`repro.tracking.retry.release_interrupted_writes`).
 """
 
 from __future__ import annotations
@@ -33,7 +33,9 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
-from repro.training.tracking import Tracker, counted_run, release_interrupted_writes
+from repro.tracking.client import Tracker
+from repro.tracking.identity import counted_run
+from repro.tracking.retry import release_interrupted_writes
 
 NEW, RESUMED, SKIPPED, BUSY = "new", "resumed", "skipped", "busy"
 

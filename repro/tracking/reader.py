@@ -6,14 +6,15 @@
     found.reason("E9", 0.1)                     # why a (row, fraction) has no finished run, or None
 
 The grid's progress (`repro.grid.sweep`), the tables (`repro.grid.table`) and the figures (`repro.figures`)
-all read the store through `load_runs`, so they agree on which runs count (`repro.training.tracking.counted_run`,
+all read the store through `load_runs`, so they agree on which runs count (`repro.tracking.identity.counted_run`,
 the rule `repro train` skips by) and on what a missing cell says.
-With `keys`, only runs whose run key (`repro.training.tracking.run_key`) is a wanted cell's count; a store
-written before the current run identity is re-keyed first (`upgrade_run_keys`). Without `keys`, every run
-with a `row` tag counts, the newest FINISHED one per (row, fraction, seed).
+With `keys`, only runs whose run key (`repro.tracking.identity.run_key`) is a wanted cell's count; a store
+written before the current run identity is re-keyed first (`repro.tracking.migration.upgrade_run_keys`). Without
+`keys`, every run with a `row` tag counts, the newest FINISHED one per (row, fraction, seed).
 
 Records are read lazily: a run's metric history and artifact list are fetched when first used, so the tables
-cost one query, and the figures fetch what their panels need.
+cost one query, and the figures fetch what their panels need. A record gives a run's files
+(`RunRecord.artifact_file`); the network of exported weights is rebuilt by `repro.training.weights.load_network`.
 """
 
 from __future__ import annotations
@@ -30,15 +31,9 @@ import numpy as np
 import pandas as pd
 
 from repro.experiments import row_index
-from repro.training.tracking import (
-    CONDITION_TAG,
-    DEFAULT_CONDITION,
-    PRECISION_TAG,
-    RUN_KEY_TAG,
-    Tracker,
-    counted_run,
-    upgrade_run_keys,
-)
+from repro.tracking.client import Tracker
+from repro.tracking.identity import CONDITION_TAG, DEFAULT_CONDITION, PRECISION_TAG, RUN_KEY_TAG, counted_run
+from repro.tracking.migration import upgrade_run_keys
 
 # The figure stage downloads hundreds of small artifacts; MLflow's per-file progress bar would bury its own log.
 os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
@@ -191,12 +186,6 @@ class RunRecord:
     def hidden_states(self, name: str) -> dict[str, np.ndarray]:
         """One capture (see docs/training.md for its arrays), downloaded once into the cache folder."""
         return dict(np.load(self.artifact_file(f"hidden_states/{name}.npz")))
-
-    def network(self, which: str = "best") -> tuple[Any, dict[str, Any]]:
-        """The exported network (`checkpoints/<which>.pt`), rebuilt and in eval mode."""
-        from repro.training.weights import load_network
-
-        return load_network(self.artifact_file(f"checkpoints/{which}.pt"))
 
     def artifact_file(self, path: str) -> Path:
         """A local copy of the run's artifact ``path``, downloaded once into the cache folder."""
