@@ -77,6 +77,28 @@ class Missing:
 SCHEDULER_NAMES = {"CosineAnnealingLR": "cosine", "ConstantLR": "constant"}  # conf/scheduler/<name>.yaml
 
 
+class _FromStore:
+    """A `RunRecord` field read from the store on first use where it was not given: a descriptor-typed dataclass
+    field. A value given to the constructor or assigned later wins; otherwise (None, the default) the record's
+    method ``read`` fetches it once, and it is kept."""
+
+    def __init__(self, read: str) -> None:
+        self.read = read
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.slot = f"_{name}_value"
+
+    def __get__(self, record: Any, owner: type | None = None) -> Any:
+        if record is None:
+            return self
+        if record.__dict__.get(self.slot) is None:
+            record.__dict__[self.slot] = getattr(record, self.read)()
+        return record.__dict__[self.slot]
+
+    def __set__(self, record: Any, value: Any) -> None:
+        record.__dict__[self.slot] = None if value is self else value  # the constructor's default: not given
+
+
 @dataclasses.dataclass
 class RunRecord:
     """One run: what it is (row, fraction, seed, condition, ...) and what it produced.
@@ -95,8 +117,8 @@ class RunRecord:
     best: dict[str, float] = dataclasses.field(
         default_factory=dict
     )  # best/* metrics (lowest validation loss)
-    history: pd.DataFrame | None = dataclasses.field(default=None, repr=False, compare=False)
-    artifacts: list[str] | None = dataclasses.field(default=None, repr=False, compare=False)
+    history: pd.DataFrame = dataclasses.field(default=_FromStore("_read_history"), repr=False, compare=False)
+    artifacts: list[str] = dataclasses.field(default=_FromStore("_read_artifacts"), repr=False, compare=False)
     status: str = "FINISHED"
     tags: dict[str, str] = dataclasses.field(default_factory=dict, repr=False)
     metric_keys: list[str] = dataclasses.field(default_factory=list, repr=False)
@@ -206,30 +228,13 @@ class RunRecord:
             raise RuntimeError(f"run {self.run_id} was not loaded from a store")
         return self.tracker
 
+    def _read_history(self) -> pd.DataFrame:
+        """Every epoch metric the run logged (not the system metrics, not the best/* summaries)."""
+        keys = [k for k in self.metric_keys if not k.startswith(("system/", "best/"))]
+        return self._store().history(self.run_id, keys)
 
-def _lazy(name: str, load: Any) -> property:
-    """A dataclass field read from the store on first use when it was not given (None)."""
-    private = f"_{name}_value"
-
-    def get(self: RunRecord) -> Any:
-        if getattr(self, private, None) is None:
-            setattr(self, private, load(self))
-        return getattr(self, private)
-
-    def put(self: RunRecord, value: Any) -> None:
-        setattr(self, private, value)
-
-    return property(get, put)
-
-
-def _history(record: RunRecord) -> pd.DataFrame:
-    """Every epoch metric the run logged (not the system metrics, not the best/* summaries)."""
-    keys = [k for k in record.metric_keys if not k.startswith(("system/", "best/"))]
-    return record._store().history(record.run_id, keys)
-
-
-RunRecord.history = _lazy("history", _history)  # type: ignore[assignment]
-RunRecord.artifacts = _lazy("artifacts", lambda r: r._store().list_artifacts(r.run_id))  # type: ignore[assignment]
+    def _read_artifacts(self) -> list[str]:
+        return self._store().list_artifacts(self.run_id)
 
 
 @dataclasses.dataclass
