@@ -1,6 +1,6 @@
 # The callbacks of a training run, in the order Lightning calls them (repro.training.callbacks,
 # repro.training.convergence). `repro.training.build.callbacks_from_config` instantiates each entry; a key set to
-# ??? is given at fit time: `run` (the run's `repro.training.tracked_run.TrackedRun`: its MLflow run and checkpoint
+# ??? is given at fit time: `run` (the run's `repro.tracking.lifecycle.TrackedRun`: its MLflow run and checkpoint
 # folder) and `dirpath` (that checkpoint folder). An entry set to null is left out (`callbacks.rng_state=null`).
 metrics:                        # every epoch's metrics, the best epoch's as best/*, the confusion matrices
   _target_: repro.training.callbacks.EpochMetricsLogger
