@@ -55,7 +55,7 @@ def dataset_condition(cfg: Mapping[str, Any]) -> str:
     return str((cfg.get("dataset") or {}).get("conditions") or DEFAULT_CONDITION)
 
 
-def _settings(section: Mapping[str, Any] | None, leave_out: tuple[str, ...] = ()) -> dict[str, Any]:
+def _section(section: Mapping[str, Any] | None, leave_out: tuple[str, ...] = ()) -> dict[str, Any]:
     # `_target_` stays: another optimiser, network or data class is another experiment.
     return {k: v for k, v in (section or {}).items() if k not in leave_out}
 
@@ -69,7 +69,7 @@ def run_identity(cfg: Mapping[str, Any], dataset_fingerprint: str) -> dict[str, 
     """What defines a run, from its resolved config (a plain dict) and its dataset's content hash: what
     docs/training.md "Run identity" lists (the cell, the data, model, optim, scheduler and trainer sections less
     `NOT_IDENTITY`, the dataset's content hash, the code's version)."""
-    data = _settings(cfg.get("data"), NOT_IDENTITY["data"])
+    data = _section(cfg.get("data"), NOT_IDENTITY["data"])
     identity = {
         "row": str(cfg.get("row")),
         "fraction": float(data.pop("fraction")),
@@ -80,9 +80,9 @@ def run_identity(cfg: Mapping[str, Any], dataset_fingerprint: str) -> dict[str, 
             "max_count": int((cfg.get("dataset") or {}).get("max_count", 10)),
         },
         "data": data,
-        "model": _without_defaults(_settings(cfg.get("model"), NOT_IDENTITY["model"]), "model"),
-        "optim": _settings(cfg.get("optim")),
-        "scheduler": _settings(cfg.get("scheduler")),
+        "model": _without_defaults(_section(cfg.get("model"), NOT_IDENTITY["model"]), "model"),
+        "optim": _section(cfg.get("optim")),
+        "scheduler": _section(cfg.get("scheduler")),
         "trainer": _trainer_identity(cfg.get("trainer")),
         "code": {"training": TRAINING_CODE_VERSION, "cache": CACHE_VERSION},
     }
@@ -104,7 +104,7 @@ def _early_stop_identity(spec: Mapping[str, Any] | None) -> dict[str, Any] | Non
 def _trainer_identity(section: Mapping[str, Any] | None) -> dict[str, Any]:
     """The trainer settings of the identity, precision as this machine runs it (`auto-bf16` is bf16-mixed on a
     CPU with native bf16 and 32-true elsewhere: different numbers, so different runs)."""
-    resolved = _settings(section, NOT_IDENTITY["trainer"])
+    resolved = _section(section, NOT_IDENTITY["trainer"])
     if resolved.get("precision") == "auto-bf16":
         resolved["precision"] = settings.trainer_precision(section or {})
     return resolved
