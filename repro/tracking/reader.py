@@ -6,14 +6,15 @@
     found.reason("E9", 0.1)                     # why a (row, fraction) has no finished run, or None
 
 The grid's progress (`repro.grid.sweep`), the tables (`repro.grid.table`) and the figures (`repro.figures`)
-all read the store through `load_runs`, so they agree on which runs count (`repro.training.tracking.counted_run`,
+all read the store through `load_runs`, so they agree on which runs count (`repro.tracking.identity.counted_run`,
 the rule `repro train` skips by) and on what a missing cell says.
-With `keys`, only runs whose run key (`repro.training.tracking.run_key`) is a wanted cell's count; a store
-written before the current run identity is re-keyed first (`upgrade_run_keys`). Without `keys`, every run
-with a `row` tag counts, the newest FINISHED one per (row, fraction, seed).
+With `keys`, only runs whose run key (`repro.tracking.identity.run_key`) is a wanted cell's count; a store
+written before the current run identity is re-keyed first (`repro.tracking.migration.upgrade_run_keys`). Without
+`keys`, every run with a `row` tag counts, the newest FINISHED one per (row, fraction, seed).
 
 Records are read lazily: a run's metric history and artifact list are fetched when first used, so the tables
-cost one query, and the figures fetch what their panels need.
+cost one query, and the figures fetch what their panels need. A record gives a run's files
+(`RunRecord.artifact_file`); the network of exported weights is rebuilt by `repro.training.weights.load_network`.
 """
 
 from __future__ import annotations
@@ -30,15 +31,9 @@ import numpy as np
 import pandas as pd
 
 from repro.experiments import row_index
-from repro.training.tracking import (
-    CONDITION_TAG,
-    DEFAULT_CONDITION,
-    PRECISION_TAG,
-    RUN_KEY_TAG,
-    Tracker,
-    counted_run,
-    upgrade_run_keys,
-)
+from repro.tracking.client import Tracker
+from repro.tracking.identity import CONDITION_TAG, DEFAULT_CONDITION, PRECISION_TAG, RUN_KEY_TAG, counted_run
+from repro.tracking.migration import upgrade_run_keys
 
 # The figure stage downloads hundreds of small artifacts; MLflow's per-file progress bar would bury its own log.
 os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
@@ -82,6 +77,28 @@ class Missing:
 SCHEDULER_NAMES = {"CosineAnnealingLR": "cosine", "ConstantLR": "constant"}  # conf/scheduler/<name>.yaml
 
 
+class _FromStore:
+    """A `RunRecord` field read from the store on first use where it was not given: a descriptor-typed dataclass
+    field. A value given to the constructor or assigned later wins; otherwise (None, the default) the record's
+    method ``read`` fetches it once, and it is kept."""
+
+    def __init__(self, read: str) -> None:
+        self.read = read
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.slot = f"_{name}_value"
+
+    def __get__(self, record: Any, owner: type | None = None) -> Any:
+        if record is None:
+            return self
+        if record.__dict__.get(self.slot) is None:
+            record.__dict__[self.slot] = getattr(record, self.read)()
+        return record.__dict__[self.slot]
+
+    def __set__(self, record: Any, value: Any) -> None:
+        record.__dict__[self.slot] = None if value is self else value  # the constructor's default: not given
+
+
 @dataclasses.dataclass
 class RunRecord:
     """One run: what it is (row, fraction, seed, condition, ...) and what it produced.
@@ -100,8 +117,8 @@ class RunRecord:
     best: dict[str, float] = dataclasses.field(
         default_factory=dict
     )  # best/* metrics (lowest validation loss)
-    history: pd.DataFrame | None = dataclasses.field(default=None, repr=False, compare=False)
-    artifacts: list[str] | None = dataclasses.field(default=None, repr=False, compare=False)
+    history: pd.DataFrame = dataclasses.field(default=_FromStore("_read_history"), repr=False, compare=False)
+    artifacts: list[str] = dataclasses.field(default=_FromStore("_read_artifacts"), repr=False, compare=False)
     status: str = "FINISHED"
     tags: dict[str, str] = dataclasses.field(default_factory=dict, repr=False)
     metric_keys: list[str] = dataclasses.field(default_factory=list, repr=False)
@@ -192,12 +209,6 @@ class RunRecord:
         """One capture (see docs/training.md for its arrays), downloaded once into the cache folder."""
         return dict(np.load(self.artifact_file(f"hidden_states/{name}.npz")))
 
-    def network(self, which: str = "best") -> tuple[Any, dict[str, Any]]:
-        """The exported network (`checkpoints/<which>.pt`), rebuilt and in eval mode."""
-        from repro.training.weights import load_network
-
-        return load_network(self.artifact_file(f"checkpoints/{which}.pt"))
-
     def artifact_file(self, path: str) -> Path:
         """A local copy of the run's artifact ``path``, downloaded once into the cache folder."""
         tracker = self._store()
@@ -217,30 +228,13 @@ class RunRecord:
             raise RuntimeError(f"run {self.run_id} was not loaded from a store")
         return self.tracker
 
+    def _read_history(self) -> pd.DataFrame:
+        """Every epoch metric the run logged (not the system metrics, not the best/* summaries)."""
+        keys = [k for k in self.metric_keys if not k.startswith(("system/", "best/"))]
+        return self._store().history(self.run_id, keys)
 
-def _lazy(name: str, load: Any) -> property:
-    """A dataclass field read from the store on first use when it was not given (None)."""
-    private = f"_{name}_value"
-
-    def get(self: RunRecord) -> Any:
-        if getattr(self, private, None) is None:
-            setattr(self, private, load(self))
-        return getattr(self, private)
-
-    def put(self: RunRecord, value: Any) -> None:
-        setattr(self, private, value)
-
-    return property(get, put)
-
-
-def _history(record: RunRecord) -> pd.DataFrame:
-    """Every epoch metric the run logged (not the system metrics, not the best/* summaries)."""
-    keys = [k for k in record.metric_keys if not k.startswith(("system/", "best/"))]
-    return record._store().history(record.run_id, keys)
-
-
-RunRecord.history = _lazy("history", _history)  # type: ignore[assignment]
-RunRecord.artifacts = _lazy("artifacts", lambda r: r._store().list_artifacts(r.run_id))  # type: ignore[assignment]
+    def _read_artifacts(self) -> list[str]:
+        return self._store().list_artifacts(self.run_id)
 
 
 @dataclasses.dataclass
