@@ -15,7 +15,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
-from repro.figures import compute, fig5, table2, untrained  # noqa: E402
+from repro.analysis import JPCA_VARIANTS  # noqa: E402
+from repro.figures import fig5, table2, untrained  # noqa: E402
 from repro.reference import REFERENCE_DIR  # noqa: E402
 from tests.test_figures import fake_run, rotating_capture  # noqa: E402
 
@@ -50,7 +51,7 @@ def test_step_matched_state_separates_drift_from_count():
     assert at_final["rsa_rho"] > 0.8  # the drift orders the counts at their true final step
     assert abs(at_padded["rsa_rho"]) < 0.5  # after the same 10 steps nothing is left
     # the jPCA fits use all 11 steps: only the phase depends on the state step
-    for method in compute.JPCA_VARIANTS:
+    for method in JPCA_VARIANTS:
         assert at_final[f"r2_{method}"] == at_padded[f"r2_{method}"]
         assert at_final[f"quality_{method}"] == at_padded[f"quality_{method}"]
     assert set(table2.STEP_DEPENDENT) < set(table2.VALUE_COLUMNS)
@@ -87,7 +88,7 @@ def test_table2_has_baseline_and_step_matched_columns(tmp_path):
     assert cells[7] == f"{e3['rsa_rho_baseline']:.2f}" and cells[8] == f"{e3['rsa_rho_step_matched']:.2f}"
     assert "epoch 1: a near-untrained network" in md
     # the jPCA-methods table: every method, trained / baseline (/ step-matched for the phase)
-    for method in compute.JPCA_VARIANTS:
+    for method in JPCA_VARIANTS:
         assert f"R² ({method})" in md and f"phase r ({method})" in md
     methods_row = next(line for line in md.splitlines() if line.startswith("| E3, L1, 10% |"))
     expected = f"{e3['phase_r_churchland']:.2f} / {e3['phase_r_churchland_baseline']:.2f} / "
@@ -147,7 +148,7 @@ def test_headline_rows_give_trained_baseline_and_step_matched_values():
         capture_of,
         "true_final",
         paper,
-        compute.JPCA_VARIANTS,
+        JPCA_VARIANTS,
     )
     head = rows.frame().set_index("quantity")
     # detector shares: the baseline is the first captures' analysis, the step-matched the trained at step 10
@@ -159,7 +160,7 @@ def test_headline_rows_give_trained_baseline_and_step_matched_values():
     assert head.loc["RSA ρ, highest condition", "baseline"] == pytest.approx(
         table.loc[table["n_seeds"] > 0, "rsa_rho_baseline"].max()
     )
-    for method in compute.JPCA_VARIANTS:
+    for method in JPCA_VARIANTS:
         line = head.loc[f"phase vs count r (10%, {method})"]
         l1 = extra["step_matched"].query("layer == 'L1'")
         assert line["step_matched"] == pytest.approx(l1[f"phase_r_{method}"].mean())

@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from repro.analysis import visual_pca
 from repro.claims import rules as R
 from repro.claims.catalogue import Claim, claims
 from repro.claims.evidence import Evidence
@@ -239,8 +240,8 @@ def test_number_line_for_e3_and_a_u_for_v1_against_the_earliest_capture():
     out = judge(11, Evidence("c", ok), "E3, V1")
     assert out.verdict == R.REPRODUCED and out.null_verdict != R.REPRODUCED, out.reason
     assert "E3 ordinality ρ 1.00" in out.reason and "E3 - V1 linearity index" in out.reason
-    # the statistic is the one Fig. 2d prints (compute.visual_pca, one place)
-    lin = [compute.visual_pca(r.captures["best"], "final")[0].linearity_index_ for r in ok[2:]]
+    # the statistic is the one Fig. 2d prints (repro.analysis.visual_pca, one place)
+    lin = [visual_pca(r.captures["best"], "final")[0].linearity_index_ for r in ok[2:]]
     assert f"V1 linearity index {np.mean(lin):.2f}" in out.reason and max(lin) < R.U_INDEX
     # V1 on a line too: no U, no difference in linearity (its earliest captures on a line as well, so that the
     # null fails every part: not the verdict of the trained runs)

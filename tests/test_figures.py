@@ -18,7 +18,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
-from repro.analysis import JPCA, NumberSelectivity  # noqa: E402
+from repro.analysis import JPCA, NumberSelectivity, fit_jpca, sequence_states  # noqa: E402
 from repro.experiments import row as catalogue_row
 from repro.figures import compute, fig2, fig5, plots, table2  # noqa: E402
 from repro.figures.style import PanelStatus, missing_panel, save_figure  # noqa: E402
@@ -175,13 +175,13 @@ def test_per_number_curves_draw_the_seed_mean_of_each_count():
 
 def test_sequence_states_true_final_and_padded_last_step():
     cap = rotating_capture()
-    true_final = compute.sequence_states(cap, "hidden_layer1", "true_final")
-    padded = compute.sequence_states(cap, "hidden_layer1", "padded_last")
+    true_final = sequence_states(cap, "hidden_layer1", "true_final")
+    padded = sequence_states(cap, "hidden_layer1", "padded_last")
     H = cap["hidden_layer1"].astype(float)
     np.testing.assert_array_equal(true_final, H[np.arange(H.shape[0]), cap["ball_count"]])
     np.testing.assert_array_equal(padded, H[:, -1])
     with pytest.raises(ValueError):
-        compute.sequence_states(cap, "hidden_layer1", "middle")
+        sequence_states(cap, "hidden_layer1", "middle")
 
 
 def test_example_units_spread_over_low_mid_high_preferred_counts():
@@ -198,7 +198,7 @@ def test_example_units_spread_over_low_mid_high_preferred_counts():
 
 def test_dynamics_panels_draw_a_fitted_jpca():
     cap = rotating_capture()
-    fit = compute.fit_jpca(cap, "hidden_layer1", "churchland")
+    fit = fit_jpca(cap, "hidden_layer1", "churchland")
     assert isinstance(fit, JPCA) and fit.phase_slope_deg_per_count_ > 0
     fig, ax_dyn = plt.subplots(1, 3)
     ax3d = fig.add_subplot(2, 2, 4, projection="3d")

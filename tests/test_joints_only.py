@@ -236,7 +236,7 @@ def test_a_joints_only_run_trains_end_to_end_with_its_own_key(tmp_path, monkeypa
 def test_the_encoder_pca_of_a_joints_only_capture_is_refused_in_one_line() -> None:
     import numpy as np
 
-    from repro.figures.compute import visual_pca
+    from repro.analysis.captures import visual_pca
 
     capture = {
         "visual_features": np.zeros((0, 256), np.float16),

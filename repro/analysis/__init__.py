@@ -1,9 +1,18 @@
 """Neural and representational analyses of the paper (Fig. 2d, Fig. 5, Table 2) on plain numpy arrays.
 
-No file I/O and no plotting here: estimators take arrays, ``fit`` returns ``self``, results end with ``_``.
+No file I/O and no plotting here: estimators take arrays, ``fit`` returns ``self``, results end with ``_``;
+`captures` selects a run's capture arrays (hidden state per sequence, jPCA per method, visual PCA) for them.
 Definitions, defaults and the official-code variants are documented in docs/analysis.md.
 """
 
+from repro.analysis.captures import (
+    JPCA_VARIANTS,
+    STATE_STEPS,
+    final_frame_mask,
+    fit_jpca,
+    sequence_states,
+    visual_pca,
+)
 from repro.analysis.geometry import (
     AdjacentDistances,
     RatioDistances,
@@ -41,6 +50,8 @@ __all__ = [
     "JPCA",
     "JPCA_METHODS",
     "JPCASettings",
+    "JPCA_VARIANTS",
+    "STATE_STEPS",
     "AdjacentDistances",
     "LineFit",
     "MonotonicDetectors",
@@ -51,7 +62,9 @@ __all__ = [
     "adjacent_distance_fits",
     "condition_mean_trajectories",
     "count_means",
+    "final_frame_mask",
     "fit_hidden_states",
+    "fit_jpca",
     "curve_descriptors",
     "fit_skew_symmetric",
     "linear_fit",
@@ -63,6 +76,8 @@ __all__ = [
     "representational_dissimilarity",
     "rotation_quality",
     "selectivity_index",
+    "sequence_states",
     "spearman_rho_a",
     "trial_spearman",
+    "visual_pca",
 ]

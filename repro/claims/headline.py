@@ -168,7 +168,7 @@ def rsa_weber(ev: Evidence) -> Outcome:
 
 def jpca_methods(ev: Evidence) -> list[str]:
     """The jPCA methods the headline has phase-vs-count lines for (official first); ["official"] without any."""
-    from repro.figures.compute import JPCA_VARIANTS
+    from repro.analysis import JPCA_VARIANTS
 
     have = [m for m in JPCA_VARIANTS if ev.headline and any(q.endswith(f", {m})") for q in ev.headline)]
     return have or ["official"]

@@ -2,7 +2,7 @@
 
 Claim 10 reads the per-sequence share of Grad-CAM mass on the visited ball (`repro.figures.ball_attention`,
 simulated data only), its null the same rule on untrained networks of the same configurations; claim 11 the
-visual encoder's number-line statistic of Fig. 2d (`compute.visual_pca`), its null the earliest captures. Both
+visual encoder's number-line statistic of Fig. 2d (`repro.analysis.visual_pca`), its null the earliest captures. Both
 are gated on the rows' accuracy at the default reading.
 """
 
@@ -109,8 +109,8 @@ def ball_attention(ev: Evidence) -> Outcome:
 # --- claim 11 ----------------------------------------------------------------------------------------------
 def curve_shape(ev: Evidence, run: RunRecord, capture: str = "best") -> dict[str, float]:
     """Ordinality ρ and linearity index of the class-mean curve in the PCA plane of ``run``'s encoder features
-    at the final real frames (`compute.visual_pca`, Fig. 2d) of its best or earliest ("first") capture."""
-    from repro.figures.compute import visual_pca
+    at the final real frames (`repro.analysis.visual_pca`, Fig. 2d) of its best or earliest ("first") capture."""
+    from repro.analysis import visual_pca
 
     def shape() -> dict[str, float]:
         name = capture if capture == "best" else first_capture(run)

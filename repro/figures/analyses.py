@@ -4,7 +4,7 @@
     cache.fit(run, "official", layer="hidden_layer2", step="true_final")   # a fitted jPCA (official variant)
     cache.fit(run, "units", layer="hidden_layer2", step="true_final")      # compute.unit_analysis
     cache.fit(run, "geometry", layer="hidden_layer1", step="true_final")   # compute.geometry_analysis
-    cache.fit(run, "visual_pca", step="final")                             # compute.visual_pca (step: pca_frames)
+    cache.fit(run, "visual_pca", step="final")                             # analysis.visual_pca (step: pca_frames)
 
 A fit is keyed by (run, capture, layer, step, method) and kept, so a run that feeds several panels (Fig. 5h-k
 and the supplementary jPCA grid, say) is fitted once. An analysis that cannot run on the capture raises its
@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from repro.analysis import JPCA_VARIANTS, fit_jpca, visual_pca
 from repro.figures import compute
-from repro.figures.compute import JPCA_VARIANTS
 from repro.store import RunRecord
 
 CAPTURES = ("last", "best", "first")  # which hidden-state capture of each run the figures analyse
@@ -62,7 +62,7 @@ class Captures:
 
 
 def _jpca(arrays: Capture, layer: str | None, step: str | None, method: str) -> Any:
-    return compute.fit_jpca(arrays, str(layer), method, str(step))
+    return fit_jpca(arrays, str(layer), method, str(step))
 
 
 def _units(arrays: Capture, layer: str | None, step: str | None, method: str) -> Any:
@@ -74,7 +74,7 @@ def _geometry(arrays: Capture, layer: str | None, step: str | None, method: str)
 
 
 def _visual_pca(arrays: Capture, layer: str | None, step: str | None, method: str) -> Any:
-    return compute.visual_pca(arrays, str(step))
+    return visual_pca(arrays, str(step))
 
 
 ANALYSES: dict[str, Analysis] = {"units": _units, "geometry": _geometry, "visual_pca": _visual_pca}

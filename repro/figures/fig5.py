@@ -6,7 +6,7 @@ geometry (d-f from paper "Layer2" = bottom LSTM layer, g across conditions from 
 top layer, one row per data fraction).
 
 Drawing only: the panel functions draw the fitted quantities they are given (`repro.figures.compute`:
-`unit_analysis`, `geometry_analysis`; the jPCA fits of `compute.fit_jpca`).
+`unit_analysis`, `geometry_analysis`; the jPCA fits of `repro.analysis.captures.fit_jpca`).
 """
 
 from __future__ import annotations

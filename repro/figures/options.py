@@ -5,8 +5,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+from repro.analysis import JPCA_VARIANTS, STATE_STEPS
 from repro.figures.analyses import CAPTURES
-from repro.figures.compute import JPCA_VARIANTS, STATE_STEPS
 
 
 @dataclasses.dataclass(frozen=True)

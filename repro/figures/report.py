@@ -15,9 +15,10 @@ from typing import Any
 
 import pandas as pd
 
+from repro.analysis import JPCA_VARIANTS
 from repro.experiments import CURVE
 from repro.experiments import READ_ACC as ACC
-from repro.figures import compute, table2, untrained
+from repro.figures import table2, untrained
 from repro.figures.analyses import Captures
 from repro.figures.figure_map import FIGURES, SPECS, family
 from repro.figures.sources import store_provenance
@@ -146,7 +147,7 @@ def headline_numbers(
     rows = untrained.HeadlineRows()
     untrained.representational_rows(
         rows, table, {"trained": per_run, **(baseline_runs or {})}, e3, capture_of, options.state_step, paper,
-        compute.JPCA_VARIANTS,
+        JPCA_VARIANTS,
     )  # fmt: skip
     untrained.accuracy_rows(rows, runs, capture_of, paper_acc, ACC, CURVE)
     return rows.frame()

@@ -31,9 +31,8 @@ import numpy as np
 import pandas as pd
 
 from repro.aggregate import seed_stats
-from repro.analysis import RepresentationalSimilarity
+from repro.analysis import JPCA_VARIANTS, RepresentationalSimilarity, fit_jpca, sequence_states
 from repro.experiments import rows_in
-from repro.figures.compute import JPCA_VARIANTS, fit_jpca, sequence_states
 from repro.reference import FRACTIONS, by_fraction
 
 TABLE2_ROWS = rows_in("table2")

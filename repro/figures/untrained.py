@@ -29,6 +29,7 @@ import numpy as np
 import pandas as pd
 
 from repro.aggregate import seed_stats
+from repro.analysis import fit_jpca
 from repro.figures import compute
 from repro.figures.style import pct
 from repro.readings import metric_label
@@ -196,12 +197,12 @@ def representational_rows(
 
 
 def jpca_or_reason(capture: Capture | None, layer: str, method: str, step: str) -> Any:
-    """The jPCA fit of a baseline capture (`compute.fit_jpca`), or why there is none (a string)."""
+    """The jPCA fit of a baseline capture (`repro.analysis.captures.fit_jpca`), or why there is none (a string)."""
 
     if capture is None:
         return "no earliest capture"
     try:
-        return compute.fit_jpca(capture, layer, method, step)
+        return fit_jpca(capture, layer, method, step)
     except ValueError as err:
         return str(err)
 
