@@ -34,9 +34,10 @@ def test_seed_values_keeps_every_run_that_logged_the_metric():
 
 
 def test_the_tables_figures_and_claims_share_it():
-    from repro.claims import evidence
-    from repro.figures import plots, table2, untrained
+    from repro.figures import plots, untrained
     from repro.grid import table
+    from repro.reporting import table2
+    from repro.reporting.claims import evidence
 
     assert table.seed_stats is plots.seed_stats is table2.seed_stats is evidence.seed_stats is seed_stats
     assert plots.seed_values is evidence.seed_values is seed_values

@@ -16,8 +16,10 @@ import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
 from repro.analysis import JPCA_VARIANTS  # noqa: E402
-from repro.figures import fig5, table2, untrained  # noqa: E402
+from repro.figures import fig5, untrained  # noqa: E402
 from repro.reference import REFERENCE_DIR  # noqa: E402
+from repro.reporting import table2  # noqa: E402
+from repro.reporting.claims import kept  # noqa: E402
 from tests.test_figures import fake_run, rotating_capture  # noqa: E402
 
 PAPER_CSV = REFERENCE_DIR / "paper_table2.csv"
@@ -178,17 +180,17 @@ def test_claim_check_says_whether_the_baseline_already_meets_a_claim(tmp_path):
          "step_matched": math.nan, "where": "E3"},
     ])  # fmt: skip
     frame.to_csv(tmp_path / "headline.csv", index=False)
-    check = untrained.claim_check(tmp_path / "headline.csv", "RSA ρ, lowest condition", lambda v: v >= 0.66)
+    check = kept.claim_check(tmp_path / "headline.csv", "RSA ρ, lowest condition", lambda v: v >= 0.66)
     assert check["trained"] and check["baseline"] and check["step_matched"]
     assert check["values"].baseline == pytest.approx(0.72)
-    values = untrained.baseline_values(frame)
+    values = kept.baseline_values(frame)
     phase = values["phase vs count r (10%, churchland)"]
     assert phase.baseline_meets(lambda r: r >= 0.873) is True
     assert phase.meets(lambda r: r >= 0.873) == {"trained": False, "baseline": True, "step_matched": None}
     with pytest.raises(KeyError, match="no headline quantity"):
-        untrained.claim_check(frame, "accuracy", lambda v: v > 0)
+        kept.claim_check(frame, "accuracy", lambda v: v > 0)
     with pytest.raises(ValueError, match="lacks the columns"):
-        untrained.baseline_values(frame.drop(columns=["baseline"]))
+        kept.baseline_values(frame.drop(columns=["baseline"]))
 
 
 def test_first_capture_accuracy_reads_the_history_at_the_capture_epoch():

@@ -11,14 +11,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from repro.claims import rules as R
-from repro.claims.catalogue import claims
-from repro.claims.curves import latent_period
-from repro.claims.evidence import Evidence
-from repro.claims.report import evaluate, write_claims
 from repro.experiments import ACC, MSE
 from repro.experiments import row as catalogue_row
-from repro.figures.untrained import QuantityBaselines
+from repro.reporting.claims import rules as R
+from repro.reporting.claims.catalogue import claims
+from repro.reporting.claims.curves import latent_period
+from repro.reporting.claims.evidence import Evidence
+from repro.reporting.claims.kept import QuantityBaselines
+from repro.reporting.claims.report import evaluate, write_claims
 from repro.stats import Interval
 from repro.store import RunRecord
 from repro.training.convergence import RULE_VERSION
@@ -222,7 +222,7 @@ def test_not_converged_unknown_convergence_few_seeds_or_other_sequences_are_not_
     out = verdict(1, Evidence("c", other))
     assert out.verdict == R.NOT_TESTABLE and "different validation sets" in out.reason
     # a diagnosis that could not be made is not "converged", and says why
-    from repro.claims import evidence
+    from repro.reporting.claims import evidence
     from repro.training.convergence import Diagnosis
 
     monkeypatch.setattr(evidence, "run_convergence", lambda r: Diagnosis.of_error(OSError("no history")))

@@ -13,11 +13,11 @@ import pandas as pd
 import pytest
 
 from repro.analysis import visual_pca
-from repro.claims import rules as R
-from repro.claims.catalogue import Claim, claims
-from repro.claims.evidence import Evidence
-from repro.claims.report import evaluate, write_claims
 from repro.figures import ball_attention, compute
+from repro.reporting.claims import rules as R
+from repro.reporting.claims.catalogue import Claim, claims
+from repro.reporting.claims.evidence import Evidence
+from repro.reporting.claims.report import evaluate, write_claims
 from tests.test_claims import N_SEQ, PAPER, CapturedRun, capture, headline, rotation, run
 
 

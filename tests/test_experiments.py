@@ -117,9 +117,10 @@ def test_the_papers_csv_lists_exactly_the_paper_rows_with_their_design():
 
 
 def test_grid_rows_tables_and_figures_derive_from_the_catalogue():
-    from repro.figures import fig3, fig4, table2
+    from repro.figures import fig3, fig4
     from repro.figures.figure_map import SPECS
     from repro.figures.style import row_colour as figure_colour
+    from repro.reporting import table2
 
     assert list(compose("train", ["profile=paper"]).grid.rows) == list(PAPER_ROWS)
     assert {r.name: figure_colour(r.name) for r in ROWS} == {r.name: r.colour for r in ROWS}

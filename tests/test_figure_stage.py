@@ -142,3 +142,4 @@ def test_make_only_orchestrates():
     assert len(text.splitlines()) < 250
     for name in ("fig2", "fig3", "fig4", "fig5", "supplementary", "table2", "compute", "analyses", "claims"):
         assert f"repro.figures.{name}" not in text and f"import {name}" not in text, name
+    assert "repro.reporting" not in text  # Table 2 and the claims: through the builders and the report

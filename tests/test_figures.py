@@ -20,8 +20,9 @@ import pytest  # noqa: E402
 
 from repro.analysis import JPCA, NumberSelectivity, fit_jpca, sequence_states  # noqa: E402
 from repro.experiments import row as catalogue_row
-from repro.figures import compute, fig2, fig5, plots, table2  # noqa: E402
+from repro.figures import compute, fig2, fig5, plots  # noqa: E402
 from repro.figures.style import PanelStatus, missing_panel, save_figure  # noqa: E402
+from repro.reporting import table2  # noqa: E402
 from repro.store import RunRecord  # noqa: E402
 
 

@@ -3,7 +3,7 @@ module level or inside a function): each module imports only modules of its own 
 two modules import each other.
 
 The layers, lowest first, follow the data flow (simulate -> dataset -> DataModule -> LightningModule -> MLflow ->
-analyses -> figures):
+analyses -> tables and claims -> figures):
 
 1. base: `repro.config`, `repro.kinds` (the model kinds), `repro.process`, `repro.progress`, `repro.provenance`,
    `repro.readings`, `repro.stats`,
@@ -14,9 +14,11 @@ analyses -> figures):
 5. training: the LightningModule, the Trainer, the MLflow writer (`repro.training.tracking`);
 6. runs: the store's reader (`repro.store`) and the grid (its cells, the sweep, the GPU check, the studies,
    Table 1), which read what training wrote;
-7. analysis: jPCA, selectivity, geometry;
-8. figures: the figure stage and the claims (`repro.claims`, the verdicts it writes beside the figures);
-9. commands: `repro.cli`.
+7. analysis: jPCA, selectivity, geometry, a run's capture to them (`repro.analysis.captures`);
+8. reporting: Table 2 (`repro.reporting.table2`) and the claims (`repro.reporting.claims`): the tables and
+   verdicts, from the store's runs and the analyses;
+9. figures: the figure stage, which draws the figures and writes Table 2 and the claims beside them;
+10. commands: `repro.cli`.
 """
 
 from __future__ import annotations
@@ -36,7 +38,8 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("training", ("repro.training",)),
     ("runs", ("repro.store", "repro.grid")),
     ("analysis", ("repro.analysis",)),
-    ("figures", ("repro.figures", "repro.claims")),
+    ("reporting", ("repro.reporting",)),
+    ("figures", ("repro.figures",)),
     ("commands", ("repro.cli",)),
 ]  # fmt: skip
 

@@ -1,15 +1,16 @@
-"""The figure stage: the paper's figures and Table 2 regenerated from the tracked runs (docs/figures.md).
+"""The figure stage: the paper's figures regenerated from the tracked runs (docs/figures.md), with Table 2 and
+the claims written beside them through `repro.reporting`.
 
 Layers, each importing only those before it:
 
 - sources: `repro.store.load_runs` (the runs), `sources` (networks, frames, the set-up render, the dataset's
   counts, the paper's values);
 - compute: `compute` (runs and capture arrays -> frames, arrays, fitted analyses; no drawing) and `analyses`
-  (the cache that computes each fit of a run once); `table2` and `untrained` (Table 2 and the near-untrained
-  baseline's headline rows);
+  (the cache that computes each fit of a run once); `untrained` (the near-untrained baseline's headline rows);
+  Table 2 and the claims are `repro.reporting`, which the stage calls;
 - drawing: `style`, `plots` (panels shared by several figures), `fig2` ... `fig5`, `supplementary`;
 - assembly and report: `figure_map` (which runs feed which panel), `builders` (one builder per figure file),
-  `report` (README, manifest, headline, and claims.md through `repro.claims`);
+  `report` (README, manifest, headline, and claims.md through `repro.reporting.claims`);
 - `make.make_figures` orchestrates, `command.main(cfg)` is the `repro figures` command, `options` the choices.
 """
 

@@ -7,7 +7,7 @@ computed (nor could the paper, which shows the maps only). For every seed of E3 
 runs the figure stage's Grad-CAM (`compute.final_frame_gradcam`, as Fig. 2c) on every validation sequence at its
 final real frame, where the visited ball is the last one, and scores each map with `compute.visited_ball_share`,
 for the run's best weights and for an untrained network of the same configuration, initialised with the run's
-seed (the claim's untrained baseline: runs keep no early weights). The table is what `repro.claims.maps`
+seed (the claim's untrained baseline: runs keep no early weights). The table is what `repro.reporting.claims.maps`
 judges; it is kept as `gradcam_shares_<condition>.csv` beside the claims, like the headline numbers.
 """
 
@@ -24,12 +24,12 @@ import numpy as np
 import pandas as pd
 
 from repro.figures import compute
+from repro.reporting.claims.kept import SHARE_COLUMNS as COLUMNS
 from repro.store import RunRecord
 
 ROWS = ("E3", "V1")  # embodied against vision-only, the comparison of claim 10
 FRACTION = 0.1
 WEIGHTS = ("trained", "untrained")
-COLUMNS = ["run_id", "row", "seed", "weights", "sample_id", "layer", "share", "uniform"]
 NO_SIDECAR = (
     "the recordings have no ball positions (only the simulation writes each frame's visited ball, in "
     "{N}_balls/sim/<sample_id>_sim.json; the real data has none), so the share of Grad-CAM on the ball cannot be "
@@ -142,24 +142,3 @@ def attention_table(
     if not parts:
         return "; ".join(why) or "no Grad-CAM shares"
     return pd.concat(parts, ignore_index=True)[COLUMNS]
-
-
-def write_table(table: pd.DataFrame | str, path: Path) -> None:
-    """Keep the table (or its reason, as one line with only ``reason`` set) for a later claims table."""
-    frame = (
-        table
-        if isinstance(table, pd.DataFrame)
-        else pd.DataFrame([{"reason": table}], columns=[*COLUMNS, "reason"])
-    )
-    frame.to_csv(path, index=False)
-
-
-def read_table(path: Path) -> pd.DataFrame | str:
-    """What `write_table` wrote: the table, or the reason."""
-    frame = pd.read_csv(path, dtype={"run_id": str, "sample_id": str})
-    if "reason" in frame.columns and frame["reason"].notna().any():
-        return str(frame["reason"].dropna().iloc[0])
-    missing = set(COLUMNS) - set(frame.columns)
-    if missing:
-        raise ValueError(f"{path}: no columns {sorted(missing)}")
-    return frame

@@ -18,7 +18,7 @@ from typing import Any
 
 import pandas as pd
 
-from repro.figures import fig2, fig3, fig4, fig5, sources, supplementary, table2, untrained
+from repro.figures import fig2, fig3, fig4, fig5, sources, supplementary, untrained
 from repro.figures.analyses import AnalysisCache, Captures
 from repro.figures.figure_map import (
     SPECS,
@@ -34,6 +34,7 @@ from repro.figures.figure_map import (
 from repro.figures.options import FigureOptions
 from repro.figures.style import PanelStatus, pct
 from repro.reference import FRACTIONS, REFERENCE_DIR
+from repro.reporting import table2
 from repro.store import RunRecord, StoreRuns
 
 Built = tuple[Any, Mapping[str, PanelStatus]]

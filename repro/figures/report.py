@@ -18,11 +18,12 @@ import pandas as pd
 from repro.analysis import JPCA_VARIANTS
 from repro.experiments import CURVE
 from repro.experiments import READ_ACC as ACC
-from repro.figures import table2, untrained
+from repro.figures import untrained
 from repro.figures.analyses import Captures
 from repro.figures.figure_map import FIGURES, SPECS, family
 from repro.figures.sources import store_provenance
 from repro.figures.style import PanelStatus, missing_panel, new_figure, pct, save_figure
+from repro.reporting import table2
 from repro.store import RunRecord
 
 
@@ -108,10 +109,10 @@ def write_claims(
     runs_by_condition: Mapping[str, Sequence[RunRecord]] | None,
     headline: pd.DataFrame,
 ) -> dict[str, Path]:
-    """claims.md / claims.csv (`repro.claims.report`) with this condition's headline numbers; every dataset
+    """claims.md / claims.csv (`repro.reporting.claims.report`) with this condition's headline numbers; every dataset
     condition with runs of the grid, else this one alone."""
-    from repro.claims.report import write_claims as write
     from repro.figures import ball_attention
+    from repro.reporting.claims.report import write_claims as write
 
     by_condition = runs_by_condition or {stage.condition: stage.runs}
     attention = (ball_attention.attention_table(stage.runs, stage.frames_source) if stage.options.gradcam

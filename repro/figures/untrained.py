@@ -12,17 +12,15 @@ capture is in the store for every run (the figure stage reads only the store; ru
 it went through the same validation data, capture code and analysis, and in the cpu grid it is still at the
 majority class. It is near-untrained rather than untrained: its epoch is printed beside it.
 
-`baseline_values(headline)` and `claim_check(...)` let a claims table ask whether the baseline already meets a
-claim. The computation takes captures through plain callables (run -> capture arrays or None), so it does not
-depend on how the figure stage caches them.
+`repro.reporting.claims.kept.baseline_values(headline)` and `claim_check(...)` let a claims table ask whether the
+baseline already meets a claim. The computation takes captures through plain callables (run -> capture arrays or
+None), so it does not depend on how the figure stage caches them.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -33,8 +31,8 @@ from repro.analysis import fit_jpca
 from repro.figures import compute
 from repro.figures.style import pct
 from repro.readings import metric_label
+from repro.reporting.claims.kept import KINDS
 
-KINDS = ("trained", "baseline", "step_matched")
 Capture = Mapping[str, np.ndarray]
 CaptureOf = Callable[[Any], Capture | None]  # RunRecord -> capture arrays, None when the run has none
 
@@ -233,67 +231,3 @@ def first_capture_accuracy(run: Any, capture: Capture | None, metric: str) -> fl
         return math.nan
     value = run.history.loc[epoch, metric]
     return float(value) if value is not None and not pd.isna(value) else math.nan
-
-
-# --- for a claims table ------------------------------------------------------------------------------
-@dataclasses.dataclass(frozen=True)
-class QuantityBaselines:
-    """One headline quantity: the paper's value, ours (trained), the baseline and the step-matched value
-    (seed means; NaN where there is none), and where it was measured."""
-
-    quantity: str
-    paper: Any
-    trained: float
-    baseline: float
-    step_matched: float
-    where: str = ""
-
-    def meets(self, claim: Callable[[float], bool]) -> dict[str, bool | None]:
-        """Whether each value meets ``claim`` (a predicate on one number, e.g. ``lambda r: r >= 0.66``):
-        kind -> True / False, or None where the value is missing."""
-        out: dict[str, bool | None] = {}
-        for kind in KINDS:
-            value = getattr(self, kind)
-            out[kind] = None if value is None or math.isnan(value) else bool(claim(value))
-        return out
-
-    def baseline_meets(self, claim: Callable[[float], bool]) -> bool | None:
-        """True when the near-untrained baseline already meets the claim (so the trained value alone cannot
-        show that it was learned); None when there is no baseline value."""
-        return self.meets(claim)["baseline"]
-
-
-def baseline_values(headline: pd.DataFrame | str | Path) -> dict[str, QuantityBaselines]:
-    """Quantity -> :class:`QuantityBaselines` from a headline table (the DataFrame, or `headline.csv`)."""
-    frame = pd.read_csv(headline) if isinstance(headline, str | Path) else headline
-    missing = {"quantity", "ours", "baseline", "step_matched"} - set(frame.columns)
-    if missing:
-        raise ValueError(
-            f"headline table lacks the columns {sorted(missing)} (written before baselines existed?)"
-        )
-
-    def num(x: Any) -> float:
-        try:
-            return float(x)
-        except (TypeError, ValueError):
-            return math.nan
-
-    return {
-        str(r["quantity"]): QuantityBaselines(
-            str(r["quantity"]), r.get("paper"), num(r["ours"]), num(r["baseline"]), num(r["step_matched"]),
-            str(r.get("where", "")),
-        )
-        for _, r in frame.iterrows()
-    }  # fmt: skip
-
-
-def claim_check(
-    headline: pd.DataFrame | str | Path, quantity: str, claim: Callable[[float], bool]
-) -> dict[str, Any]:
-    """Whether the trained value, the baseline and the step-matched value of ``quantity`` meet ``claim``:
-    {"trained": bool | None, "baseline": ..., "step_matched": ..., "values": QuantityBaselines}.
-    Raises KeyError naming the quantity when the headline has no such line."""
-    values = baseline_values(headline)
-    if quantity not in values:
-        raise KeyError(f"no headline quantity {quantity!r}; known: {sorted(values)}")
-    return {**values[quantity].meets(claim), "values": values[quantity]}

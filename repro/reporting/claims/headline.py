@@ -1,6 +1,6 @@
 """Claims 7-9: the headline's representational numbers in bands around the paper's.
 
-Each part is a band on one headline quantity (`repro.figures.untrained.QuantityBaselines`). Claims 8 and 9 are
+Each part is a band on one headline quantity (`kept.QuantityBaselines`). Claims 8 and 9 are
 judged on the trained value at the true final step and on the step-matched one (padded step 10, where every
 count has had the same number of steps, so the drift of the state with the step cannot pass for count), ω
 on the trained value alone (its fit uses every step). The gate is E3's accuracy at the fraction read; the null
@@ -15,8 +15,8 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from repro import readings
-from repro.claims.evidence import Evidence, pct
-from repro.claims.rules import (
+from repro.reporting.claims.evidence import Evidence, pct
+from repro.reporting.claims.rules import (
     BAND,
     CONTRADICTED,
     FRACTION,

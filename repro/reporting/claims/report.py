@@ -9,9 +9,10 @@ from typing import Any
 import pandas as pd
 
 from repro import readings
-from repro.claims.catalogue import Claim, claims
-from repro.claims.evidence import Evidence
-from repro.claims.rules import (
+from repro.reporting.claims.catalogue import Claim, claims
+from repro.reporting.claims.evidence import Evidence
+from repro.reporting.claims.kept import baseline_values, read_shares, write_shares
+from repro.reporting.claims.rules import (
     BELOW_FLOOR,
     FLOOR_MARGIN_PTS,
     NOT_TESTABLE,
@@ -100,7 +101,7 @@ def render_claims(table: pd.DataFrame, conditions: Sequence[str], note: str = ""
         floor_count(table),
         "",
         "Each claim quotes the paper's sentence, states its rule, and gets its verdict from that rule "
-        '(`repro/claims/`, docs/figures.md "Claims"). A claim is judged only where every model it needs scores '
+        '(`repro/reporting/claims/`, docs/figures.md "Claims"). A claim is judged only where every model it needs scores '
         f"at least {FLOOR_MARGIN_PTS:g} points above the step-only floor of the reading it is judged on (the "
         "accuracy of a predictor that knows only the step number and the prior over counts, "
         "`repro.data.ceilings.floors`; for a model that predicts once per sequence, the majority count); each "
@@ -179,11 +180,9 @@ def write_claims(
     """claims.md / claims.csv in ``out_dir``. ``headline``: the configured condition's headline numbers (also
     saved as `headline_<condition>.csv`, so that a later `make figures` of another condition finds them); the
     other conditions' headline numbers are read from their `headline_<condition>.csv` where present.
-    ``attention``: the configured condition's visited-ball shares of claim 10 (`ball_attention.attention_table`,
-    or why there are none), kept the same way as `gradcam_shares_<condition>.csv`."""
-    from repro.figures import ball_attention
-    from repro.figures.untrained import baseline_values
-
+    ``attention``: the configured condition's visited-ball shares of claim 10
+    (`repro.figures.ball_attention.attention_table`, or why there are none), kept the same way as
+    `gradcam_shares_<condition>.csv` (`kept.write_shares`)."""
     out_dir = Path(out_dir)
     heads: dict[str, Any] = {}
     if headline is not None:
@@ -197,12 +196,12 @@ def write_claims(
                 heads[c] = None
     shares: dict[str, pd.DataFrame | str] = {}
     if attention is not None:
-        ball_attention.write_table(attention, out_dir / f"gradcam_shares_{configured}.csv")
+        write_shares(attention, out_dir / f"gradcam_shares_{configured}.csv")
     for c in runs_by_condition:
         path = out_dir / f"gradcam_shares_{c}.csv"
         if path.is_file():
             try:
-                shares[c] = ball_attention.read_table(path)
+                shares[c] = read_shares(path)
             except ValueError as err:
                 shares[c] = str(err)
     order = [configured, *sorted(c for c in runs_by_condition if c != configured)]

@@ -25,9 +25,9 @@ import pandas as pd
 
 from repro import readings
 from repro.aggregate import seed_stats, seed_values
-from repro.claims.rules import FRACTION, Floor, NotTestable
 from repro.data.ceilings import step_predictor
 from repro.experiments import MSE
+from repro.reporting.claims.rules import FRACTION, Floor, NotTestable
 from repro.store import RunRecord, select
 from repro.training.convergence import STILL_LEARNING, Diagnosis, run_convergence
 
@@ -57,9 +57,9 @@ class Evidence:
 
     condition: str
     runs: Sequence[RunRecord]
-    headline: Mapping[str, Any] | None = None  # quantity -> repro.figures.untrained.QuantityBaselines
-    # claim 10's visited-ball shares (`repro.figures.ball_attention.COLUMNS`), or why there are none (None: not
-    # computed for this condition)
+    headline: Mapping[str, Any] | None = None  # quantity -> repro.reporting.claims.kept.QuantityBaselines
+    # claim 10's visited-ball shares (`kept.SHARE_COLUMNS`), or why there are none (None: not computed for this
+    # condition)
     attention: pd.DataFrame | str | None = None
     _cache: dict[tuple, Any] = dataclasses.field(default_factory=dict, repr=False)
 

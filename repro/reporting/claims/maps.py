@@ -14,9 +14,9 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 
 from repro import readings, stats
-from repro.claims.accuracy import pretrained_rows
-from repro.claims.evidence import Evidence, first_capture, fmt
-from repro.claims.rules import (
+from repro.reporting.claims.accuracy import pretrained_rows
+from repro.reporting.claims.evidence import Evidence, first_capture, fmt
+from repro.reporting.claims.rules import (
     ATTENTION_LAYERS,
     ATTENTION_MARGIN_PTS,
     LINEAR_INDEX,

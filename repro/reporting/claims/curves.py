@@ -17,8 +17,8 @@ import pandas as pd
 from scipy import stats as sps
 
 from repro import readings
-from repro.claims.evidence import Evidence, fmt
-from repro.claims.rules import (
+from repro.reporting.claims.evidence import Evidence, fmt
+from repro.reporting.claims.rules import (
     EARLY_SHARE,
     LATENT_ABOVE_FLOOR_PTS,
     LATENT_MIN_EPOCHS,

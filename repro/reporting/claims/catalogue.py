@@ -8,9 +8,9 @@ import math
 from collections.abc import Callable, Mapping
 
 from repro import readings
-from repro.claims import accuracy, curves, headline, maps
-from repro.claims.evidence import FRAMES_ROW, JOINTS_ROW, Evidence
-from repro.claims.rules import (
+from repro.reporting.claims import accuracy, curves, headline, maps
+from repro.reporting.claims.evidence import FRAMES_ROW, JOINTS_ROW, Evidence
+from repro.reporting.claims.rules import (
     ATTENTION_MARGIN_PTS,
     BAND,
     CONSIDERABLE_PTS,

@@ -15,8 +15,8 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 
 from repro import stats
-from repro.claims.evidence import CLOCK_ROW, FRAMES_ROW, JOINTS_ROW, Evidence, fmt
-from repro.claims.rules import (
+from repro.reporting.claims.evidence import CLOCK_ROW, FRAMES_ROW, JOINTS_ROW, Evidence, fmt
+from repro.reporting.claims.rules import (
     CONSIDERABLE_PTS,
     EQUIVALENCE_LEVEL,
     FRACTION,
@@ -29,7 +29,7 @@ from repro.claims.rules import (
     sign_only,
     superiority,
 )
-from repro.claims.rules import equivalence as equivalent
+from repro.reporting.claims.rules import equivalence as equivalent
 from repro.store import RunRecord, select
 
 Rule = Callable[[stats.Interval, str], Part]
