@@ -40,7 +40,7 @@ MSE = "best/val/joint_mse_x100"  # joint-prediction MSE x10^2 (embodied rows onl
 
 # The tables and figures a row can appear in (`Row.views`, `rows_in`). Every row is in "table1".
 VIEWS = (
-    "table1",  # Table 1 (repro.grid.table): the paper's rows always, other rows once they have runs
+    "table1",  # Table 1 (repro.reporting.table1): the paper's rows always, other rows once they have runs
     "fig2",  # Fig. 2: embodied vs single image, with and without pretraining (bars, curves, PCA, Grad-CAM)
     "fig3",  # Fig. 3: intact vs shuffled joints
     "fig4",  # Fig. 4: the curricula

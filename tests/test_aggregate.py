@@ -35,9 +35,9 @@ def test_seed_values_keeps_every_run_that_logged_the_metric():
 
 def test_the_tables_figures_and_claims_share_it():
     from repro.figures import plots, untrained
-    from repro.grid import table
     from repro.reporting import table2
     from repro.reporting.claims import evidence
+    from repro.reporting.table1 import compute as table
 
     assert table.seed_stats is plots.seed_stats is table2.seed_stats is evidence.seed_stats is seed_stats
     assert plots.seed_values is evidence.seed_values is seed_values

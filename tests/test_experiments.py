@@ -155,7 +155,8 @@ def test_a_new_row_is_one_declaration(monkeypatch, tmp_path: Path):
     """Declare a row beyond the paper: it gets a config that composes, a label, a colour, and a Table 1 line
     with paper value "-" once it has a run; nothing else is edited."""
     from repro.figures.style import row_colour as figure_colour
-    from repro.grid.table import paper_table, write_tables
+    from repro.reporting.table1.compute import paper_table
+    from repro.reporting.table1.write import write_tables
     from repro.training.tracking import Tracker
 
     new = Row("E3-lr", "embodied", False, colour="#123456", variant_of="E3", note="lr 3e-4",

@@ -18,7 +18,8 @@ from mlflow.tracking import MlflowClient
 from scipy import stats
 
 from repro.cli import resolve_profile
-from repro.grid.table import paper_table, write_tables
+from repro.reporting.table1.compute import paper_table
+from repro.reporting.table1.write import write_tables
 from repro.training.tracking import RUN_KEY_TAG, Tracker, open_store
 from tests.conftest import write_fake_dataset
 

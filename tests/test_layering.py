@@ -12,11 +12,11 @@ analyses -> tables and claims -> figures):
 3. data: the dataset, its reader, cache and DataModule, the simulation driver, `repro.overrides`;
 4. models: the networks;
 5. training: the LightningModule, the Trainer, the MLflow writer (`repro.training.tracking`);
-6. runs: the store's reader (`repro.store`) and the grid (its cells, the sweep, the GPU check, the studies,
-   Table 1), which read what training wrote;
+6. runs: the store's reader (`repro.store`) and the grid (its cells, the sweep, the GPU check, the studies),
+   which read what training wrote;
 7. analysis: jPCA, selectivity, geometry, a run's capture to them (`repro.analysis.captures`);
-8. reporting: Table 2 (`repro.reporting.table2`) and the claims (`repro.reporting.claims`): the tables and
-   verdicts, from the store's runs and the analyses;
+8. reporting: Table 1 (`repro.reporting.table1`), Table 2 (`repro.reporting.table2`) and the claims
+   (`repro.reporting.claims`): the tables and verdicts, from the store's runs and the analyses;
 9. figures: the figure stage, which draws the figures and writes Table 2 and the claims beside them;
 10. commands: `repro.cli`.
 """
@@ -128,8 +128,8 @@ def test_the_figures_read_the_papers_table_1_as_table_1_does():
     import numpy as np
 
     from repro.figures.sources import paper_table1
-    from repro.grid.table import paper_table
     from repro.reference import REFERENCE_DIR
+    from repro.reporting.table1.compute import paper_table
 
     acc, mse = paper_table1()
     table = paper_table(REFERENCE_DIR / "paper_table1.csv")

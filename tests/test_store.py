@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from repro.grid.sweep import Cell, grid_status
-from repro.grid.table import write_tables
+from repro.reporting.table1.write import write_tables
 from repro.store import load_runs
 from repro.training.tracked_run import SKIPPED, RunDescription, TrackedRun
 from repro.training.tracking import KEY_SCHEME, KEY_SCHEME_TAG, Tracker
@@ -130,7 +130,7 @@ def test_the_comparisons_bootstrap_interval_on_two_seeds_per_arm():
     percentile interval is [1, 3]; one seed per arm gives no interval."""
     import numpy as np
 
-    from repro.grid.table import bootstrap_ci
+    from repro.stats import bootstrap_ci
 
     assert bootstrap_ci(np.array([1.0, 3.0]), np.array([0.0, 0.0])) == (1.0, 3.0)
     assert all(map(np.isnan, bootstrap_ci(np.array([1.0]), np.array([0.0, 1.0]))))

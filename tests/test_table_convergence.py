@@ -11,7 +11,8 @@ import pandas as pd
 import pytest
 
 from repro.data.ceilings import floors
-from repro.grid.table import every_profile, with_other_profiles, write_tables
+from repro.reporting.table1.runs import every_profile, with_other_profiles
+from repro.reporting.table1.write import write_tables
 from repro.store import RunRecord, StoreRuns, load_runs
 from repro.training.convergence import (
     CONVERGED,

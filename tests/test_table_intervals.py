@@ -1,4 +1,4 @@
-"""Table 1's comparisons carry an interval over validation sequences and seeds (repro/grid/table.py)."""
+"""Table 1's comparisons carry an interval over validation sequences and seeds (repro/reporting/table1/comparisons.py)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 
 from repro import stats
-from repro.grid.table import sequence_interval
+from repro.reporting.table1.comparisons import sequence_interval
 from repro.store import RunRecord
 
 IDS = np.array([f"s{i:03d}" for i in range(60)])

@@ -25,7 +25,7 @@ def main(cfg: Any, overrides: Sequence[str] = ()) -> int:
 
     from repro.data.datamodule import datamodule_from_config
     from repro.grid.sweep import grid_cells
-    from repro.grid.table import condition_runs
+    from repro.reporting.table1.runs import condition_runs
     from repro.training.tracking import Tracker
 
     tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
