@@ -117,9 +117,10 @@ def test_the_papers_csv_lists_exactly_the_paper_rows_with_their_design():
 
 
 def test_grid_rows_tables_and_figures_derive_from_the_catalogue():
-    from repro.figures import fig3, fig4, table2
+    from repro.figures import fig3, fig4
     from repro.figures.figure_map import SPECS
     from repro.figures.style import row_colour as figure_colour
+    from repro.reporting import table2
 
     assert list(compose("train", ["profile=paper"]).grid.rows) == list(PAPER_ROWS)
     assert {r.name: figure_colour(r.name) for r in ROWS} == {r.name: r.colour for r in ROWS}
@@ -154,7 +155,8 @@ def test_a_new_row_is_one_declaration(monkeypatch, tmp_path: Path):
     """Declare a row beyond the paper: it gets a config that composes, a label, a colour, and a Table 1 line
     with paper value "-" once it has a run; nothing else is edited."""
     from repro.figures.style import row_colour as figure_colour
-    from repro.grid.table import paper_table, write_tables
+    from repro.reporting.table1.compute import paper_table
+    from repro.reporting.table1.write import write_tables
     from repro.tracking.client import Tracker
 
     new = Row("E3-lr", "embodied", False, colour="#123456", variant_of="E3", note="lr 3e-4",

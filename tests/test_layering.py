@@ -3,7 +3,8 @@ module level or inside a function): each module imports only modules of its own 
 two modules import each other.
 
 The layers, lowest first, follow the data flow (simulate -> dataset -> DataModule -> LightningModule -> MLflow ->
-analyses -> figures), but for the MLflow store: training writes through it, so it sits below training:
+analyses -> tables and claims -> figures), but for the MLflow store: training writes through it, so it sits below
+training:
 
 1. base: `repro.config`, `repro.kinds` (the model kinds), `repro.process`, `repro.progress`, `repro.provenance`,
    `repro.readings`, `repro.stats`,
@@ -14,10 +15,14 @@ analyses -> figures), but for the MLflow store: training writes through it, so i
 5. tracking: the MLflow store (`repro.tracking`: the retrying client, a run's identity and key and the settings
    in effect it holds, key migration, a run's lifecycle, the one reader), which training writes through;
 6. training: the LightningModule, the Trainer, the callbacks that write a run to the store;
-7. runs: the grid (its cells, the sweep, the GPU check, the studies, Table 1), which reads what training wrote;
-8. analysis: jPCA, selectivity, geometry;
-9. figures: the figure stage and the claims (`repro.claims`, the verdicts it writes beside the figures);
-10. commands: `repro.cli`.
+7. runs: the grid (its cells, the sweep, the GPU check, the studies), which reads what training wrote;
+8. analysis: jPCA, selectivity, geometry, a run's capture to them (`repro.analysis.captures`);
+9. reporting: Table 1 (`repro.reporting.table1`), Table 2 (`repro.reporting.table2`) and the claims
+   (`repro.reporting.claims`): the tables and verdicts, from the store's runs (`repro.tracking.reader`) and the
+   analyses; it never imports the figure stage;
+10. figures: the figure stage, which draws the figures and writes Table 2 and the claims beside them (it may
+    import the reporting package, never the other way);
+11. commands: `repro.cli`.
 """
 
 from __future__ import annotations
@@ -38,7 +43,8 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("training", ("repro.training",)),
     ("runs", ("repro.grid",)),
     ("analysis", ("repro.analysis",)),
-    ("figures", ("repro.figures", "repro.claims")),
+    ("reporting", ("repro.reporting",)),
+    ("figures", ("repro.figures",)),
     ("commands", ("repro.cli",)),
 ]  # fmt: skip
 
@@ -127,8 +133,8 @@ def test_the_figures_read_the_papers_table_1_as_table_1_does():
     import numpy as np
 
     from repro.figures.sources import paper_table1
-    from repro.grid.table import paper_table
     from repro.reference import REFERENCE_DIR
+    from repro.reporting.table1.compute import paper_table
 
     acc, mse = paper_table1()
     table = paper_table(REFERENCE_DIR / "paper_table1.csv")

@@ -220,8 +220,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from repro.config import runs_dir
     from repro.figures.anchor import schedule_cells
     from repro.figures.diagnostics import machine
-    from repro.store import load_runs
-    from repro.training.tracking import Tracker, sqlite_uri
+    from repro.tracking.client import Tracker, sqlite_uri
+    from repro.tracking.reader import load_runs
 
     p = argparse.ArgumentParser(
         prog="python -m repro.figures.predictions", description=__doc__.split("\n")[0]

@@ -5,7 +5,7 @@
     found.missing                               # one `Missing` per cell without one: its status and reason
     found.reason("E9", 0.1)                     # why a (row, fraction) has no finished run, or None
 
-The grid's progress (`repro.grid.sweep`), the tables (`repro.grid.table`) and the figures (`repro.figures`)
+The grid's progress (`repro.grid.sweep`), the tables (`repro.reporting.table1`) and the figures (`repro.figures`)
 all read the store through `load_runs`, so they agree on which runs count (`repro.tracking.identity.counted_run`,
 the rule `repro train` skips by) and on what a missing cell says.
 With `keys`, only runs whose run key (`repro.tracking.identity.run_key`) is a wanted cell's count; a store
