@@ -117,9 +117,10 @@ def test_the_papers_csv_lists_exactly_the_paper_rows_with_their_design():
 
 
 def test_grid_rows_tables_and_figures_derive_from_the_catalogue():
-    from repro.figures import fig3, fig4, table2
+    from repro.figures import fig3, fig4
     from repro.figures.figure_map import SPECS
     from repro.figures.style import row_colour as figure_colour
+    from repro.reporting import table2
 
     assert list(compose("train", ["profile=paper"]).grid.rows) == list(PAPER_ROWS)
     assert {r.name: figure_colour(r.name) for r in ROWS} == {r.name: r.colour for r in ROWS}
@@ -154,8 +155,9 @@ def test_a_new_row_is_one_declaration(monkeypatch, tmp_path: Path):
     """Declare a row beyond the paper: it gets a config that composes, a label, a colour, and a Table 1 line
     with paper value "-" once it has a run; nothing else is edited."""
     from repro.figures.style import row_colour as figure_colour
-    from repro.grid.table import paper_table, write_tables
-    from repro.training.tracking import Tracker
+    from repro.reporting.table1.compute import paper_table
+    from repro.reporting.table1.write import write_tables
+    from repro.tracking.client import Tracker
 
     new = Row("E3-lr", "embodied", False, colour="#123456", variant_of="E3", note="lr 3e-4",
               overrides={"optim.lr": 3.0e-4})  # fmt: skip
@@ -233,3 +235,13 @@ def test_a_row_declared_for_a_while_leaves_hydras_options_when_it_goes(monkeypat
     assert "E3-tmp" not in options() and set(experiments.row_order()) <= options()
     with pytest.raises(Exception, match="E3-tmp"):
         compose("train", ["experiment=E3-tmp"])
+
+
+def test_only_an_embodied_row_given_its_joints_has_a_joint_mse_to_report():
+    """E3-frames and E3-clock are given zeros for their joints and predict a zero target: their joint MSE is
+    not a measurement, and Table 1 shows none for them, nor for a vision-only row."""
+    from repro.experiments import row
+
+    assert row("E3").predicts_joints and row("E6").predicts_joints and row("E3-joints").predicts_joints
+    assert not row("E3-frames").predicts_joints and not row("E3-clock").predicts_joints
+    assert not row("V1").predicts_joints

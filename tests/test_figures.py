@@ -18,11 +18,12 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
-from repro.analysis import JPCA, NumberSelectivity  # noqa: E402
+from repro.analysis import JPCA, NumberSelectivity, fit_jpca, sequence_states  # noqa: E402
 from repro.experiments import row as catalogue_row
-from repro.figures import compute, fig2, fig5, plots, table2  # noqa: E402
+from repro.figures import compute, fig2, fig5, plots  # noqa: E402
 from repro.figures.style import PanelStatus, missing_panel, save_figure  # noqa: E402
-from repro.store import RunRecord  # noqa: E402
+from repro.reporting import table2  # noqa: E402
+from repro.tracking.reader import RunRecord  # noqa: E402
 
 
 def fake_run(
@@ -175,13 +176,13 @@ def test_per_number_curves_draw_the_seed_mean_of_each_count():
 
 def test_sequence_states_true_final_and_padded_last_step():
     cap = rotating_capture()
-    true_final = compute.sequence_states(cap, "hidden_layer1", "true_final")
-    padded = compute.sequence_states(cap, "hidden_layer1", "padded_last")
+    true_final = sequence_states(cap, "hidden_layer1", "true_final")
+    padded = sequence_states(cap, "hidden_layer1", "padded_last")
     H = cap["hidden_layer1"].astype(float)
     np.testing.assert_array_equal(true_final, H[np.arange(H.shape[0]), cap["ball_count"]])
     np.testing.assert_array_equal(padded, H[:, -1])
     with pytest.raises(ValueError):
-        compute.sequence_states(cap, "hidden_layer1", "middle")
+        sequence_states(cap, "hidden_layer1", "middle")
 
 
 def test_example_units_spread_over_low_mid_high_preferred_counts():
@@ -198,7 +199,7 @@ def test_example_units_spread_over_low_mid_high_preferred_counts():
 
 def test_dynamics_panels_draw_a_fitted_jpca():
     cap = rotating_capture()
-    fit = compute.fit_jpca(cap, "hidden_layer1", "churchland")
+    fit = fit_jpca(cap, "hidden_layer1", "churchland")
     assert isinstance(fit, JPCA) and fit.phase_slope_deg_per_count_ > 0
     fig, ax_dyn = plt.subplots(1, 3)
     ax3d = fig.add_subplot(2, 2, 4, projection="3d")
@@ -241,7 +242,7 @@ def test_save_figure_writes_png_and_pdf(tmp_path):
 def test_missing_reasons_name_failed_and_not_run_rows():
     from repro.figures.figure_map import missing_reasons
     from repro.figures.options import FigureOptions
-    from repro.store import Missing, StoreRuns
+    from repro.tracking.reader import Missing, StoreRuns
 
     found = StoreRuns(
         runs=[fake_run("E3", 0.1, 1, 0.5)],
@@ -390,7 +391,7 @@ def test_table2_has_numbers_for_the_runs_made_and_not_run_elsewhere(smoke_figure
 @pytest.mark.slow
 def test_an_empty_store_gives_every_file_with_missing_panels(tmp_path):
     from repro.figures.make import FigureOptions, make_figures
-    from repro.training.tracking import Tracker, sqlite_uri
+    from repro.tracking.client import Tracker, sqlite_uri
 
     tracker = Tracker(sqlite_uri(tmp_path / "mlflow.db"), tmp_path / "artifacts", "repro-empty")
     options = FigureOptions(render_setup=False)

@@ -213,7 +213,7 @@ def test_the_schedule_table_keeps_the_schedules_apart_and_shows_the_floor_distan
 def test_each_schedule_keeps_its_own_run_of_a_seed() -> None:
     from types import SimpleNamespace
 
-    from repro.training.tracking import RUN_KEY_TAG
+    from repro.tracking.identity import RUN_KEY_TAG
 
     def run(
         key: str, target: str, seed: int = 2048, status: str = "FINISHED", row: str = "E3", fraction="0.1"
@@ -246,7 +246,7 @@ def test_a_studys_arm_of_a_seed_and_another_datasets_run_are_not_the_profiles_ru
     form) does not hide the profile's run, and a run on another dataset (the close-up control) is not read."""
     from types import SimpleNamespace
 
-    from repro.training.tracking import RUN_KEY_TAG
+    from repro.tracking.identity import RUN_KEY_TAG
 
     def run(key: str, dataset: str = "paper"):
         tags = {"row": "E3", "fraction": "0.1", "seed": "2048", "dataset": dataset, RUN_KEY_TAG: key}

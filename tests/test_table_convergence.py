@@ -11,8 +11,10 @@ import pandas as pd
 import pytest
 
 from repro.data.ceilings import floors
-from repro.grid.table import every_profile, with_other_profiles, write_tables
-from repro.store import RunRecord, StoreRuns, load_runs
+from repro.reporting.table1.runs import every_profile, with_other_profiles
+from repro.reporting.table1.write import write_tables
+from repro.tracking.client import Tracker
+from repro.tracking.reader import RunRecord, StoreRuns, load_runs
 from repro.training.convergence import (
     CONVERGED,
     NOT_CONVERGED_MARK,
@@ -20,7 +22,6 @@ from repro.training.convergence import (
     STILL_LEARNING,
     UNKNOWN_MARK,
 )
-from repro.training.tracking import Tracker
 
 PAPER_CSV = Path(__file__).resolve().parents[1] / "repro" / "reference" / "paper_table1.csv"
 
@@ -258,3 +259,30 @@ def test_one_table_holds_every_profiles_cells_and_names_the_profile(tmp_path):
     smoke.set_tags(tiny, {"dataset": "tiny"})
     store = every_profile(cpu, load_runs(cpu, rows=["E3"]), tmp_path / "art", "paper")
     assert sorted((r.row, r.profile) for r in store.runs) == sorted((r.row, r.profile) for r in found.runs)
+
+
+def test_a_studys_arm_and_the_tables_own_profiles_other_runs_are_not_another_profiles_cells(tmp_path):
+    """`every_profile` with ``plain`` leaves out a run whose plain cell key is known and differs from its own
+    key (a study's arm of the same row, fraction and seed), keeps one whose plain key cannot be computed, and
+    with ``profile`` takes that profile's runs from ``found`` alone (an arm or another schedule of the cpu
+    profile is not one of its cells)."""
+    cpu = Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path / "art", "repro-cpu")
+    grid = fake_run(cpu, "E3", 1, 0.50, confusion=CONFUSION)
+    arm_of_cpu = fake_run(cpu, "E3", 2, 0.95, confusion=CONFUSION)  # an arm of the cpu profile (not in found)
+    curve = fake_run(cpu, "E6", 1, 0.40, profile="cpu-curve")  # a cell of another profile
+    curve_arm = fake_run(cpu, "E6", 2, 0.99, profile="cpu-curve")  # an arm of that profile
+    own = load_runs(cpu, rows=["E3"])
+    own = type(own)([r for r in own.runs if r.run_id == grid], [], [])
+    keys = {r.run_id: r.tags.get("repro.run_key") for r in load_runs(cpu).runs}
+
+    def plain(tags):  # the plain key of every run but the arm of cpu-curve is its own; unknown for one
+        if tags.get("seed") == "2" and tags.get("row") == "E6":
+            return "the-plain-cell-key"
+        return None if tags.get("seed") == "2" else tags.get("repro.run_key")
+
+    store = every_profile(cpu, own, tmp_path / "art", "paper", plain=plain, profile="cpu")
+    ids = {r.run_id for r in store.runs}
+    assert ids == {grid, curve}
+    assert arm_of_cpu not in ids and curve_arm not in ids and len(keys) == 4
+    lenient = every_profile(cpu, own, tmp_path / "art", "paper", plain=plain)
+    assert arm_of_cpu in {r.run_id for r in lenient.runs}  # its plain key is unknown: kept

@@ -7,7 +7,7 @@ computed (nor could the paper, which shows the maps only). For every seed of E3 
 runs the figure stage's Grad-CAM (`compute.final_frame_gradcam`, as Fig. 2c) on every validation sequence at its
 final real frame, where the visited ball is the last one, and scores each map with `compute.visited_ball_share`,
 for the run's best weights and for an untrained network of the same configuration, initialised with the run's
-seed (the claim's untrained baseline: runs keep no early weights). The table is what `repro.claims.maps`
+seed (the claim's untrained baseline: runs keep no early weights). The table is what `repro.reporting.claims.maps`
 judges; it is kept as `gradcam_shares_<condition>.csv` beside the claims, like the headline numbers.
 """
 
@@ -24,12 +24,12 @@ import numpy as np
 import pandas as pd
 
 from repro.figures import compute
-from repro.store import RunRecord
+from repro.reporting.claims.kept import SHARE_COLUMNS as COLUMNS
+from repro.tracking.reader import RunRecord
 
 ROWS = ("E3", "V1")  # embodied against vision-only, the comparison of claim 10
 FRACTION = 0.1
 WEIGHTS = ("trained", "untrained")
-COLUMNS = ["run_id", "row", "seed", "weights", "sample_id", "layer", "share", "uniform"]
 NO_SIDECAR = (
     "the recordings have no ball positions (only the simulation writes each frame's visited ball, in "
     "{N}_balls/sim/<sample_id>_sim.json; the real data has none), so the share of Grad-CAM on the ball cannot be "
@@ -113,6 +113,8 @@ def attention_table(
     """Every validation sequence's visited-ball share (`COLUMNS`) for every run of ``rows`` at ``fraction`` with
     a best checkpoint, trained and untrained; a reason (str) when nothing can be computed. A run that fails
     is left out (the claim then counts its seeds and says so)."""
+    from repro.training.weights import load_network
+
     if frames_source is None:
         return "no validation frames given to the figure stage (frames_source)"
     at = [r for r in runs if r.row in rows and math.isclose(r.fraction, fraction)]
@@ -133,7 +135,7 @@ def attention_table(
             if fingerprint and cached and fingerprint != cached:
                 why.append(f"{run.label}: the frame cache is not the run's dataset")
                 continue
-            trained, _ = run.network("best")
+            trained, _ = load_network(run.artifact_file("checkpoints/best.pt"))
             for weights, net in (("trained", trained), ("untrained", _untrained(run))):
                 shares = compute.visited_ball_shares(net, run.model_kind, val_set, balls)
                 parts.append(shares.assign(run_id=run.run_id, row=run.row, seed=run.seed, weights=weights))
@@ -142,24 +144,3 @@ def attention_table(
     if not parts:
         return "; ".join(why) or "no Grad-CAM shares"
     return pd.concat(parts, ignore_index=True)[COLUMNS]
-
-
-def write_table(table: pd.DataFrame | str, path: Path) -> None:
-    """Keep the table (or its reason, as one line with only ``reason`` set) for a later claims table."""
-    frame = (
-        table
-        if isinstance(table, pd.DataFrame)
-        else pd.DataFrame([{"reason": table}], columns=[*COLUMNS, "reason"])
-    )
-    frame.to_csv(path, index=False)
-
-
-def read_table(path: Path) -> pd.DataFrame | str:
-    """What `write_table` wrote: the table, or the reason."""
-    frame = pd.read_csv(path, dtype={"run_id": str, "sample_id": str})
-    if "reason" in frame.columns and frame["reason"].notna().any():
-        return str(frame["reason"].dropna().iloc[0])
-    missing = set(COLUMNS) - set(frame.columns)
-    if missing:
-        raise ValueError(f"{path}: no columns {sorted(missing)}")
-    return frame

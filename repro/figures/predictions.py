@@ -220,9 +220,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     from repro.config import runs_dir
     from repro.figures.anchor import schedule_cells
     from repro.figures.diagnostics import machine
-    from repro.store import load_runs
+    from repro.tracking.client import Tracker, sqlite_uri
+    from repro.tracking.reader import load_runs
     from repro.training.build import plain_cell_key
-    from repro.training.tracking import Tracker, sqlite_uri
 
     p = argparse.ArgumentParser(
         prog="python -m repro.figures.predictions", description=__doc__.split("\n")[0]

@@ -4,7 +4,7 @@
     repro grid profile=paper launcher=slurm     # the same on a SLURM cluster (hydra-submitit-launcher)
 
 A cell is one (row, data fraction, seed). Each Hydra job calls `repro.training.train.train`, which skips a
-FINISHED run and resumes an unfinished one (run keys, see `repro.training.tracking`), so killing the sweep and
+FINISHED run and resumes an unfinished one (run keys, see `repro.tracking.identity`), so killing the sweep and
 starting it again completes the grid without duplicate runs. Before the sweep starts, the driver measures a few
 training steps of the slowest cell and prints an estimate of the grid's wall time on this machine; while it runs,
 it prints how many cells are done, running and left, and an estimate of the time left, from the MLflow store.
@@ -48,7 +48,7 @@ from repro.process import (
     signal_self,
     watch_parent,
 )
-from repro.training.tracking import Tracker
+from repro.tracking.client import Tracker
 
 LAUNCHERS = ("local", "slurm", "submitit_local")
 
@@ -164,8 +164,8 @@ def _row_error(err: OverrideError, row: str, base: list[str]) -> OverrideError:
 
 def grid_status(tracker: Tracker, cells: list[Cell]) -> dict[str, Any]:
     """Counts of done / running / failed / killed / left cells, and the wall times of finished runs, as the
-    store reader counts them (`repro.store.load_runs`, the same reader as the tables' and the figures')."""
-    from repro.store import load_runs
+    store reader counts them (`repro.tracking.reader.load_runs`, the same reader as the tables' and the figures')."""
+    from repro.tracking.reader import load_runs
 
     found = load_runs(tracker, cells)
     status: dict[str, Any] = {"done": len(found.runs), "running": 0, "failed": 0, "killed": 0, "left": 0}
@@ -892,7 +892,7 @@ def grid_exit_status(status: dict[str, Any], total: int) -> int:
 
 def _cells_left(tracker: Tracker, cells: list[Cell]) -> list[Cell]:
     """The cells without a FINISHED run (the store reader's `missing`)."""
-    from repro.store import load_runs
+    from repro.tracking.reader import load_runs
 
     missing = {(m.row, round(m.fraction, 6), m.seed) for m in load_runs(tracker, cells).missing}
     return [c for c in cells if (c.row, round(c.fraction, 6), c.seed) in missing]
