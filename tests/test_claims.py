@@ -204,7 +204,8 @@ def test_not_converged_unknown_convergence_few_seeds_or_other_sequences_are_not_
     runs = rows({"E3": 0.90, "V1": 0.50, "V2": 0.55})
     runs[1] = run("E3", 2, 0.92, status="not learned")
     out = verdict(1, Evidence("c", runs))
-    assert out.verdict == R.NOT_TESTABLE and "E3 10% not converged (s2 not learned)" in out.reason
+    # not learned: below its floor by the convergence rule, a verdict of its own
+    assert out.verdict == R.BELOW_FLOOR and "E3 10% not learned (s2:" in out.reason
     # still learning when training ended: the verdict stands, marked provisional, as Table 1 marks the number
     runs[1] = run("E3", 2, 0.92, status="still learning")
     out = verdict(1, Evidence("c", runs))

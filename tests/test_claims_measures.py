@@ -292,10 +292,10 @@ def test_rotation_has_one_verdict_per_fraction_run_and_says_which_were_not():
     )
     out = judge(9, ev, "100 %")
     assert out.verdict == R.NOT_TESTABLE and out.reason == "E3 at 100 % data was not run"
-    # a fraction run but not learned is not testable at that fraction only; still learning: provisional there
+    # a fraction run but not learned is below its floor at that fraction only; still learning: provisional there
     unlearned = [dataclasses.replace(r, tags=r.tags | {"convergence": "not learned"}) for r in at(0.5, e3)]
     ev = Evidence("c", e3 + unlearned, headline(head))
-    assert judge(9, ev, "50 %").verdict == R.NOT_TESTABLE and judge(9, ev, "10 %").verdict == R.REPRODUCED
+    assert judge(9, ev, "50 %").verdict == R.BELOW_FLOOR and judge(9, ev, "10 %").verdict == R.REPRODUCED
     learning = [dataclasses.replace(r, tags=r.tags | {"convergence": "still learning"}) for r in at(0.5, e3)]
     ev = Evidence("c", e3 + learning, headline(head))
     assert judge(9, ev, "50 %").provisional and not judge(9, ev, "10 %").provisional

@@ -27,9 +27,9 @@ from repro import readings
 from repro.aggregate import seed_stats, seed_values
 from repro.data.ceilings import step_predictor
 from repro.experiments import MSE
-from repro.reporting.claims.rules import FRACTION, Floor, NotTestable
+from repro.reporting.claims.rules import FRACTION, BelowFloorError, Floor, NotTestable
 from repro.tracking.reader import RunRecord, select
-from repro.training.convergence import STILL_LEARNING, Diagnosis, run_convergence
+from repro.training.convergence import NOT_LEARNED, STILL_LEARNING, Diagnosis, run_convergence
 
 CLOCK_ROW = "E3-clock"  # the embodied model trained on constant inputs: it can count only the steps
 FRAMES_ROW = "E3-frames"  # the embodied model without its joints: its frames alone
@@ -79,13 +79,20 @@ class Evidence:
         at = select(self.runs, row, fraction)
         if len(at) < 2:
             raise NotTestable(f"{row} {pct(fraction)}: {len(at)} finished seed(s), 2 needed")
-        bad = []
+        bad, unlearned = [], []
         for r in at:
             d = self.diagnosis(r)  # a diagnosis that failed is not converged, and says why
-            if not d.converged and not (d.status == STILL_LEARNING and not d.failed):
+            if d.status == NOT_LEARNED and not d.failed:
+                unlearned.append(f"s{r.seed}")
+            elif not d.converged and not (d.status == STILL_LEARNING and not d.failed):
                 bad.append(f"s{r.seed} {d.status}" + (f": {d.reason}" if d.failed else ""))
         if bad:
             raise NotTestable(f"{row} {pct(fraction)} not converged ({', '.join(bad)})")
+        if unlearned:
+            raise BelowFloorError(
+                f"{row} {pct(fraction)} not learned ({', '.join(unlearned)}: the convergence rule's best accuracy "
+                "is not above the step-only floor by its margin)"
+            )
         return at
 
     def still_learning(self, runs: Sequence[RunRecord]) -> list[str]:

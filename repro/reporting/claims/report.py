@@ -18,6 +18,7 @@ from repro.reporting.claims.rules import (
     NOT_TESTABLE,
     POWER,
     PROVISIONAL_MARK,
+    BelowFloorError,
     NotTestable,
     Outcome,
 )
@@ -30,6 +31,8 @@ def evaluate(claim: Claim, ev: Evidence, label: str = "") -> Outcome:
     """One claim on one condition under ``label`` (a reading, a jPCA method, or "")."""
     try:
         return claim.test(ev, label)
+    except BelowFloorError as err:
+        return Outcome(BELOW_FLOOR, str(err), "-")
     except NotTestable as err:
         return Outcome(NOT_TESTABLE, str(err), "-")
 

@@ -4,7 +4,8 @@ A claim is one or more **parts** (`Part`: holds, contradicted or unresolved). `j
 `Outcome`:
 
 - **below the floor**: a model the claim needs scores less than `FLOOR_MARGIN_PTS` above the step-only floor
-  of the reading it is judged on (`repro.data.ceilings.floors`): the verdict is `BELOW_FLOOR`, naming them;
+  of the reading it is judged on (`repro.data.ceilings.floors`), or a run it needs has "not learned" by the
+  convergence rule (`BelowFloorError`): the verdict is `BELOW_FLOOR`, naming them;
 - else `reproduced` (every part holds), `mixed` (some do) or `not reproduced` (none does);
 - **uninformative** when that verdict is the verdict of the claim's cheap null (`Null`: the same rule on a
   clock-only network, the step-only predictor, the earliest capture or untrained networks), whatever it is. A
@@ -80,6 +81,11 @@ OMEGA = (OMEGA_PAPER[0] - OMEGA_BAND, OMEGA_PAPER[1] + OMEGA_BAND)
 
 class NotTestable(Exception):
     """A part cannot be computed here; the message is the reason."""
+
+
+class BelowFloorError(NotTestable):
+    """A run the claim needs has not learned: the convergence rule's "not learned", its best accuracy no more
+    than its margin above the step-only floor (`repro.training.convergence`). The verdict is `BELOW_FLOOR`."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -182,6 +188,8 @@ def judge(
     try:
         got = list(parts())
         verdict, reason = combine(got)
+    except BelowFloorError as err:
+        return Outcome(BELOW_FLOOR, mark + str(err), **base)
     except NotTestable as err:
         return Outcome(NOT_TESTABLE, mark + str(err), **base)
     if nulls is None:
