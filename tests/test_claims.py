@@ -205,7 +205,7 @@ def test_not_converged_unknown_convergence_few_seeds_or_other_sequences_are_not_
     runs[1] = run("E3", 2, 0.92, status="not learned")
     out = verdict(1, Evidence("c", runs))
     # not learned: below its floor by the convergence rule, a verdict of its own
-    assert out.verdict == R.BELOW_FLOOR and "E3 10% not learned (s2:" in out.reason
+    assert out.verdict == R.BELOW_FLOOR and "E3 10% " in out.reason and "not learned: s2 (" in out.reason
     # still learning when training ended: the verdict stands, marked provisional, as Table 1 marks the number
     runs[1] = run("E3", 2, 0.92, status="still learning")
     out = verdict(1, Evidence("c", runs))

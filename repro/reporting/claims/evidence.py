@@ -29,7 +29,7 @@ from repro.data.ceilings import step_predictor
 from repro.experiments import MSE
 from repro.reporting.claims.rules import FRACTION, BelowFloorError, Floor, NotTestable
 from repro.tracking.reader import RunRecord, select
-from repro.training.convergence import NOT_LEARNED, STILL_LEARNING, Diagnosis, run_convergence
+from repro.training.convergence import NOT_LEARNED, STILL_LEARNING, Diagnosis, run_convergence, run_floors
 
 CLOCK_ROW = "E3-clock"  # the embodied model trained on constant inputs: it can count only the steps
 FRAMES_ROW = "E3-frames"  # the embodied model without its joints: its frames alone
@@ -90,8 +90,8 @@ class Evidence:
             raise NotTestable(f"{row} {pct(fraction)} not converged ({', '.join(bad)})")
         if unlearned:
             raise BelowFloorError(
-                f"{row} {pct(fraction)} not learned ({', '.join(unlearned)}: the convergence rule's best accuracy "
-                "is not above the step-only floor by its margin)"
+                f"{row} {pct(fraction)} {_floor_distance(at)}; not learned: {', '.join(unlearned)} (the convergence "
+                "rule's best accuracy is not above the step-only floor by its margin)"
             )
         return at
 
@@ -253,3 +253,16 @@ class Evidence:
         if not self.clock_runs(fraction):
             return [self.step_only_scores(runs[0], reading)]
         return self.finished_scores(CLOCK_ROW, runs[0], reading, fraction)
+
+
+def _floor_distance(runs: Sequence[RunRecord]) -> str:
+    """The runs' mean accuracy at the default reading (best checkpoint) beside their mean step-only floor of
+    that reading and the distance, in % and points; "-" parts where a run cannot be read."""
+    acc = [x for x in (100 * r.reading(readings.DEFAULT_READING) for r in runs) if np.isfinite(x)]
+    floor = [
+        x for x in (100 * run_floors(r).get(readings.DEFAULT_READING, np.nan) for r in runs) if np.isfinite(x)
+    ]
+    if not acc or not floor:
+        return "(distance to the floor unknown)"
+    a, f = float(np.mean(acc)), float(np.mean(floor))
+    return f"{a:.1f} % vs its step-only floor {f:.1f} % ({a - f:+.1f})"
