@@ -188,7 +188,7 @@ def runs_page_url(cfg: DictConfig) -> str:
 
 
 def _table(cfg: DictConfig, overrides: Sequence[str] = ()) -> int:
-    from repro.grid.sweep import grid_cells
+    from repro.grid.cells import grid_cells
     from repro.grid.table import condition_runs, every_profile, write_tables
     from repro.store import load_runs
     from repro.training.tracking import Tracker

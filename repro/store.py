@@ -5,7 +5,7 @@
     found.missing                               # one `Missing` per cell without one: its status and reason
     found.reason("E9", 0.1)                     # why a (row, fraction) has no finished run, or None
 
-The grid's progress (`repro.grid.sweep`), the tables (`repro.grid.table`) and the figures (`repro.figures`)
+The grid's progress (`repro.grid.progress`), the tables (`repro.grid.table`) and the figures (`repro.figures`)
 all read the store through `load_runs`, so they agree on which runs count (`repro.training.tracking.counted_run`,
 the rule `repro train` skips by) and on what a missing cell says.
 With `keys`, only runs whose run key (`repro.training.tracking.run_key`) is a wanted cell's count; a store
@@ -386,7 +386,7 @@ def load_runs(
 ) -> StoreRuns:
     """The runs of ``tracker``'s experiment that count, and why each wanted cell without one has none.
 
-    keys: the wanted cells (objects with row, fraction, seed and key, e.g. `repro.grid.sweep.Cell`); None:
+    keys: the wanted cells (objects with row, fraction, seed and key, e.g. `repro.grid.cells.Cell`); None:
         every run with a `row` tag, each (row, fraction, seed) seen being a cell.
     cache_dir: where `RunRecord.artifact_file` downloads artifacts to (the figure stage's cache).
     rows: only these Table 1 rows.

@@ -57,7 +57,7 @@ def _base(tiny: Path) -> list[str]:
 
 def test_the_reference_arm_is_the_grids_own_cell_and_an_override_is_another_run(tiny, tmp_path, monkeypatch):
     from repro.config import compose
-    from repro.grid.sweep import grid_cells
+    from repro.grid.cells import grid_cells
 
     monkeypatch.setenv("REPRO_RUNS_DIR", str(tmp_path / "runs"))
     cfg = compose("train", _base(tiny))
@@ -77,7 +77,7 @@ def test_under_a_budget_profile_an_arm_is_keyed_as_its_own_repro_train_and_the_g
     from types import SimpleNamespace
 
     from repro.config import compose
-    from repro.grid.sweep import grid_cells
+    from repro.grid.cells import grid_cells
     from repro.training import train as train_module
 
     monkeypatch.setenv("REPRO_RUNS_DIR", str(tmp_path / "runs"))

@@ -11,7 +11,8 @@ from omegaconf import OmegaConf
 
 import repro.training.speed as speed
 from repro.config import compose, repo_root
-from repro.grid.sweep import Cell, WallTimeEstimate, fraction_lines
+from repro.grid.cells import Cell
+from repro.grid.estimate import WallTimeEstimate, fraction_lines
 from repro.overrides import OverrideError
 from repro.training.build import apply_budget, epoch_plan
 from repro.training.tracking import Tracker, run_key
@@ -156,7 +157,7 @@ def test_the_estimate_prints_one_line_per_fraction_from_one_timing():
 
 def test_the_grid_keys_a_budgeted_cell_as_its_job_does(tmp_path):
     """The driver's cells are keyed with the budget applied, as `repro train` applies it in each job."""
-    from repro.grid.sweep import grid_cells
+    from repro.grid.cells import grid_cells
     from repro.training.build import datamodule_from_config
 
     data = write_fake_dataset(tmp_path / "fake", total=60)
@@ -222,7 +223,9 @@ def test_grid_by_row_and_by_fraction_give_cells_their_own_fractions_and_seeds(tm
     own seeds win); the multirun sweeps the product of rows and every fraction and seed, and a job outside the
     grid returns without a run."""
     from repro.grid import sweep
-    from repro.grid.sweep import grid_cells, in_grid, run_cell, sweep_argv
+    from repro.grid.cells import grid_cells, in_grid
+    from repro.grid.job import run_cell
+    from repro.grid.launch import job_layout, sweep_argv
 
     data = write_fake_dataset(tmp_path / "fake", total=60)
     over = [
@@ -244,7 +247,7 @@ def test_grid_by_row_and_by_fraction_give_cells_their_own_fractions_and_seeds(tm
         ("V2", 0.1, 4096),
         ("V2", 1.0, 4096),  # the row's own seed at 1.0 wins over grid.by_fraction's 2048
     ]
-    argv = sweep_argv(cfg, sweep.job_layout(cfg, "local", 1), over)
+    argv = sweep_argv(cfg, job_layout(cfg, "local", 1), over)
     assert {"experiment=E3,V1,V2", "data.fraction=0.1,1.0", "seed=2048,4096,8192"} <= set(argv)
     assert sweep._shape(cfg.grid).startswith("3 rows at 2 fractions with 3 seeds")
 
@@ -272,7 +275,7 @@ def test_profile_cpu_curve_cells():
     """cpu-curve: the four rows at 10 % with the cpu profile's three seeds, at 50 and 100 % with one, E3 with two
     there (claim 9 reads its jPCA at every fraction); the curricula at 10 % with two: 4 x 3 + 3 x 2 + 2 x 2 + 2 x 2
     = 26 cells."""
-    from repro.grid.sweep import grid_triples
+    from repro.grid.cells import grid_triples
 
     g = compose("train", ["profile=cpu-curve"]).grid
     triples = grid_triples(g)

@@ -243,11 +243,12 @@ def test_grid_exit_status_and_status_lines_count_failed_and_killed_apart(
     from repro import cli
     from repro.config import compose
     from repro.grid import sweep
+    from repro.grid.cells import grid_cells
 
     monkeypatch.setenv("REPRO_RUNS_DIR", str(tmp_path / "runs"))
     over = [f"dataset.out_dir={tiny}", "tracking.system_metrics=false", "grid.estimate_steps=0"]
     cfg = compose("train", ["profile=smoke", *over])
-    cells = sweep.grid_cells(cfg, over)
+    cells = grid_cells(cfg, over)
     tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
     for cell, status in zip(cells, before, strict=True):
         if status:
@@ -291,11 +292,12 @@ def test_grid_stopped_by_a_signal_counts_killed_apart(tmp_path: Path, tiny: Path
         "from repro import cli\n"
         "from repro.config import compose\n"
         "from repro.grid import sweep\n"
+        "from repro.grid.cells import grid_cells\n"
         "from repro.training.tracking import Tracker\n"
         "from tests.test_grid import _cell_run\n"
         "over = sys.argv[2:]\n"
         "cfg = compose('train', ['profile=smoke', *over])\n"
-        "cells = sweep.grid_cells(cfg, over)\n"
+        "cells = grid_cells(cfg, over)\n"
         "tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))\n"
         "def jobs():\n"
         "    _cell_run(tracker, cells[0], 'KILLED')\n"

@@ -6,7 +6,8 @@ import pytest
 from omegaconf import OmegaConf
 
 from repro import experiments
-from repro.grid.sweep import Cell, slowest_cell
+from repro.grid.cells import Cell
+from repro.grid.estimate import slowest_cell
 from repro.kinds import KINDS, kind
 from repro.training import convergence, modules
 

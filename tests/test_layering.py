@@ -87,7 +87,7 @@ def layer(module: str) -> int:
 
 def test_every_import_runs_from_a_higher_layer_to_the_same_or_a_lower_one():
     g = graph()
-    assert len(g) > 80 and "repro.training.train" in g["repro.grid.sweep"]  # the graph is read
+    assert len(g) > 80 and "repro.training.train" in g["repro.grid.job"]  # the graph is read
     upward = sorted(
         f"{m} ({LAYERS[layer(m)][0]}) imports {t} ({LAYERS[layer(t)][0]})"
         for m, targets in g.items()
@@ -111,12 +111,12 @@ def test_an_import_against_the_layers_is_found(tmp_path):
     pkg = tmp_path / "repro" / "data"
     pkg.mkdir(parents=True)
     (pkg / "bad.py").write_text(
-        "from .reader import x\nfrom repro import stats\n\n\ndef f():\n    from repro.grid.sweep import grid_cells\n"
+        "from .reader import x\nfrom repro import stats\n\n\ndef f():\n    from repro.grid.cells import grid_cells\n"
     )
     (tmp_path / "repro" / "stats.py").write_text("")
     found = imports(pkg / "bad.py", tmp_path / "repro")
-    assert found == {"repro.data.reader", "repro.stats", "repro.grid.sweep"}
-    assert layer("repro.grid.sweep") > layer("repro.data.bad")
+    assert found == {"repro.data.reader", "repro.stats", "repro.grid.cells"}
+    assert layer("repro.grid.cells") > layer("repro.data.bad")
 
 
 def test_the_figures_read_the_papers_table_1_as_table_1_does():

@@ -190,7 +190,7 @@ def test_slurm_array_parallelism_stays_the_launchers(monkeypatch):
     from hydra.core.global_hydra import GlobalHydra
 
     from repro.config import conf_dir
-    from repro.grid.sweep import launcher_overrides
+    from repro.grid.launch import launcher_overrides
 
     def composed(*overrides: str):
         GlobalHydra.instance().clear()
@@ -221,7 +221,8 @@ def test_grid_cfg_prints_the_composed_config_and_runs_nothing(tmp_path, capsys, 
 
 def test_wall_time_estimate_times_the_slowest_cell(tmp_path, tiny_data, monkeypatch):
     from repro.config import compose
-    from repro.grid.sweep import WallTimeEstimate, estimate_wall_time, grid_cells, slowest_cell
+    from repro.grid.cells import grid_cells
+    from repro.grid.estimate import WallTimeEstimate, estimate_wall_time, slowest_cell
 
     monkeypatch.setenv("REPRO_RUNS_DIR", str(tmp_path / "runs"))
     over = [f"dataset.out_dir={tiny_data}", "grid.fractions=[0.1,0.5]", "trainer.max_epochs=7",

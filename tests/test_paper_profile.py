@@ -14,14 +14,9 @@ from omegaconf import OmegaConf
 
 from repro.config import compose
 from repro.experiments import paper_rows
-from repro.grid.sweep import (
-    Cell,
-    WallTimeEstimate,
-    job_layout,
-    slowest_cell,
-    slurm_requests,
-    sweep_argv,
-)
+from repro.grid.cells import Cell
+from repro.grid.estimate import WallTimeEstimate, slowest_cell
+from repro.grid.launch import job_layout, slurm_requests, sweep_argv
 from tests.conftest import write_fake_dataset
 
 # 44 sequences: 32 in the full training split (exactly one batch of the paper's 32), 13 for validation

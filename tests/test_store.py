@@ -9,7 +9,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from repro.grid.sweep import Cell, grid_status
+from repro.grid.cells import Cell
+from repro.grid.progress import grid_status
 from repro.grid.table import write_tables
 from repro.store import load_runs
 from repro.training.tracked_run import SKIPPED, RunDescription, TrackedRun

@@ -24,7 +24,7 @@ def main(cfg: Any, overrides: Sequence[str] = ()) -> int:
     from omegaconf import OmegaConf, open_dict
 
     from repro.data.datamodule import datamodule_from_config
-    from repro.grid.sweep import grid_cells
+    from repro.grid.cells import grid_cells
     from repro.grid.table import condition_runs
     from repro.training.tracking import Tracker
 

@@ -50,7 +50,7 @@ def make_figures(
     frames_source: image size -> validation `SequenceDataset` (frames for Grad-CAM and the split counts of the
         dataset distribution); None draws those panels as missing.
     profile: the profile name, for captions.
-    cells: the grid's cells (`repro.grid.sweep.grid_cells`): only their runs count, as in the tables; None:
+    cells: the grid's cells (`repro.grid.cells.grid_cells`): only their runs count, as in the tables; None:
         every finished run, the newest per (row, fraction, seed).
     Returns file name -> path (PNG and PDF of every figure, tables, headline.csv, manifest.json, README.md);
     `manifest.json` holds every panel's status ("ok", "partial", "missing", "failed") and message.

@@ -6,7 +6,7 @@ Trains E3 and V1 under `profile=paper` at 10 % data for a few epochs (the run's 
 `repro.training.build`, nothing tracked), and measures for each the median training step, the throughput
 (sequences and frames per second), the peak GPU memory (`torch.cuda.max_memory_allocated`), the peak host memory
 and the precision the Trainer runs in. Then it times the slowest cell of the profile's whole grid (144 runs) as
-`repro grid` does (`repro.grid.sweep.estimate_wall_time`) and gives the grid's wall time on this machine and the
+`repro grid` does (`repro.grid.estimate.estimate_wall_time`) and gives the grid's wall time on this machine and the
 SLURM requests it implies. One markdown table is printed and written to runs/gpu-check/gpu-check.md (and .json).
 
 Without CUDA it says so in one line and exits 2; `--allow-cpu` runs it on the CPU (how it is tested).
@@ -144,7 +144,9 @@ def check_model(cfg: Any) -> ModelCheck:
 def grid_estimate(overrides: Sequence[str], steps: int) -> dict[str, Any]:
     """The paper profile's grid as `repro grid` would run it here: its cells, the job layout, the wall-time
     estimate of its slowest cell (`steps` steps timed) and the SLURM requests that follow from it."""
-    from repro.grid.sweep import estimate_wall_time, grid_cells, job_layout, slowest_cell, slurm_requests
+    from repro.grid.cells import grid_cells
+    from repro.grid.estimate import estimate_wall_time, slowest_cell
+    from repro.grid.launch import job_layout, slurm_requests
     from repro.overrides import compose_checked
 
     cfg = compose_checked("train", ["profile=paper", *overrides])

@@ -655,7 +655,7 @@ def condition_runs(
     same overrides (each condition's run keys hold its own dataset's content hash)."""
     from repro.config import compose
     from repro.data.format import CONDITIONS
-    from repro.grid.sweep import grid_cells
+    from repro.grid.cells import grid_cells
 
     configured = str(cfg.dataset.get("conditions") or DEFAULT_CONDITION)
     out = {configured: load_runs(tracker, keys, cache_dir=cache_dir)}

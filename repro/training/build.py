@@ -1,5 +1,5 @@
 """What a composed run config builds, each in one place: the DataModule, the LightningModule, the callbacks and
-the Lightning Trainer. `repro train`, the grid's wall-time estimate (`repro.grid.sweep.estimate_wall_time`) and
+the Lightning Trainer. `repro train`, the grid's wall-time estimate (`repro.grid.estimate.estimate_wall_time`) and
 `repro bench` build theirs here, so that they time and train the same thing.
 
     dm = datamodule_from_config(cfg)                          # `data:` (conf/data/default.yaml)
@@ -213,7 +213,7 @@ def cell_key(cfg: DictConfig, fingerprint: str | None = None) -> str:
     """The run key of a composed run config, the key `repro train` runs it under: its step budget applied
     (`apply_budget`, written into ``cfg``), then `repro.training.tracking.run_key` of the resolved config and
     its dataset's ``fingerprint`` (default: `dataset_fingerprint`). `repro train`, the grid's cells
-    (`repro.grid.sweep.grid_cells`) and the studies' arms (`repro.grid.arms.arm_cells`) are keyed here."""
+    (`repro.grid.cells.grid_cells`) and the studies' arms (`repro.grid.arms.arm_cells`) are keyed here."""
     apply_budget(cfg)
     if fingerprint is None:
         fingerprint = dataset_fingerprint(cfg)
