@@ -22,7 +22,8 @@ from repro.process import SignalInterrupt
 
 
 def _simulate(cfg: DictConfig) -> int:
-    from repro.data.generate import simulate, simulate_config
+    from repro.data.generate import simulate
+    from repro.data.generate.config import simulate_config
 
     d = cfg.dataset
     if not d.simulated:

@@ -60,13 +60,9 @@ def fake_record(ball_count: int, seed: tuple[int, ...], height: int = 48, width:
 def write_fake_dataset(out_dir: Path, total: int = 24, seed: int = 0) -> Path:
     """A dataset in the real format with fake frames; returns `out_dir`."""
     from repro.data.format import DATA_DIR_NAME, SPLITS_DIR_NAME
-    from repro.data.generate import (
-        SimulateConfig,
-        collection_log,
-        plan_jobs,
-        write_sequence,
-        write_split_csvs,
-    )
+    from repro.data.generate.config import SimulateConfig
+    from repro.data.generate.plan import collection_log, plan_jobs
+    from repro.data.generate.write import write_sequence, write_split_csvs
 
     cfg = SimulateConfig(out_dir=out_dir, seed=seed, total=total, width=64, height=48)
     log = collection_log(cfg)

@@ -17,7 +17,8 @@ from repro.data.collection_log import (
     synthetic_log,
 )
 from repro.data.format import sequence_document
-from repro.data.generate import SimulateConfig, frame_timestamps, plan_jobs, recording_seed
+from repro.data.generate.config import SimulateConfig
+from repro.data.generate.plan import frame_timestamps, plan_jobs, recording_seed
 from repro.data.splits import (
     PAPER_COUNTS,
     TRAIN,

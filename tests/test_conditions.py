@@ -42,7 +42,9 @@ def test_a_cell_under_another_condition_reads_its_dataset_and_has_its_own_key():
 
 
 def test_an_unknown_condition_name_is_refused_not_taken_for_fixed(tmp_path):
-    from repro.data.generate import CONDITIONS, SimulateConfig, plan_jobs
+    from repro.data.format import CONDITIONS
+    from repro.data.generate.config import SimulateConfig
+    from repro.data.generate.plan import plan_jobs
 
     with pytest.raises(ValueError, match="dataset.conditions='sunny' is not a known condition; known: "):
         SimulateConfig(out_dir=tmp_path, conditions="sunny")

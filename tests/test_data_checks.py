@@ -169,7 +169,7 @@ def test_an_unknown_dataset_key_is_an_error_naming_the_file_and_the_key(capsys, 
     from repro.cli import main
     from repro.config import compose
     from repro.data.errors import DatasetConfigError
-    from repro.data.generate import simulate_config
+    from repro.data.generate.config import simulate_config
 
     monkeypatch.setenv("REPRO_RUNS_DIR", str(tmp_path))
     cfg = compose("simulate", ["dataset=tiny", "+dataset.jpeg_qualty=80"])
@@ -193,24 +193,24 @@ def test_an_unknown_dataset_key_is_an_error_naming_the_file_and_the_key(capsys, 
 
 def test_the_generator_defaults_are_the_yaml(tmp_path, monkeypatch):
     from repro.config import compose, conf_dir
-    from repro.data import generate
+    from repro.data.generate import config
 
     # Every field left out of a SimulateConfig is conf/dataset/paper.yaml's (or conf/simulate.yaml's) value.
-    paper = generate.simulate_config(compose("simulate").dataset, workers=2, progress=True)
-    assert generate.SimulateConfig(out_dir=paper.out_dir) == paper
+    paper = config.simulate_config(compose("simulate").dataset, workers=2, progress=True)
+    assert config.SimulateConfig(out_dir=paper.out_dir) == paper
     # ... read from the YAML, not restated: a changed YAML changes the default
     conf = tmp_path / "conf"
     shutil.copytree(conf_dir(), conf)
     yaml = conf / "dataset" / "paper.yaml"
     yaml.write_text(yaml.read_text().replace("jpeg_quality: 95", "jpeg_quality: 80"))
     monkeypatch.setenv("REPRO_CONF_DIR", str(conf))
-    generate.yaml_defaults.cache_clear()
+    config.yaml_defaults.cache_clear()
     try:
-        assert generate.SimulateConfig(out_dir=tmp_path).jpeg_quality == 80
+        assert config.SimulateConfig(out_dir=tmp_path).jpeg_quality == 80
     finally:
         monkeypatch.undo()
-        generate.yaml_defaults.cache_clear()
-    assert generate.SimulateConfig(out_dir=tmp_path).jpeg_quality == 95
+        config.yaml_defaults.cache_clear()
+    assert config.SimulateConfig(out_dir=tmp_path).jpeg_quality == 95
 
 
 def test_the_menagerie_copy_is_found_by_one_rule_that_the_panda_lookup_applies(tmp_path, monkeypatch):

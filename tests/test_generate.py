@@ -11,7 +11,8 @@ import pytest
 
 from repro.data.errors import DatasetError
 from repro.data.format import DATA_DIR_NAME
-from repro.data.generate import SimulateConfig, simulate
+from repro.data.generate import simulate
+from repro.data.generate.config import SimulateConfig
 from repro.data.reader import read_dataset
 from repro.data.splits import sequence_counts, split_sizes
 
@@ -108,7 +109,7 @@ def test_conditions_change_the_frames_but_not_the_log(generated, tmp_path):
     conditions; three of those recordings, simulated with two workers, have the split CSVs' fields of the
     as-recorded ones and other frames."""
     from repro.data.collection_log import read_documents
-    from repro.data.generate import plan_jobs
+    from repro.data.generate.plan import plan_jobs
 
     out, _ = generated
     other = tmp_path / "shuffled"
@@ -136,7 +137,8 @@ def test_conditions_change_the_frames_but_not_the_log(generated, tmp_path):
 def test_official_log_replayed_through_the_writer_gives_the_official_csvs(tmp_path):
     from repro.data.collection_log import official_csv_bytes
     from repro.data.format import SPLITS_DIR_NAME
-    from repro.data.generate import collection_log, plan_jobs, write_sequence, write_split_csvs
+    from repro.data.generate.plan import collection_log, plan_jobs
+    from repro.data.generate.write import write_sequence, write_split_csvs
     from repro.data.splits import WRITTEN_SPLITS, split_csv_name
     from tests.conftest import fake_record
 

@@ -14,7 +14,8 @@ import pytest
 from repro.cli import main
 from repro.data.errors import DatasetError
 from repro.data.format import CSV_COLUMNS, DATA_DIR_NAME, SPLITS_DIR_NAME, resolve_image_path
-from repro.data.generate import SimulateConfig, plan_jobs
+from repro.data.generate.config import SimulateConfig
+from repro.data.generate.plan import plan_jobs
 from repro.data.reader import read_dataset
 from repro.data.splits import SPLITS
 from tests.conftest import fake_record

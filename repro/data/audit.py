@@ -259,7 +259,8 @@ def main(cfg) -> int:
     results: dict[str, pd.DataFrame] = {}
     sources: dict[str, str] = {}
     if cfg.dataset.simulated:
-        from repro.data.generate import simulate, simulate_config
+        from repro.data.generate import simulate
+        from repro.data.generate.config import simulate_config
 
         for condition in cfg.conditions:
             d = OmegaConf.create(OmegaConf.to_container(cfg.dataset, resolve=False))

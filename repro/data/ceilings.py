@@ -201,7 +201,7 @@ class CountingData:
 
 
 def _sim_path(data_root: Path, ball_count: int, sample_id: str) -> Path:
-    from repro.data.generate import sim_relpath
+    from repro.data.generate.write import sim_relpath
 
     # sim_relpath reads only these two fields of a generation job: the one place that names the sidecar.
     return data_root / sim_relpath(types.SimpleNamespace(ball_count=ball_count, sample_id=sample_id))

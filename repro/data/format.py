@@ -34,7 +34,7 @@ JSON_KEYS: tuple[str, ...] = ("sample_id", "ball_count", "sequence_length", "col
 FRAME_KEYS: tuple[str, ...] = ("image_path", "joints", "label", "timestamp")
 N_JOINTS = 7  # Franka Panda joint1..joint7
 # A dataset's conditions (`dataset.conditions`): whose time and placement epoch each recording's lab conditions
-# come from (`repro.data.generate.plan_jobs`; docs/simulation.md "The lab over the week")
+# come from (`repro.data.generate.plan.plan_jobs`; docs/simulation.md "The lab over the week")
 CONDITIONS = ("as_recorded", "shuffled", "fixed")
 
 

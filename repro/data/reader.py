@@ -77,7 +77,7 @@ class BallCountingDataset:
         """Content hash of the split CSVs, the sequence JSONs and every image's bytes.
 
         Keys the training cache and enters the run key. A simulated dataset's manifest hash covers the image
-        bytes too (`repro.data.generate`) and is used when present; other datasets (the real recordings) are
+        bytes too (`repro.data.generate.manifest`) and is used when present; other datasets (the real recordings) are
         hashed here, so an image edited in place, even without a change of size, changes the fingerprint
         (0.9 s for 5235 JPEGs at 640x480 in the page cache, 4.2 s from disk). Memoised per process on the
         files' sizes and modification times.

@@ -15,7 +15,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from repro.data.generate import SimulateConfig, lab_conditions, plan_jobs
+from repro.data.generate.config import SimulateConfig
+from repro.data.generate.plan import lab_conditions, plan_jobs
 
 TILE = (256, 192)
 

@@ -2,7 +2,7 @@
 
 The simulation writes, per frame, the pixel position and apparent diameter of the ball the arm visits
 (`visited_ball_px`, `visited_ball_diameter_px` in each sequence's sidecar `{N}_balls/sim/<sample_id>_sim.json`,
-`repro.data.generate.write_sequence`); the real recordings have no sidecar, so on them the measure cannot be
+`repro.data.generate.write.write_sequence`); the real recordings have no sidecar, so on them the measure cannot be
 computed (nor could the paper, which shows the maps only). For every seed of E3 and V1 at 10 % data this module
 runs the figure stage's Grad-CAM (`compute.final_frame_gradcam`, as Fig. 2c) on every validation sequence at its
 final real frame, where the visited ball is the last one, and scores each map with `compute.visited_ball_share`,
@@ -38,7 +38,7 @@ NO_SIDECAR = (
 
 
 def _sidecar(data_root: Path, ball_count: int, sample_id: str) -> Path:
-    from repro.data.generate import sim_relpath
+    from repro.data.generate.write import sim_relpath
 
     # sim_relpath reads only these two fields of a generation job: the one place that names the sidecar.
     return data_root / sim_relpath(types.SimpleNamespace(ball_count=ball_count, sample_id=sample_id))

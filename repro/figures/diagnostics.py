@@ -142,7 +142,7 @@ def encode(encoder: Any, images: np.ndarray, batch: int = 32) -> tuple[np.ndarra
 # --- data -----------------------------------------------------------------------------------------
 def visible_balls(data_root: Path, ball_count: int, sample_id: str) -> np.ndarray:
     from repro.data.ceilings import _read_visible
-    from repro.data.generate import sim_relpath
+    from repro.data.generate.write import sim_relpath
 
     ns = types.SimpleNamespace(ball_count=ball_count, sample_id=sample_id)
     return _read_visible(data_root / sim_relpath(ns), ball_count)
