@@ -22,7 +22,8 @@ from repro.process import SignalInterrupt
 
 
 def _simulate(cfg: DictConfig) -> int:
-    from repro.data.generate import simulate, simulate_config
+    from repro.data.generate import simulate
+    from repro.data.generate.config import simulate_config
 
     d = cfg.dataset
     if not d.simulated:
@@ -189,7 +190,7 @@ def runs_page_url(cfg: DictConfig) -> str:
 
 
 def _table(cfg: DictConfig, overrides: Sequence[str] = ()) -> int:
-    from repro.grid.sweep import grid_cells
+    from repro.grid.cells import grid_cells
     from repro.reporting.table1.runs import condition_runs, every_profile
     from repro.reporting.table1.write import write_tables
     from repro.tracking.client import Tracker

@@ -16,8 +16,10 @@ PROBE = "import repro, repro.config as c; print(repro.__file__); print(c.runs_di
 
 
 def _run(cmd: list[str], cwd: Path) -> str:
-    # as a user would run it: no REPRO_* overrides of where the clone and its outputs are
-    env = {k: v for k, v in os.environ.items() if k not in ("REPRO_RUNS_DIR", "REPRO_ROOT", "REPRO_CONF_DIR")}
+    # as a user would run it: no REPRO_* overrides of where the clone and its outputs are, and no PYTHONPATH that
+    # puts another clone's code first (a test run as `PYTHONPATH=<clone> python -m pytest` sets one)
+    unset = ("REPRO_RUNS_DIR", "REPRO_ROOT", "REPRO_CONF_DIR", "PYTHONPATH")
+    env = {k: v for k, v in os.environ.items() if k not in unset}
     out = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, f"{' '.join(cmd)} in {cwd}:\n{out.stdout[-3000:]}\n{out.stderr[-3000:]}"
     return out.stdout

@@ -9,7 +9,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from repro.grid.sweep import Cell, grid_status
+from repro.grid.cells import Cell
+from repro.grid.progress import grid_status
 from repro.reporting.table1.write import write_tables
 from repro.tracking.client import Tracker
 from repro.tracking.identity import KEY_SCHEME, KEY_SCHEME_TAG
