@@ -33,6 +33,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from repro import readings, stats
+from repro.aggregate import seed_stats
 from repro.overrides import compose_checked
 from repro.tracking.client import Tracker
 from repro.tracking.identity import dataset_condition
@@ -267,11 +268,11 @@ def _floor_columns(run: RunRecord, values: dict[str, float]) -> list[str]:
 
 
 def _mean_sd(values: Sequence[float]) -> str:
-    """Mean (sd over seeds) in %, of the finite values (fractions)."""
-    xs = 100 * np.array([x for x in values if math.isfinite(x)], dtype=float)
-    if not xs.size:
+    """Mean (sd over seeds) in % of the seeds' values (fractions), by the seeds' one rule (`seed_stats`)."""
+    st = seed_stats(100 * x for x in values)
+    if not st.n:
         return "-"
-    return f"{xs.mean():.1f}" + (f" ({xs.std(ddof=1):.1f})" if xs.size > 1 else "")
+    return f"{st.mean:.1f}" + ("" if math.isnan(st.std) else f" ({st.std:.1f})")
 
 
 def over_seeds(arms: Sequence[ArmCell], found: dict[str, RunRecord]) -> str:

@@ -29,7 +29,7 @@ from repro.data.ceilings import step_predictor
 from repro.experiments import MSE
 from repro.reporting.claims.rules import FRACTION, BelowFloorError, Floor, NotTestable
 from repro.tracking.reader import RunRecord, select
-from repro.training.convergence import NOT_LEARNED, STILL_LEARNING, Diagnosis, run_convergence, run_floors
+from repro.training.convergence import NOT_LEARNED, STILL_LEARNING, Diagnosis, run_convergence
 
 CLOCK_ROW = "E3-clock"  # the embodied model trained on constant inputs: it can count only the steps
 FRAMES_ROW = "E3-frames"  # the embodied model without its joints: its frames alone
@@ -72,26 +72,33 @@ class Evidence:
     def diagnosis(self, run: RunRecord) -> Diagnosis:
         return self._once(("diagnosis", run.run_id), lambda: run_convergence(run))
 
-    def seeds(self, row: str, fraction: float = FRACTION) -> list[RunRecord]:
-        """The runs of (row, fraction); `NotTestable` when there are fewer than 2 or one has not learned or
-        cannot be diagnosed (a run whose convergence cannot be told is not a result). A run still learning
-        when its training ended counts, as in Table 1 (`still_learning` names it)."""
+    def seeds(self, row: str, fraction: float = FRACTION, unlearned: bool = False) -> list[RunRecord]:
+        """The runs of (row, fraction); `NotTestable` when there are fewer than 2 or one cannot be diagnosed or
+        has not converged (a run whose convergence cannot be told is not a result), `BelowFloorError` when one
+        has not learned (unless ``unlearned``: the floor gate judges them, `floor`). A run still learning when
+        its training ended counts, as in Table 1 (`still_learning` names it)."""
         at = select(self.runs, row, fraction)
         if len(at) < 2:
             raise NotTestable(f"{row} {pct(fraction)}: {len(at)} finished seed(s), 2 needed")
-        bad, unlearned = [], []
+        bad, not_learned = [], []
         for r in at:
             d = self.diagnosis(r)  # a diagnosis that failed is not converged, and says why
             if d.status == NOT_LEARNED and not d.failed:
-                unlearned.append(f"s{r.seed}")
+                not_learned.append(f"s{r.seed}")
             elif not d.converged and not (d.status == STILL_LEARNING and not d.failed):
                 bad.append(f"s{r.seed} {d.status}" + (f": {d.reason}" if d.failed else ""))
         if bad:
             raise NotTestable(f"{row} {pct(fraction)} not converged ({', '.join(bad)})")
-        if unlearned:
+        if not_learned and not unlearned:
+            try:
+                m, acc, floor, _ = self.row_floor(row, fraction, at, readings.DEFAULT_READING)
+                label = readings.READINGS[readings.DEFAULT_READING].label
+                where = f"{m} {acc:.1f} % vs its step-only floor {floor:.1f} % at the {label} ({acc - floor:+.1f})"
+            except NotTestable:
+                where = f"{row} {pct(fraction)}"
             raise BelowFloorError(
-                f"{row} {pct(fraction)} {_floor_distance(at)}; not learned: {', '.join(unlearned)} (the convergence "
-                "rule's best accuracy is not above the step-only floor by its margin)"
+                f"{where}; not learned: {', '.join(not_learned)} (the convergence rule's best accuracy is not above "
+                "the step-only floor by its margin)"
             )
         return at
 
@@ -199,13 +206,9 @@ class Evidence:
         runs; ``shown``: rows printed beside them where they have finished runs, converged or not (`Floor.shown`)."""
 
         def model(row: str, needed: bool = True) -> tuple[str, float, float, str]:
-            runs = self.seeds(row, fraction) if needed else select(self.runs, row, fraction)
-            if not runs:
-                raise NotTestable(f"{row} {pct(fraction)}: no finished runs")
-            acc = np.mean([self.run_scores(r, reading)[1].mean() for r in runs])
-            floor = np.mean([self.step_only_scores(r, reading).mean() for r in runs])
-            seeds = ", ".join(f"s{r.seed}" for r in runs)
-            return f"{row} {pct(fraction)}", 100 * float(acc), 100 * float(floor), seeds
+            # a run that has not learned is the gate's to judge: below its floor, with the distance shown
+            runs = self.seeds(row, fraction, unlearned=True) if needed else select(self.runs, row, fraction)
+            return self.row_floor(row, fraction, runs, reading)
 
         beside = []
         for row in shown:
@@ -214,6 +217,17 @@ class Evidence:
             except NotTestable:
                 continue
         return Floor(readings.READINGS[reading].label, tuple(model(r) for r in rows), tuple(beside))
+
+    def row_floor(
+        self, row: str, fraction: float, runs: Sequence[RunRecord], reading: str
+    ) -> tuple[str, float, float, str]:
+        """(name, seed-mean accuracy %, the step-only predictor's %, seeds) of ``runs`` on their best captures."""
+        if not runs:
+            raise NotTestable(f"{row} {pct(fraction)}: no finished runs")
+        acc = np.mean([self.run_scores(r, reading)[1].mean() for r in runs])
+        floor = np.mean([self.step_only_scores(r, reading).mean() for r in runs])
+        seeds = ", ".join(f"s{r.seed}" for r in runs)
+        return f"{row} {pct(fraction)}", 100 * float(acc), 100 * float(floor), seeds
 
     def clock_runs(self, fraction: float = FRACTION) -> list[RunRecord]:
         """The finished runs of the clock-only network at ``fraction`` (none where the store has none)."""
@@ -253,16 +267,3 @@ class Evidence:
         if not self.clock_runs(fraction):
             return [self.step_only_scores(runs[0], reading)]
         return self.finished_scores(CLOCK_ROW, runs[0], reading, fraction)
-
-
-def _floor_distance(runs: Sequence[RunRecord]) -> str:
-    """The runs' mean accuracy at the default reading (best checkpoint) beside their mean step-only floor of
-    that reading and the distance, in % and points; "-" parts where a run cannot be read."""
-    acc = [x for x in (100 * r.reading(readings.DEFAULT_READING) for r in runs) if np.isfinite(x)]
-    floor = [
-        x for x in (100 * run_floors(r).get(readings.DEFAULT_READING, np.nan) for r in runs) if np.isfinite(x)
-    ]
-    if not acc or not floor:
-        return "(distance to the floor unknown)"
-    a, f = float(np.mean(acc)), float(np.mean(floor))
-    return f"{a:.1f} % vs its step-only floor {f:.1f} % ({a - f:+.1f})"
