@@ -187,3 +187,36 @@ def test_zero_inputs_give_a_frames_only_and_a_clock_only_model(batch) -> None:
     assert fit_batch("none", b) != fit_batch("none", other_joints)
     with pytest.raises(ValueError, match="model.zero_inputs: must be one of none, joints, all"):
         fit_batch("frames", b)
+
+
+def test_the_clock_only_model_encodes_one_frame_and_learns_as_if_it_encoded_all() -> None:
+    """zero_inputs=all encodes one constant frame per batch and shares its feature: the loss and every gradient
+    are those of encoding each zero frame on its own (the encoder has no dropout and no batch statistics)."""
+    b = synthetic_batch(BALL_COUNTS, image_size=64, seed=3)
+    model = module_cfg("conf/model/embodied.yaml", zero_inputs="all", mlp_dropout=0.0, lstm_dropout=0.0)
+    optim = {"_target_": "torch.optim.Adam", "lr": 1e-4}
+    torch.manual_seed(0)
+    m = build_module("embodied", model=model, optim=optim, scheduler=None, max_count=10, joint_dim=2).double()
+    b["joints"] = b["joints"].double()  # float64: the two sums of the shared gradient agree to rounding
+    calls: list[int] = []
+    m.net.visual_encoder.register_forward_hook(lambda _m, args, _o: calls.append(args[0].shape[0]))
+    m.forward_batch(b, "train").backward()
+    assert calls == [1]  # one frame encoded, not the batch's F distinct frames
+    shared = {n: p.grad.clone() for n, p in m.net.named_parameters() if p.grad is not None}
+    m.zero_grad()
+    m.metrics["train"].reset()
+    b = {**b, "frames": torch.zeros_like(b["frames"]), "joints": torch.zeros_like(b["joints"])}
+    out = m.net(b["frames"], b["frame_index"], b["joints"])  # every (zero) frame encoded
+    from repro.models import embodied_losses
+
+    loss = embodied_losses(
+        out,
+        b,
+        joint_loss_weight=float(model["joint_loss_weight"]),
+        count_loss_steps=model["count_loss_steps"],
+    )["loss"].mean()
+    loss.backward()
+    assert b["frames"].shape[0] > 1
+    for name, p in m.net.named_parameters():
+        if name in shared:
+            torch.testing.assert_close(shared[name], p.grad, rtol=1e-7, atol=1e-10)

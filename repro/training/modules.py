@@ -202,6 +202,18 @@ class EmbodiedModule(CountingModule):
                 self.epoch_metrics[f"motor/shift_{j}"] = shift
                 self.epoch_metrics[f"motor/scale_{j}"] = scale
 
+    def _forward_net(self, batch: dict[str, Any]) -> Any:
+        """The network on the batch. A clock-only model (``zero_inputs=all``) sees one constant frame: the
+        encoder, which has no dropout and no batch statistics, maps every frame of the batch to the same feature,
+        so it encodes one and shares it (the gradient of the shared feature is the sum over its uses, as for F
+        identical encodings). At 224 px this is what keeps the clock from paying for frames it cannot see."""
+        frames, frame_index, joints = batch["frames"], batch["frame_index"], batch["joints"]
+        encoder = getattr(self.net, "visual_encoder", None)
+        if self.zero_inputs == "all" and encoder is not None and hasattr(self.net, "forward_features"):
+            feature = encoder(frames[:1])  # [1, 256]: the one constant frame
+            return self.net.forward_features(feature.expand(frames.shape[0], -1), frame_index, joints)
+        return self.net(frames, frame_index, joints)
+
     def forward_batch(self, batch: dict[str, Any], stage: str) -> Tensor:
         if self.motor_input != "raw":
             batch = {**batch, "joints": self.motor_features(batch["joints"])}
@@ -211,7 +223,7 @@ class EmbodiedModule(CountingModule):
             batch = {**batch, "joints": torch.zeros_like(batch["joints"])}
             if self.zero_inputs == "all":
                 batch["frames"] = torch.zeros_like(batch["frames"])
-        out = self.net(batch["frames"], batch["frame_index"], batch["joints"])
+        out = self._forward_net(batch)
         losses = embodied_losses(
             out,
             batch,
