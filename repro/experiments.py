@@ -85,9 +85,14 @@ class Row:
 
     @property
     def predicts_joints(self) -> bool:
-        """Does the row's next-step joint MSE mean anything? Not for a vision-only row, and not for a row given
-        zeros for its joints (E3-frames, E3-clock: `model.zero_inputs`), whose target is zero too."""
-        return self.embodied and str(self.overrides.get("model.zero_inputs", "none")) == "none"
+        """Does the row's next-step joint MSE mean anything? Not for a vision-only row, not for a row given
+        zeros for its joints (E3-frames, E3-clock: `model.zero_inputs`), whose target is zero too, and not for a
+        row whose lambda is 0 (E0-count, E0-frames: no joint head, `model.joint_loss_weight: 0`)."""
+        return (
+            self.embodied
+            and str(self.overrides.get("model.zero_inputs", "none")) == "none"
+            and float(self.overrides.get("model.joint_loss_weight", 1.0)) != 0
+        )
 
     @property
     def baseline(self) -> str:
@@ -166,6 +171,18 @@ ROWS: tuple[Row, ...] = (
     Row("V0", _IMG, False, colour="#a6611a", note="the authors' earlier single-image CNN, every real frame",
         overrides={"model._target_": "repro.models.EarlierSingleImageClassifier", "model.frames_mode": "all_real",
                    "data.batch_size": 4}),
+    # The earlier pipeline's two ablations (`Model_embodiment_ablation.py`): E0 without its joint head (lambda 0,
+    # the recorded joints read at every step) and its frames-only model (no joints read at any step, nothing fed
+    # back). The same data as E0 (7 joints, batch 16); neither has a joint MSE (`Row.predicts_joints`).
+    Row("E0-count", _EMB, False, False, _RND, "#9e9ac8", variant_of="E0",
+        note="the earlier ablation: frames and joints, no joint head",
+        overrides={"model._target_": "repro.models.EarlierCountingOnlyModel", "model.num_layers": 1,
+                   "model.attention_heads": 2, "model.motor_input": "zscore", "model.joint_loss_weight": 0.0,
+                   "data.joint_indices": list(range(7)), "data.batch_size": 16}),
+    Row("E0-frames", _EMB, False, False, _RND, "#cbc9e2", variant_of="E0",
+        note="the earlier ablation: frames only, no joints",
+        overrides={"model._target_": "repro.models.EarlierVisualOnlyModel", "model.num_layers": 1,
+                   "model.joint_loss_weight": 0.0, "data.joint_indices": list(range(7)), "data.batch_size": 16}),
 )  # fmt: skip
 
 

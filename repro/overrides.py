@@ -6,6 +6,7 @@ composes but cannot train (`optim.lr=-1`) would fail much later, inside a run or
 
 - `explain(err, overrides)`: a Hydra or OmegaConf composition error as an `OverrideError`.
 - `check_values(cfg)`: the settings whose value must be in a range, checked on the composed config.
+- `check_network(cfg)`: the embodied settings that the config's own network refuses (E0 with zeroed joints).
 - `compose_checked(name, overrides)`: compose, then check; every failure an `OverrideError`.
 """
 
@@ -152,6 +153,34 @@ def check_values(cfg: DictConfig) -> None:
             ) from None
 
 
+def check_network(cfg: DictConfig) -> None:
+    """Raise an `OverrideError` for an embodied setting that the config's own network cannot train with
+    (`repro.models.embodied.refused_setting`: `model.zero_inputs` on E0, which feeds its joint predictions back in;
+    a `model.joint_loss_weight` for a network without a joint head). Only a `model._target_` other than the kind's
+    network is looked at (the earlier pipeline's rows), so other configs import no model code here."""
+    from repro.kinds import KINDS
+
+    model = OmegaConf.select(cfg, "model", default=None)
+    if model is None or model.get("kind") != "embodied":
+        return
+    target = model.get("_target_")
+    if not target or target == KINDS["embodied"].network:
+        return
+    from hydra.utils import get_class
+
+    try:
+        network = get_class(str(target))
+    except Exception:  # an unknown target fails where the network is built, with its own message
+        return
+    from repro.models.embodied import refused_setting
+
+    refused = refused_setting(
+        network, str(model.get("zero_inputs", "none")), float(model.get("joint_loss_weight", 0.0))
+    )
+    if refused is not None:
+        raise OverrideError(*refused)
+
+
 def compose_checked(config_name: str, overrides: Sequence[str] = ()) -> DictConfig:
     """`repro.config.compose`, with its errors and the values of `check_values` as one `OverrideError`."""
     from repro.config import compose
@@ -159,6 +188,7 @@ def compose_checked(config_name: str, overrides: Sequence[str] = ()) -> DictConf
     try:
         cfg = compose(config_name, overrides)
         check_values(cfg)
+        check_network(cfg)
     except composition_errors() as err:
         raise explain(err, overrides) from err
     return cfg

@@ -117,7 +117,7 @@ def checkpoint_encoder(path: str | Path) -> tuple[Any, str]:
         net, _ = load_network(path)
     if isinstance(getattr(net, "visual_encoder", None), VisualEncoder):
         return _with_map(net.visual_encoder).eval(), "alexnet"
-    if hasattr(net, "cnn"):  # EarlierEmbodiedModel (E0)
+    if hasattr(net, "cnn"):  # E0 and its ablations E0-count, E0-frames (repro/models/earlier.py)
         return _pooled_earlier(net.cnn).eval(), "earlier_cnn"
     if hasattr(getattr(net, "visual_encoder", None), "cnn"):  # EarlierSingleImageClassifier (V0)
         return _pooled_earlier(net.visual_encoder.cnn).eval(), "earlier_cnn"

@@ -4,8 +4,19 @@ See docs/models.md for layer sizes and which defaults follow the paper and which
 """
 
 from repro.models.baselines import SequencePoolingClassifier, SingleImageClassifier, pool_steps
-from repro.models.earlier import EarlierEmbodiedModel, EarlierSingleImageClassifier
-from repro.models.embodied import EmbodiedCountingModel, EmbodiedOutput, ModalityGate, StackedLSTM
+from repro.models.earlier import (
+    EarlierCountingOnlyModel,
+    EarlierEmbodiedModel,
+    EarlierSingleImageClassifier,
+    EarlierVisualOnlyModel,
+)
+from repro.models.embodied import (
+    EmbodiedCountingModel,
+    EmbodiedOutput,
+    ModalityGate,
+    StackedLSTM,
+    refused_setting,
+)
 from repro.models.encoders import (
     CONV_LAYERS,
     PretrainedWeightsInvalid,
@@ -40,8 +51,10 @@ from repro.models.reference import (
 
 __all__ = [
     "CONV_LAYERS",
+    "EarlierCountingOnlyModel",
     "EarlierEmbodiedModel",
     "EarlierSingleImageClassifier",
+    "EarlierVisualOnlyModel",
     "EmbodiedCountingModel",
     "EmbodiedOutput",
     "GradCAMResult",
@@ -66,6 +79,7 @@ __all__ = [
     "reference_embodied_forward",
     "reference_sequence_pooling_forward",
     "reference_single_image_frame_losses",
+    "refused_setting",
     "sequence_pooling_gradcam",
     "sequence_pooling_losses",
     "single_image_gradcam",

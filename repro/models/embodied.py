@@ -24,10 +24,34 @@ class EmbodiedOutput:
     """Per-step outputs of ``EmbodiedCountingModel`` (B sequences, L padded steps)."""
 
     count_logits: Tensor  # [B, L, C]
-    joint_pred: Tensor  # [B, L, J]; step t predicts joints[t + 1], the last step's output is unused
+    joint_pred: Tensor | None  # [B, L, J]; step t predicts joints[t + 1], the last step's output is unused;
+    # None for a network without a joint head (E0-count, E0-frames: `predicts_joints = False`)
     hidden_states: tuple[Tensor, ...]  # one [B, L, H] per LSTM layer, bottom (input side) -> top
     visual_features: Tensor  # [F, 256], one row per distinct frame; [0, 256] without the visual stream
     gate_weights: Tensor | None  # [B, L, 2] (w_visual, w_motor), or None without the gate
+
+
+def refused_setting(network: type, zero_inputs: str, joint_loss_weight: float) -> tuple[str, str] | None:
+    """``(key, reason)`` of the first embodied-module setting that ``network`` (a class) cannot train with, or None.
+
+    - ``model.zero_inputs`` on a network that reads its own joint predictions back in (E0, closed loop:
+      `reads_own_predictions`): zeroed joints would leave it reading its predictions, not frames only. Its
+      frames-only model is a row of its own (`frames_only_row`, E0-frames).
+    - ``model.joint_loss_weight`` other than 0 on a network without a joint head (`predicts_joints = False`)."""
+    if str(zero_inputs) != "none" and getattr(network, "reads_own_predictions", False):
+        row = getattr(network, "frames_only_row", None)
+        instead = f"; the frames-only model is experiment={row}" if row else ""
+        return (
+            "model.zero_inputs",
+            f"{network.__name__} feeds its own joint predictions back in (closed loop), so zeroed joints do not "
+            f"make it frames only{instead}",
+        )
+    if float(joint_loss_weight) != 0 and not getattr(network, "predicts_joints", True):
+        return (
+            "model.joint_loss_weight",
+            f"{network.__name__} has no joint head: must be 0, not {joint_loss_weight}",
+        )
+    return None
 
 
 def motor_encoder_mlp(joint_dim: int, motor_dim: int, dropout: float) -> nn.Sequential:

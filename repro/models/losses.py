@@ -30,7 +30,8 @@ def embodied_losses(
     count_loss: ``"all"`` = CE at every padded step vs the per-step labels, averaged over the L steps
     (official trainer); ``"final"`` = CE at the final padded step only (paper eq. for L_count).
     motor_loss: MSE of ``joint_pred[:, :-1]`` vs ``joints[:, 1:]`` (next-step prediction), averaged over the
-    (L-1)*J elements, padded steps included (official; the paper writes it per step over T).
+    (L-1)*J elements, padded steps included (official; the paper writes it per step over T). A network without
+    a joint head (``joint_pred`` None) gives no ``motor_loss``, and its ``joint_loss_weight`` must be 0.
     """
     logits, labels = out.count_logits, batch["labels"]
     if count_loss_steps == "all":
@@ -41,6 +42,12 @@ def embodied_losses(
     else:
         raise ValueError(f"count_loss_steps must be 'all' or 'final', got {count_loss_steps!r}")
 
+    if out.joint_pred is None:  # no joint head (E0-count, E0-frames): the count loss alone, no motor_loss
+        if joint_loss_weight != 0:
+            raise ValueError(
+                f"model.joint_loss_weight: the network has no joint head, so it must be 0, not {joint_loss_weight}"
+            )
+        return {"count_loss": count_loss, "loss": count_loss}
     joints = batch["joints"].to(out.joint_pred.dtype)
     motor_loss = (out.joint_pred[:, :-1] - joints[:, 1:]).square().mean(dim=(1, 2))
     return {

@@ -24,6 +24,7 @@ from repro.models import (
     embodied_losses,
     final_frame_index,
     load_imagenet_weights,
+    refused_setting,
     sequence_pooling_losses,
     single_image_losses,
 )
@@ -144,7 +145,10 @@ class EmbodiedModule(CountingModule):
 
     `model.zero_inputs` gives the model zeros instead of its joints (``joints``: a frames-only model, whose
     next-step target is then zero too) or instead of its joints and frames (``all``: a clock-only network of the
-    same architecture, which can learn only the step number and the training prior: the null of the claims)."""
+    same architecture, which can learn only the step number and the training prior: the null of the claims). A
+    network that feeds its own joint predictions back in (E0) refuses it: its frames-only model is row E0-frames
+    (`repro.models.embodied.refused_setting`). A network without a joint head (E0-count, E0-frames) gives no
+    `motor_loss` and no joint MSE, and takes `model.joint_loss_weight` 0 only."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
@@ -162,6 +166,11 @@ class EmbodiedModule(CountingModule):
             raise ValueError(
                 f"model.zero_inputs: must be one of {', '.join(ZERO_INPUTS)}, not {self.zero_inputs!r}"
             )
+        refused = refused_setting(
+            type(self.net), self.zero_inputs, float(self.model_cfg.get("joint_loss_weight", 0.0))
+        )
+        if refused is not None:  # E0 with zeroed joints; a lambda for a network without a joint head
+            raise ValueError(": ".join(refused))
 
     def on_fit_start(self) -> None:
         if bool(self.motor_fitted):
