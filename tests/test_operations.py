@@ -405,6 +405,10 @@ def test_watch_parent_stops_a_worker_whose_parent_was_killed(tmp_path):
          + ", ".join(sorted(row_order()))),  # every row of the catalogue, as Hydra sorts them
         (["grid", "launcher=x"], "repro: error: launcher: 'x' is not a launcher; choose one of local, slurm, "
          "submitit_local"),
+        # E0 reads its own joint predictions back in: zeroed joints would not make it frames only (E0-frames does)
+        (["train", "experiment=E0", "model.zero_inputs=joints"], "repro: error: model.zero_inputs: "
+         "EarlierEmbodiedModel feeds its own joint predictions back in (closed loop), so zeroed joints do not make "
+         "it frames only; the frames-only model is experiment=E0-frames"),
         # the default model (embodied) has the key, V1's single-image model has not: the grid says so
         (["grid", "model.hidden_size=64"], "repro: error: model.hidden_size: not a setting of row V1 "
          "(experiment=V1), whose model is single_image; the grid applies each override to every row: leave the "
