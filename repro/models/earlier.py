@@ -1,6 +1,8 @@
-"""The authors' earlier pipeline (rows E0 and V0): the models behind their real-data training logs.
+"""The authors' earlier pipeline (rows E0 and V0, and E0's ablations E0-count and E0-frames): the models behind
+their real-data training logs.
 
-Built from what the earlier repository's code does (`Model_embodiment.py`, `Model_single_image.py`; docs/anchor.md),
+Built from what the earlier repository's code does (`Model_embodiment.py`, `Model_single_image.py`,
+`Model_embodiment_ablation.py`; docs/anchor.md, docs/models.md),
 in this package's interfaces, so that the same DataModule, losses, metrics and readings train and score them:
 
 - ``EarlierCNN``: three blocks of Conv3x3(pad 1)-BatchNorm-ReLU-MaxPool2 (64, 128, 256 channels), ImageNet-normalised
@@ -14,7 +16,6 @@ in this package's interfaces, so that the same DataModule, losses, metrics and r
   teacher forcing per batch with probability max(0.5, 1 - 0.01 * epoch).
 - ``EarlierSingleImageClassifier`` (V0): the same CNN, a one-head spatial self-attention added to the map
   (residual), a global average, and a classifier 256-256-128-C with dropout 0.1 after both hidden layers.
-
 - ``EarlierCountingOnlyModel`` (E0-count, the earlier ablation script's `EmbodiedCountingOnlyModel`): E0 without
   its joint head (lambda = 0): the same CNN, adapters, motor MLP, cross-modal fusion, LSTM and count head; the step-t
   joint input is always the recorded joints[t], in training and validation alike (open loop).
@@ -284,7 +285,7 @@ class EarlierCountingOnlyModel(nn.Module):
         self.lstm = nn.LSTMCell(feature_dim, hidden_size)
         self.count_head = _count_head(hidden_size, feature_dim, num_classes, mlp_dropout)
 
-    encode = EarlierEmbodiedModel.encode
+    encode = EarlierEmbodiedModel.encode  # the same CNN, adapters and keys: spatial [F, HW, D], global [F, D]
 
     def forward(self, frames: Tensor, frame_index: Tensor, joints: Tensor) -> EmbodiedOutput:
         spatial, global_ = self.encode(frames)
