@@ -92,6 +92,7 @@ def _bench(cfg: DictConfig) -> int:
             out_path=out / "train_throughput.json",
             n_batches=int(cfg.get("bench_batches", 8)),
             options=bool(cfg.get("bench_options", True)),
+            paired=int(cfg.get("bench_paired", 0)),
         )
     print(report(result))
     return 0

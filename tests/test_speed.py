@@ -133,7 +133,9 @@ def test_the_benchmark_runs_the_configured_precision_and_prices_the_checkpoint(c
     cfg = OmegaConf.merge(
         cfg, {"trainer": {"precision": "auto-bf16"}, "tracking": {"checkpoint_every_n_epochs": 5}}
     )
-    result = run_benchmark(cfg, repeats=1, n_batches=1, options=False, out_path=tmp_path / "bench.json")
+    result = run_benchmark(
+        cfg, repeats=1, n_batches=1, options=False, paired=2, out_path=tmp_path / "bench.json"
+    )
     # the package step and its floor in the precision a run of this config trains in; the reference in fp32
     assert result["precision_setting"] == "auto-bf16"
     assert result["precision"] == settings.precision_for("auto-bf16", "cpu")
@@ -146,6 +148,12 @@ def test_the_benchmark_runs_the_configured_precision_and_prices_the_checkpoint(c
     assert ep["checkpoint_s_per_epoch"] == pytest.approx(ep["checkpoint_write_s"] / 5)
     text = report(result)
     assert "every 5 epoch(s)" in text and result["precision"] in text
+    # the paired floors: each option against fp32 on one batch, the fp32-vs-fp32 control among them
+    paired = result["paired_floor"]
+    assert "fp32 (control)" in paired and "channels_last" in paired
+    assert ("bf16 autocast" in paired) is settings.native_bf16()
+    assert all(r["pairs"] == 2 and r["q1"] <= r["median"] <= r["q3"] for r in paired.values())
+    assert "in pairs on one batch" in text and "fp32 (control)" in text
     # the bound: 2.5x the reference-style step, judged on the measured speed-up
     assert result["speedup_bound"] == bench.SPEEDUP_BOUND == 2.5
     assert bench.meets_speedup_bound(result) is (result["speedup"] >= 2.5)

@@ -185,7 +185,12 @@ def profile_step(
 
 
 def run_benchmark(
-    cfg: DictConfig, repeats: int = 3, out_path: Path | None = None, n_batches: int = 8, options: bool = True
+    cfg: DictConfig,
+    repeats: int = 3,
+    out_path: Path | None = None,
+    n_batches: int = 8,
+    options: bool = True,
+    paired: int = 0,
 ) -> dict[str, Any]:
     if cfg.model.kind != "embodied":
         raise ValueError(
@@ -251,6 +256,8 @@ def run_benchmark(
     result["epoch"] = epoch_costs(module, batches, cfg, med["package"] / len(batches), n_train, repeats)
     if options:
         result["options"] = measure_options(cfg, batches, repeats, threads)
+    if paired:  # on a loaded machine: each option against fp32 in pairs, the fp32 control beside them
+        result["paired_floor"] = paired_floor_ratios(cfg, batches, pairs=paired)
     if out_path is not None:
         out_path.parent.mkdir(parents=True, exist_ok=True)
         out_path.write_text(json.dumps(result, indent=2))
@@ -421,6 +428,15 @@ def report(result: dict[str, Any]) -> str:
             f"{ep['checkpoint_every_n_epochs']} epoch(s) (tracking.checkpoint_every_n_epochs): "
             f"{ep['checkpoint_s_per_epoch']:.2f} s per epoch"
         )
+    if result.get("paired_floor"):
+        lines.append(
+            "  the floor of each option against fp32's, in pairs on one batch (fp32 time / option time, > 1 is "
+            "faster; the fp32 control is the noise):"
+        )
+        for name, r in result["paired_floor"].items():
+            lines.append(
+                f"    {name:<26} x{r['median']:.2f} (quartiles {r['q1']:.2f}-{r['q3']:.2f}, {r['pairs']} pairs)"
+            )
     if result.get("options"):
         lines.append(
             "  options, each alone (package step; speed-up against fp32 measured in the same passes):"
