@@ -20,7 +20,7 @@ export MUJOCO_GL ?= egl
 # The Panda model: MENAGERIE_ROOT, else the Menagerie copy beside the clone, else a download; the rule is
 # repro.config.menagerie_root, which every command applies itself.
 
-.PHONY: help setup venv-path data cache test lint smoke bench gpu-check figures mlflow-ui reproduce-table1 lock clean-venv
+.PHONY: help setup venv-path data cache test test-fast lint smoke bench gpu-check figures mlflow-ui reproduce-table1 lock clean-venv
 
 PROFILE ?= auto  # auto: paper where CUDA is present, cpu otherwise
 
@@ -68,6 +68,9 @@ cache: setup  ## build the training cache of the simulated dataset (PROFILE=auto
 
 test: setup  ## run the test suite (includes the slow end-to-end tests; deselect with PYTEST_ARGS="-m 'not slow'")
 	$(BIN)/pytest -q $(PYTEST_ARGS)
+
+test-fast: setup  ## the fast tier: every test not marked slow, and none of them trains (a test that does fails: tests/fast_tier/)
+	REPRO_FAST_TIER=1 $(BIN)/pytest -q -m "not slow" $(PYTEST_ARGS)
 
 lint: setup  ## ruff format check and lint
 	$(BIN)/ruff check repro tests

@@ -13,6 +13,17 @@ import torchvision  # noqa: F401
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # the Menagerie copy: repro.config.menagerie_root
 
+FAST_TIER_DIR = Path(__file__).resolve().parent / "fast_tier"
+if os.environ.get("REPRO_FAST_TIER") == "1":  # `make test-fast`: no test of this tier may train (fast_tier/)
+    import importlib.util
+
+    _spec = importlib.util.spec_from_file_location("repro_fast_tier", FAST_TIER_DIR / "sitecustomize.py")
+    _guard = importlib.util.module_from_spec(_spec)
+    _spec.loader.exec_module(_guard)  # installs the guard in this process
+    os.environ["PYTHONPATH"] = os.pathsep.join(
+        p for p in (str(FAST_TIER_DIR), os.environ.get("PYTHONPATH", "")) if p
+    )  # and in every subprocess a test starts
+
 
 @dataclasses.dataclass(frozen=True)
 class FakeRecord:
