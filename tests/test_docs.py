@@ -130,3 +130,64 @@ def test_every_citation_of_official_code_names_a_section_that_exists() -> None:
         cited += len(PLAIN_CITATION.findall(content)) + len(LINK_CITATION.findall(content))
     assert not problems, "\n".join(problems)
     assert cited > 50  # the package's docs and comments do cite it (the scan is not reading nothing)
+
+
+README = ROOT / "README.md"
+# Tracked at the top level but not worth a line of the README's tree.
+UNLISTED_TOP_LEVEL = {".gitignore", ".gitattributes"}
+
+
+def what_is_where(text: str) -> dict[str, str]:
+    """The README's "What is where" block: path -> what it says about it. The block is the first fenced block after
+    the heading; each entry starts at the line's first column with a path, a line that starts with a space goes on
+    the entry above it."""
+    at = text.index("## What is where")
+    start = text.index("```", at)
+    body = text[text.index("\n", start) + 1 : text.index("```", start + 3)]
+    entries: dict[str, str] = {}
+    last = None
+    for line in body.splitlines():
+        if not line.strip():
+            continue
+        if line[0].isspace():
+            if last is None:
+                raise AssertionError(f"README 'What is where': a continuation line opens the block: {line!r}")
+            entries[last] += " " + line.strip()
+            continue
+        path, _, what = line.partition(" ")
+        if path in entries:
+            raise AssertionError(f"README 'What is where': {path} is named twice")
+        entries[path] = what.strip()
+        last = path
+    return entries
+
+
+def named_tree() -> set[str]:
+    """What the README's tree must name: every tracked top-level file and folder, every config group of conf/
+    (a folder), every module and package directly in repro/ (new files inside a package need no line)."""
+    top = {p.relative_to(ROOT).parts[0] for p in tracked_files()}
+    names = {t + "/" if (ROOT / t).is_dir() else t for t in top - UNLISTED_TOP_LEVEL}
+    names |= {f"conf/{p.name}/" for p in (ROOT / "conf").iterdir() if p.is_dir()}
+    repro = ROOT / "repro"
+    names |= {f"repro/{p.name}" for p in repro.glob("*.py")}
+    names |= {f"repro/{p.name}/" for p in repro.iterdir() if (p / "__init__.py").is_file()}
+    return names
+
+
+def test_what_is_where_reads_the_block() -> None:
+    text = "# x\n\n## What is where\n\nintro\n\n```\na/     one\n  more of it\nb.py   two\n\n```\n\n```\nc/ no\n```\n"
+    assert what_is_where(text) == {"a/": "one more of it", "b.py": "two"}
+    with pytest.raises(AssertionError, match="named twice"):
+        what_is_where("## What is where\n```\na/ one\na/ two\n```\n")
+
+
+def test_the_readme_tree_matches_the_repository() -> None:
+    entries = what_is_where(README.read_text(encoding="utf-8"))
+    missing = sorted(named_tree() - set(entries))
+    assert not missing, "README 'What is where' does not name: " + ", ".join(missing)
+    absent = sorted(p for p in entries if not (ROOT / p).exists() or p.endswith("/") != (ROOT / p).is_dir())
+    assert not absent, (
+        "README 'What is where' names what is not in the tree (or a folder without its /): "
+        + (", ".join(absent))
+    )
+    assert all(entries.values()), "every line of README 'What is where' says what its path holds"
