@@ -1,5 +1,5 @@
 """Frame diagnostics: how distinct the frames of a counting sequence are, and what a linear readout of an encoder's
-features can tell from them (issue 27, part 1: "where the count is lost").
+features can tell from them ("where the count is lost").
 
 Inputs are plain arrays: ``X`` (n_frames, D), the real frames of every sequence one after another (pixels
 flattened, or an encoder's features), and ``lengths`` (n_sequences,), the real frames per sequence (N + 1: the

@@ -1,5 +1,5 @@
-"""`python -m repro.figures.diagnostics`: frame diagnostics on the validation split (issue 27, part 1 and the
-encoder-map half of part 4), written to ``paper_figures/diagnostics/`` (``frames.md``, ``frames.csv``,
+"""`python -m repro.figures.diagnostics`: frame diagnostics on the validation split (what the frames
+carry, and how large a map the encoder keeps), written to ``paper_figures/diagnostics/`` (``frames.md``, ``frames.csv``,
 ``frames.png``).
 
 Reads the simulated dataset and its training caches (the package's `build_cache`, which builds a missing cache
@@ -296,7 +296,7 @@ def render_markdown(table: pd.DataFrame, facts: dict) -> str:
         "# Frame diagnostics: what the frames and the visual encoders carry",
         "",
         "Written by `python -m repro.figures.diagnostics` (repro/figures/diagnostics.py; maths in "
-        'repro/analysis/frames.py; docs/analysis.md "Frame diagnostics"). Issue 27, part 1 and part 4\'s map size.',
+        'repro/analysis/frames.py; docs/analysis.md "Frame diagnostics").',
         "",
         f"- machine: {facts['machine']}; the command took {facts['seconds'] / 60:.1f} min",
         f"- dataset: `{facts['dataset']}` (simulated, as recorded), validation split: {facts['n_val']} sequences",

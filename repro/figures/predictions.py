@@ -1,4 +1,4 @@
-"""`python -m repro.figures.predictions`: where the counts are lost, read from finished runs (issue 27, part 1),
+"""`python -m repro.figures.predictions`: where the counts are lost, read from finished runs,
 written to ``paper_figures/diagnostics/`` (``predictions.md``, ``predictions_steps.csv``,
 ``predictions_train_val.csv``, ``predictions.png``).
 
