@@ -191,3 +191,38 @@ def test_the_readme_tree_matches_the_repository() -> None:
         + (", ".join(absent))
     )
     assert all(entries.values()), "every line of README 'What is where' says what its path holds"
+
+
+MARKDOWN_LINK = re.compile(r"\[[^\]]*\]\(([^)\s]+)\)")
+
+
+def anchors(text: str) -> set[str]:
+    """GitHub's anchor of every heading of a markdown text, fenced blocks left out."""
+    found, fenced = set(), False
+    for line in text.splitlines():
+        if line.startswith("```"):
+            fenced = not fenced
+        elif not fenced and (m := re.match(r"^#{1,6} (.+)$", line)):
+            found.add(slug(m.group(1)))
+    return found
+
+
+def test_every_relative_link_of_the_docs_reaches_a_file_and_heading_that_exist() -> None:
+    problems, checked = [], 0
+    for path in tracked_files():
+        if path.suffix != ".md":
+            continue
+        for m in MARKDOWN_LINK.finditer(read_text(path)):
+            target = m.group(1)
+            if re.match(r"^[a-z]+:", target):
+                continue  # https:, mailto:
+            name, _, anchor = target.partition("#")
+            dest = (path.parent / name).resolve() if name else path
+            checked += 1
+            where = f"{path.relative_to(ROOT)}: ({target})"
+            if not dest.exists():
+                problems.append(f"{where}: no such file")
+            elif anchor and dest.suffix == ".md" and anchor not in anchors(read_text(dest)):
+                problems.append(f"{where}: no heading with that anchor")
+    assert not problems, "\n".join(problems)
+    assert checked > 100  # the docs do link (the scan is not reading nothing)
