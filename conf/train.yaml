@@ -6,7 +6,7 @@ defaults:
   - data: default
   - model: embodied
   - trainer: default             # the Lightning Trainer's arguments (conf/trainer/default.yaml)
-  - scheduler: constant          # the learning-rate schedule: constant | cosine (conf/scheduler/; docs/findings.md "The recipe")
+  - scheduler: constant          # the learning-rate schedule: constant | cosine (conf/scheduler/; paper_figures/arms/README.md "The recipe")
   - callbacks: default           # the run's Lightning callbacks (conf/callbacks/default.yaml)
   - experiment: null
   - profile: cpu
@@ -62,7 +62,7 @@ anchor:                         # `repro anchor`: the twin against the real reco
   out_dir: ${repo_root:}/paper_figures/anchor
 
 arms:                           # `repro arms`: studies of single runs beside the grid (repro/grid/arms.py)
-  study: recipe                 # recipe (docs/findings.md "The recipe") | gap (docs/findings.md "The gap decomposed") | motor | resolution
+  study: recipe                 # recipe (paper_figures/arms/README.md "The recipe") | gap (the same, "The gap decomposed") | motor | resolution
   run: false                    # true: first train the study's arms that have no finished run
 
 grid:                           # what `repro grid` sweeps (each profile sets its own)

@@ -7,7 +7,7 @@
 # and 100 %: 50, 50 and 25 validations, enough for the convergence rule, which cannot judge 5), so the 10 % cells
 # of E3, E6, V1 and V2 are the cpu profile's own runs (one run key) and only the new cells train.
 # Equal steps, not the paper's equal epochs: the paper's 250 epochs at 100 % data are 7500 steps, ten times this
-# budget (paper_figures/cpu-curve/README.md, with its measured wall time; docs/findings.md "The gap
+# budget (paper_figures/cpu-curve/README.md, with its measured wall time; paper_figures/arms/README.md "The gap
 # decomposed"). One seed at 50 and 100 % (2048) for E6, V1 and V2: three would triple its hours on two cores; E3
 # has a second (4096) there, because claim 9 reads E3's jPCA at every fraction and a claim needs two seeds. Early stop
 # (callbacks=early_stop) stays off: at 750 steps the 10 % runs are still learning when the budget ends, and

@@ -7,7 +7,7 @@
 # real-data runs; the official trainer's cosine is `scheduler=cosine`); the one departure is validation (and best-checkpoint selection)
 # every 5 epochs instead of every epoch: within one run validated every epoch, selecting among every fifth
 # validation changed the reported accuracy by 0.0 points, at 1.6x less wall time. The runs that decided each
-# choice are in docs/findings.md "The recipe" (`repro arms arms.study=recipe`). 64 px frames (the paper: 224).
+# choice are in paper_figures/arms/README.md "The recipe" (`repro arms arms.study=recipe`). 64 px frames (the paper: 224).
 # Wall time: two runs at a time, each with one thread. An embodied run took 10-11 minutes on a 2-core AMD EPYC
 # with AVX2 only (fp32), 17-24 on a slower AVX2 machine, 7 minutes for 300 epochs on one with AMX (bf16) and
 # about 5 minutes on an AMD EPYC with AVX512-BF16 (bf16), so the whole grid (27 runs) takes from about 70 minutes
