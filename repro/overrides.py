@@ -5,7 +5,8 @@ composes but cannot train (`optim.lr=-1`) would fail much later, inside a run or
 (`repro.cli`) turns both into `repro: error: <key>: <reason>` and exit status 2, before anything runs:
 
 - `explain(err, overrides)`: a Hydra or OmegaConf composition error as an `OverrideError`.
-- `check_values(cfg)`: the settings whose value must be in a range, checked on the composed config.
+- `check_values(cfg)`: the settings whose value must be in a range or one of a set (a reading, a selection),
+  checked on the composed config.
 - `compose_checked(name, overrides)`: compose, then check; every failure an `OverrideError`.
 """
 
@@ -126,8 +127,23 @@ VALUE_RULES: dict[str, tuple[Callable[[float], bool], str, bool]] = {
 }
 
 
+def _choices() -> dict[str, tuple[str, tuple[str, ...]]]:
+    """key -> (what its value names, the values it may take): the settings that name one of a fixed set."""
+    from repro import readings
+
+    return {
+        "table.reading": ("reading", tuple(readings.READINGS)),
+        "table.selection": ("selection", tuple(readings.SELECTIONS)),
+    }
+
+
 def check_values(cfg: DictConfig) -> None:
-    """Raise an `OverrideError` for the first setting of `VALUE_RULES` whose value cannot train."""
+    """Raise an `OverrideError` for the first setting of `VALUE_RULES` whose value cannot train, or of
+    `_choices` that names none of its values."""
+    for key, (what, values) in _choices().items():
+        value = OmegaConf.select(cfg, key, default=None)
+        if value is not None and str(value) not in values:
+            raise OverrideError(key, f"unknown {what} {value!r}; choose one of {', '.join(values)}")
     for key, (ok, what, integer) in VALUE_RULES.items():
         value = OmegaConf.select(cfg, key, default=None)
         if value is None:

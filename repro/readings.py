@@ -15,9 +15,11 @@ predictions could be meant, and they have very different floors (docs/discrepanc
 A model that makes one prediction per sequence (the single-image baseline on its final frame, sequence
 pooling) reads the same on all three.
 
-And three selections: ``best``, the validation of lowest validation loss (the checkpoint the paper and the
-official code keep); ``last``, the last validation (the last epoch: `ValidateLastEpoch`); ``max``, the best
-accuracy over all validations (an optimistic diagnostic: it selects on the reported set).
+And four selections: ``best``, the validation of lowest validation loss (the checkpoint the paper and the
+official code keep); ``last``, the last validation (the last epoch: `ValidateLastEpoch`); ``late``, the mean
+over the last `LATE_SHARE` (20 %) of the validations (a robust one: no single epoch, no choice on the reported
+set); ``max``, the best accuracy over all validations (optimistic: it selects on the reported set, and flatters
+a volatile curve more than a steady one, so its excess over ``best`` is reported beside it, `OPTIMISTIC`).
 
 Everything here is computed from what a run already logs (its per-epoch validation history, and the
 per-sequence predictions of its hidden-state captures), so runs recorded before this module are read the same way.
@@ -26,6 +28,7 @@ per-sequence predictions of its hidden-state captures), so runs recorded before 
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 
 import numpy as np
@@ -54,8 +57,15 @@ READINGS: dict[str, Reading] = {
 SELECTIONS: dict[str, str] = {
     "best": "lowest-loss validation",
     "last": "last epoch",
+    "late": "mean of the last 20 % of validations",
     "max": "max over validations",
 }
+# The share of the validations, the last ones, whose mean the ``late`` selection reads (at least one).
+LATE_SHARE = 0.2
+# The selections that choose on the reported set: never a result alone, their excess over ``best`` shown beside.
+OPTIMISTIC: tuple[str, ...] = ("max",)
+# The selections that pick one validated epoch (a checkpoint); ``late`` averages several.
+CHECKPOINT_SELECTIONS: tuple[str, ...] = ("best", "last", "max")
 DEFAULT_READING = "last_real"
 # The reading no clock can pass: the prediction at the last real frame on the sequences of MANY_BALLS balls and up.
 # A predictor of the step number alone scores 0 % on it on the paper's split (`repro.data.ceilings.floors`:
@@ -109,13 +119,26 @@ def history_key(history: pd.DataFrame | Mapping[str, object], reading: str) -> s
     return next((k for k in READINGS[reading].history_keys if k in columns), None)
 
 
+def late_epochs(history: pd.DataFrame) -> list[int]:
+    """The validated epochs whose mean the ``late`` selection reads: the last `LATE_SHARE` of the validations,
+    ceil(20 % of them) and at least one (of 10 validations the last 2; of 12, the last 3)."""
+    val = _validations(history)
+    if val.empty:
+        return []
+    n = max(1, math.ceil(LATE_SHARE * len(val) - 1e-9))
+    return [int(e) for e in val.index[-n:]]
+
+
 def selected_epoch(history: pd.DataFrame, selection: str, reading: str = DEFAULT_READING) -> int | None:
     """The validated epoch that ``selection`` picks: lowest validation loss (the first, on a tie, as the best
-    checkpoint is kept), the last one, or the one of highest accuracy under ``reading``."""
+    checkpoint is kept), the last one, or the one of highest accuracy under ``reading``; for ``late``, which
+    averages the last validations (`late_epochs`), the first epoch of its window."""
     check(reading, selection)
     val = _validations(history)
     if val.empty:
         return None
+    if selection == "late":
+        return late_epochs(val)[0]
     if selection == "best":
         return int(val[LOSS_KEY].idxmin())
     if selection == "last":
@@ -131,15 +154,32 @@ def history_readings(history: pd.DataFrame) -> dict[str, float]:
     for selection in SELECTIONS:
         for reading in READINGS:
             epoch = selected_epoch(history, selection, reading)
-            key = history_key(history, reading)
-            if epoch is None or key is None:
+            value = selected_value(history, selection, reading)
+            if epoch is None or value is None:
                 continue
-            value = float(history.loc[epoch, key])
-            if np.isfinite(value):
-                out[metric_name(reading, selection)] = value
-            if selection != "max" and reading == DEFAULT_READING:
+            out[metric_name(reading, selection)] = value
+            if selection in ("best", "last") and reading == DEFAULT_READING:
                 out[f"{selection}/epoch"] = float(epoch)
     return out
+
+
+def selected_value(history: pd.DataFrame, selection: str, reading: str = DEFAULT_READING) -> float | None:
+    """``reading`` (a fraction) at ``selection`` of one run's validation history: its value at the selected
+    epoch (`selected_epoch`), or for ``late`` the mean over `late_epochs` (the validations that logged it);
+    None when the run logged no finite value of it there."""
+    check(reading, selection)
+    key = history_key(history, reading)
+    if key is None:
+        return None
+    if selection == "late":
+        window = late_epochs(history)
+        values = history.loc[window, key].astype(float).dropna() if window else pd.Series(dtype=float)
+        return float(values.mean()) if len(values) else None
+    epoch = selected_epoch(history, selection, reading)
+    if epoch is None:
+        return None
+    value = float(history.loc[epoch, key])
+    return value if np.isfinite(value) else None
 
 
 def logged_best(best: Mapping[str, float], reading: str) -> float | None:

@@ -187,3 +187,54 @@ def test_a_figure_names_the_metric_by_the_reading_it_holds():
     assert metric_label(CURVE) == "last real frame"
     assert metric_label("val/final_accuracy") == "padded step 10"
     assert metric_label("val/loss") == "val/loss"
+
+
+# --- the four selections on one known curve --------------------------------------------------------------
+def _known_curve() -> pd.DataFrame:
+    """Ten validations (epochs 5, 10, ..., 50) with training-only rows between them: the loss is lowest at
+    epoch 15 (before the rise), the last-real accuracy peaks at epoch 40 and the last two validations
+    (the last 20 %) read 0.70 and 0.80."""
+    epochs = list(range(5, 55, 5))
+    loss = [1.0, 0.8, 0.5, 0.6, 0.7, 0.75, 0.8, 0.9, 0.85, 0.95]
+    acc = [0.30, 0.40, 0.45, 0.50, 0.60, 0.70, 0.85, 0.95, 0.70, 0.80]
+    frame = pd.DataFrame(
+        {"val/loss": loss, "val/true_final_accuracy": acc, "val/final_accuracy": [a / 2 for a in acc]},
+        index=pd.Index(epochs, name="epoch"),
+    )
+    between = pd.DataFrame({"train/loss": 1.0}, index=pd.Index([e + 1 for e in epochs], name="epoch"))
+    return pd.concat([frame, between]).sort_index()
+
+
+@pytest.mark.parametrize(
+    ("selection", "epoch", "value"),
+    [("best", 15, 0.45), ("last", 50, 0.80), ("late", 45, 0.75), ("max", 40, 0.95)],
+)
+def test_each_selection_picks_the_expected_checkpoint_and_value_of_a_known_curve(selection, epoch, value):
+    history = _known_curve()
+    assert readings.selected_epoch(history, selection) == epoch
+    assert readings.selected_value(history, selection) == pytest.approx(value)
+    out = readings.history_readings(history)
+    assert out[readings.metric_name("last_real", selection)] == pytest.approx(value)
+    assert out[readings.metric_name("padded_final", selection)] == pytest.approx(
+        value / 2 if selection != "max" else 0.95 / 2
+    )
+
+
+def test_late_averages_the_last_fifth_of_the_validations_at_least_one():
+    history = _known_curve()
+    assert readings.late_epochs(history) == [45, 50]
+    assert readings.late_epochs(history[history.index <= 25]) == [25]  # 5 validations: the last one
+    twelve = pd.DataFrame(
+        {"val/loss": np.ones(12), "val/true_final_accuracy": np.arange(12) / 12},
+        index=pd.Index(range(1, 13), name="epoch"),
+    )
+    assert readings.late_epochs(twelve) == [10, 11, 12]  # ceil(2.4) = 3
+    assert readings.selected_value(twelve, "late") == pytest.approx(np.mean([9, 10, 11]) / 12)
+
+
+def test_the_four_selections_are_named_and_the_max_is_the_optimistic_one():
+    assert list(readings.SELECTIONS) == ["best", "last", "late", "max"]
+    assert readings.OPTIMISTIC == ("max",)
+    readings.check("last_real", "late")
+    with pytest.raises(ValueError, match="unknown selection 'bogus'; choose one of best, last, late, max"):
+        readings.check("last_real", "bogus")

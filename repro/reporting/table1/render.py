@@ -303,15 +303,117 @@ def render_comparisons(comp: pd.DataFrame, caption: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def selection_label(selection: str) -> str:
+    """A selection as a column names it; an optimistic one (`readings.OPTIMISTIC`) says so."""
+    label = readings.SELECTIONS[selection]
+    return f"{label} (optimistic)" if selection in readings.OPTIMISTIC else label
+
+
+FAMILIES = ("embodied", "vision-only")
+
+
+def row_family(name: str) -> str | None:
+    """The family a row's max excess is pooled in: "embodied" for an embodied model that sees both its joints
+    and its frames, "vision-only" for a vision-only model; None for a stream ablation (joints zeroed, no visual
+    stream, a clock) or a row outside the catalogue, which belong to neither."""
+    try:
+        r = catalogue_row(name)
+    except KeyError:
+        return None
+    if not r.embodied:
+        return "vision-only"
+    ablated = (
+        str(r.overrides.get("model.zero_inputs", "none")) != "none"
+        or r.overrides.get("model.visual_stream", True) is False
+    )
+    return None if ablated else "embodied"
+
+
+def max_excess(table: pd.DataFrame, reading: str, optimistic: str = "max") -> pd.DataFrame:
+    """The optimistic selection's measured excess over the lowest-loss one, per data fraction and row family
+    (`row_family`): the mean over the family's rows with runs of (``optimistic`` - ``best``) seed means of
+    ``reading``, in points, with the rows it pools; one line per fraction, the embodied minus the vision-only
+    excess beside (how much a gap between the families selected at ``optimistic`` is inflated)."""
+    out = []
+    col, base = f"acc_{reading}_{optimistic}", f"acc_{reading}_{readings.DEFAULT_SELECTION}"
+    have = table[(table["n_seeds"] > 0)] if len(table) else table
+    for f in FRACTIONS:
+        line: dict[str, object] = {"fraction": f, "reading": reading, "selection": optimistic}
+        at = have[np.isclose(have["fraction"], f)] if len(have) else have
+        for fam in FAMILIES:
+            sub = at[[row_family(str(r)) == fam for r in at["row"]]] if len(at) else at
+            diffs = (sub[col] - sub[base]).dropna() if len(sub) else pd.Series(dtype=float)
+            line[fam] = float(diffs.mean()) if len(diffs) else math.nan
+            line[f"{fam}_rows"] = ", ".join(str(r) for r in sub.loc[diffs.index, "row"]) if len(diffs) else ""
+        line["gap_inflation"] = line["embodied"] - line["vision-only"]  # type: ignore[operator]
+        out.append(line)
+    return pd.DataFrame(out)
+
+
+def render_max_excess(table: pd.DataFrame, reading: str) -> str:
+    """`max_excess` of ``reading`` as a paragraph and a small table, for the markdown files."""
+    ex = max_excess(table, reading)
+    ex = ex[ex[["embodied", "vision-only"]].notna().any(axis=1)]
+    label = readings.READINGS[reading].label
+    lines = [
+        "",
+        "The max over validations is optimistic: it selects on the reported set, and flatters a volatile curve "
+        f"more than a steady one. Its measured excess over the lowest-loss validation at the {label} (points, "
+        "mean over the family's rows with runs of max - lowest loss; embodied: the embodied rows that see joints "
+        "and frames; vision-only: the single-image and pooling rows; the stream ablations belong to neither), "
+        "and by how much it inflates a max-selected embodied - vision-only gap:",
+        "",
+    ]
+    if ex.empty:
+        return "\n".join([*lines, "(no cell has runs of both selections)", ""])
+    lines += [
+        "| Data | embodied: max - lowest loss | vision-only: max - lowest loss | embodied - vision-only |",
+        "|---|---|---|---|",
+    ]
+    for _, e in ex.iterrows():
+        cells = [f"{round(100 * e['fraction'])}%"]
+        for fam in FAMILIES:
+            cells.append("-" if math.isnan(e[fam]) else f"{e[fam]:+.1f} ({e[f'{fam}_rows']})")
+        gap = e["gap_inflation"]
+        cells.append("-" if math.isnan(gap) else f"{gap:+.1f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def render_selections(table: pd.DataFrame, reading: str) -> str:
+    """Table 1's accuracy under each selection (its reading), one line per (row, fraction) with runs, and the
+    max's excess per family (`render_max_excess`): printed under Table 1."""
+    label = readings.READINGS[reading].label
+    head = ["Model", "Data", "n", *(selection_label(s) for s in readings.SELECTIONS), "paper"]
+    lines = [
+        "",
+        f"Every cell under each selection (the {label}, mean (std over seeds); `table.selection=` picks the one "
+        "shown above; every reading in `table1_readings.md`):",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    for row in row_order():
+        for _, line in table[(table["row"] == row) & (table["n_seeds"] > 0)].iterrows():
+            cells = [_model_cell(row), f"{round(100 * line['fraction'])}%", str(int(line["n_seeds"]))]
+            for s in readings.SELECTIONS:
+                cell = _mean_std(line[f"acc_{reading}_{s}"], line[f"acc_{reading}_{s}_std"])
+                cells.append(f"**{cell}**" if s == line["selection"] else cell)
+            cells.append(_num(line["paper_acc"]))
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n" + render_max_excess(table, reading)
+
+
 def render_readings(table: pd.DataFrame, caption: str) -> str:
     """Every reading at every selection side by side, one line per (row, fraction) with runs: the table that says
-    which of our numbers depends on how the accuracy is read (`repro.readings`)."""
+    which of our numbers depends on how the accuracy is read (`repro.readings`); under it, the max's excess over
+    the lowest loss per family at every reading (`render_max_excess`)."""
     cols = [(n, s) for n in readings.READINGS for s in readings.SELECTIONS]
     head = [
         "Model",
         "Data",
         "n",
-        *(f"{readings.READINGS[n].label}, {readings.SELECTIONS[s]}" for n, s in cols),
+        *(f"{readings.READINGS[n].label}, {selection_label(s)}" for n, s in cols),
     ]
     head.append("paper")
     lines = [caption, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -325,15 +427,17 @@ def render_readings(table: pd.DataFrame, caption: str) -> str:
                 cells.append(cell)
             cells.append(_num(line["paper_acc"]))
             lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    excess = "".join(render_max_excess(table, n) for n in readings.READINGS)
+    return "\n".join(lines) + "\n" + excess
 
 
 def readings_caption(reading: str, selection: str) -> str:
     return (
         "Every reading of our validation accuracy (%), mean (std over seeds): the prediction at the sequence's "
         "last real frame, at padded step 10, or over all padded steps against the running count; at the "
-        "lowest-loss validation (the kept checkpoint), the last epoch, or the best over all validations (an "
-        "optimistic diagnostic: it selects on the reported set). Bold: the reading Table 1 shows "
+        "lowest-loss validation (the kept checkpoint), the last epoch, the mean of the last 20 % of the "
+        "validations (robust: no single epoch), or the best over all validations (optimistic: it selects on the "
+        "reported set; its excess per family is under the table). Bold: the reading Table 1 shows "
         f'(`table.reading={reading}`, `table.selection={selection}`; docs/discrepancies.md "The read-out" says '
         "why it is the default). A model with one prediction per sequence reads the same on all three."
     )

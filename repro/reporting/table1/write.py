@@ -19,6 +19,7 @@ from repro.reporting.table1.render import (
     render_latex,
     render_markdown,
     render_readings,
+    render_selections,
     wall_time_note,
 )
 from repro.reporting.table1.runs import collect_runs
@@ -61,7 +62,9 @@ def write_tables(
         "runs_csv": out_dir / "table1_runs.csv",
         "readings_md": out_dir / "table1_readings.md",
     }
-    paths["md"].write_text(render_markdown(table, caption) + wall_time_note(runs))
+    paths["md"].write_text(
+        render_markdown(table, caption) + render_selections(table, reading) + wall_time_note(runs)
+    )
     paths["readings_md"].write_text(render_readings(table, readings_caption(reading, selection)))
     table.to_csv(paths["csv"], index=False)
     paths["tex"].write_text(render_latex(table, caption))
