@@ -12,6 +12,12 @@
   and the rows shown beside a claim are read from);
 - `Evidence.null_scores`: a row as the accuracy null has it: an embodied row by the clock-only network
   (`CLOCK_ROW`, where the store has its runs) or else by the step-only predictor; any other row as trained.
+
+Each `Evidence` reads its runs at one checkpoint selection (`selection`, `repro.readings.SELECTIONS`; `at` makes
+the same evidence at another, sharing what was read). At ``best`` a run is scored per validation sequence on its
+best capture; at the other selections, whose epochs have no capture (``late`` is a mean over several), on its
+validation history: one value per run (`repro.readings.selected_value`), so that the intervals resample the
+seeds only, and the step-only predictor by its mean on the run's validation sequences.
 """
 
 from __future__ import annotations
@@ -30,6 +36,8 @@ from repro.experiments import MSE
 from repro.reporting.claims.rules import FRACTION, BelowFloorError, Floor, NotTestable
 from repro.tracking.reader import RunRecord, select
 from repro.training.convergence import NOT_LEARNED, STILL_LEARNING, Diagnosis, run_convergence
+
+HISTORY_ID = np.array(["history"])  # the one "sequence" of a run read from its history (`Evidence.selection`)
 
 CLOCK_ROW = "E3-clock"  # the embodied model trained on constant inputs: it can count only the steps
 FRAMES_ROW = "E3-frames"  # the embodied model without its joints: its frames alone
@@ -61,7 +69,18 @@ class Evidence:
     # claim 10's visited-ball shares (`kept.SHARE_COLUMNS`), or why there are none (None: not computed for this
     # condition)
     attention: pd.DataFrame | str | None = None
+    selection: str = readings.DEFAULT_SELECTION  # the checkpoint selection its runs are read at
     _cache: dict[tuple, Any] = dataclasses.field(default_factory=dict, repr=False)
+
+    def at(self, selection: str) -> Evidence:
+        """The same evidence read at ``selection``, sharing the captures and diagnoses read so far."""
+        readings.check(readings.DEFAULT_READING, selection)
+        return dataclasses.replace(self, selection=selection, _cache=self._cache)
+
+    @property
+    def per_sequence(self) -> bool:
+        """Whether runs are scored per validation sequence (on the best capture), not one value per run."""
+        return self.selection == readings.DEFAULT_SELECTION
 
     def _once(self, key: tuple, make: Any) -> Any:
         if key not in self._cache:
@@ -93,12 +112,16 @@ class Evidence:
             try:
                 m, acc, floor, _ = self.row_floor(row, fraction, at, readings.DEFAULT_READING)
                 label = readings.READINGS[readings.DEFAULT_READING].label
-                where = f"{m} {acc:.1f} % vs its step-only floor {floor:.1f} % at the {label} ({acc - floor:+.1f})"
+                where = (
+                    f"{m} {acc:.1f} % vs its step-only floor {floor:.1f} % at the {label}, "
+                    f"{self.selection_label} ({acc - floor:+.1f})"
+                )
             except NotTestable:
                 where = f"{row} {pct(fraction)}"
             raise BelowFloorError(
-                f"{where}; not learned: {', '.join(not_learned)} (the convergence rule's best accuracy is not above "
-                "the step-only floor by its margin)"
+                f"{where}; not learned: {', '.join(not_learned)} (the convergence rule, diagnosed once per run at "
+                "the last real frame over its whole history: its best accuracy is not above the step-only floor by "
+                "its margin; it gates every reading and selection)"
             )
         return at
 
@@ -112,11 +135,34 @@ class Evidence:
         return out
 
     def values(self, row: str, metric: str = MSE, scale: float = 1.0) -> np.ndarray:
-        """A `best/*` metric of ``row``'s converged runs (`seeds`), at least 2 of them."""
-        values = seed_values(self.seeds(row), metric, scale)
+        """A `best/*` metric of ``row``'s converged runs (`seeds`), at least 2 of them; at another selection,
+        the same validation metric of their history at the selected epoch (`readings.selected_epoch` on the
+        default reading; for ``late`` the mean over `readings.late_epochs`)."""
+        if self.per_sequence:
+            values = seed_values(self.seeds(row), metric, scale)
+        else:
+            values = np.array([self.history_value(r, metric.removeprefix("best/")) for r in self.seeds(row)])
+            values = scale * values[np.isfinite(values)]
         if values.size < 2:
-            raise NotTestable(f"{row}: {metric} logged by {values.size} seed(s)")
+            raise NotTestable(
+                f"{row}: {metric} logged by {values.size} seed(s) (at the {self.selection_label})"
+            )
         return values
+
+    @property
+    def selection_label(self) -> str:
+        return readings.SELECTIONS[self.selection]
+
+    def history_value(self, run: RunRecord, key: str) -> float:
+        """The validation metric ``key`` of ``run``'s history at this selection (NaN: not logged there)."""
+        history = run.history
+        if key not in history or not len(history):
+            return float("nan")
+        if self.selection == "late":
+            window = readings.late_epochs(history)
+            return float(history.loc[window, key].astype(float).mean()) if window else float("nan")
+        epoch = readings.selected_epoch(history, self.selection)
+        return float("nan") if epoch is None else float(history.loc[epoch, key])
 
     # --- captures and scores ------------------------------------------------------------------------------
     def capture(self, run: RunRecord, name: str) -> dict[str, np.ndarray]:
@@ -134,7 +180,28 @@ class Evidence:
         self, run: RunRecord, reading: str, capture: str = "best"
     ) -> tuple[np.ndarray, np.ndarray]:
         """(sample ids, per-sequence scores) of one run's capture under ``reading``, sorted by sample id;
-        ``capture`` "first" is the earliest epoch capture."""
+        ``capture`` "first" is the earliest epoch capture. At a selection other than ``best``, "best" stands
+        for the selected checkpoint, which has no capture: (`HISTORY_ID`, [the run's value at the selection]),
+        from its validation history (`repro.readings.selected_value`)."""
+        if capture == "best" and not self.per_sequence:
+            return self._once(
+                ("selected", run.run_id, reading, self.selection), lambda: self._selected(run, reading)
+            )
+        return self.capture_scores(run, reading, capture)
+
+    def _selected(self, run: RunRecord, reading: str) -> tuple[np.ndarray, np.ndarray]:
+        value = readings.selected_value(run.history, self.selection, reading) if len(run.history) else None
+        if value is None:
+            raise NotTestable(
+                f"{run.label}: no {readings.READINGS[reading].label} accuracy in its validation history at the "
+                f"{self.selection_label}"
+            )
+        return HISTORY_ID, np.array([value])
+
+    def capture_scores(
+        self, run: RunRecord, reading: str, capture: str = "best"
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """`run_scores` of a capture itself, at any selection."""
 
         def score() -> tuple[np.ndarray, np.ndarray]:
             name = capture if capture != "first" else first_capture(run)
@@ -159,6 +226,8 @@ class Evidence:
         for runs in at.values():
             for r in runs:
                 ids = self.run_scores(r, reading, capture)[0]
+                if capture == "best" and not self.per_sequence:  # the validation set is the best capture's
+                    ids = self.capture_scores(r, reading)[0]
                 if ref is None:
                     ref = (r.label, ids)
                 elif len(ids) != len(ref[1]) or not np.array_equal(ids, ref[1]):
@@ -191,13 +260,17 @@ class Evidence:
         return out
 
     def step_only_scores(self, run: RunRecord, reading: str) -> np.ndarray:
+        """The step-only predictor's per-sequence scores on ``run``'s validation sequences; at a selection read
+        from the history (`per_sequence` false), their mean as the one value (`HISTORY_ID`)."""
+
         def score() -> np.ndarray:
             try:
-                return readings.aligned_scores(self.step_only_capture(run), reading)[1]
+                got = readings.aligned_scores(self.step_only_capture(run), reading)[1]
             except KeyError as err:
                 raise NotTestable(f"{run.label}: its best capture lacks {err}") from None
+            return got if self.per_sequence else np.array([got.mean()])
 
-        return self._once(("step_only", run.run_id, reading), score)
+        return self._once(("step_only", run.run_id, reading, self.per_sequence), score)
 
     def floor(
         self, rows: Sequence[str], reading: str, fraction: float = FRACTION, shown: Sequence[str] = ()
@@ -216,7 +289,8 @@ class Evidence:
                 beside.append(model(row, needed=False))
             except NotTestable:
                 continue
-        return Floor(readings.READINGS[reading].label, tuple(model(r) for r in rows), tuple(beside))
+        at = "" if self.per_sequence else f" at the {self.selection_label}"
+        return Floor(readings.READINGS[reading].label, tuple(model(r) for r in rows), tuple(beside), at)
 
     def row_floor(
         self, row: str, fraction: float, runs: Sequence[RunRecord], reading: str
@@ -250,10 +324,12 @@ class Evidence:
         runs = select(self.runs, row, fraction)
         if not runs:
             raise NotTestable(f"{row} {pct(fraction)}: no finished runs")
-        ids = self.run_scores(like, reading)[0]
+        ids = self.capture_scores(like, reading)[0]
         out = []
         for r in runs:
-            got, scores = self.run_scores(r, reading)
+            got, scores = self.capture_scores(r, reading)
+            if not self.per_sequence:
+                scores = self.run_scores(r, reading)[1]
             if not np.array_equal(got, ids):
                 raise NotTestable(f"{r.label} and {like.label} were scored on different validation sets")
             out.append(scores)

@@ -102,6 +102,7 @@ class Floor:
     reading: str
     models: tuple[tuple[str, float, float, str], ...]
     shown: tuple[tuple[str, float, float, str], ...] = ()
+    at: str = ""  # the selection the accuracies are read at, as a suffix (" at the last epoch"), "" at the best
 
     def below(self) -> list[str]:
         """The models less than `FLOOR_MARGIN_PTS` above their floor, each with its runs."""
@@ -182,7 +183,7 @@ def judge(
             return Outcome(
                 BELOW_FLOOR,
                 f"{mark}{', '.join(floor.below())} less than {FLOOR_MARGIN_PTS:g} points above the step-only "
-                f"floor of the {floor.reading} reading: not judged",
+                f"floor of the {floor.reading} reading{floor.at}: not judged",
                 **base,
             )
     try:
