@@ -670,7 +670,10 @@ def test_write_claims_one_line_per_claim_and_condition_and_a_quote_for_every_cla
     assert first.loc["shuffled", "verdict"] == R.BELOW_FLOOR
     assert (tmp_path / "headline_as_recorded.csv").is_file()
     md = paths["claims.md"].read_text()
-    assert "| # | claim | verdict (as_recorded) | verdict (shuffled) |" in md
+    assert (
+        "| # | claim | best (as_recorded) | last (as_recorded) | late (as_recorded) | max, optimistic (as_recorded) | "
+        "best (shuffled) |" in md
+    )
     blocks = md.split("\n## Claim ")[1:]
     assert len(blocks) == n_claims
     for claim, block in zip(claims(PAPER), blocks, strict=True):

@@ -56,6 +56,9 @@ class Claim:
     test: Test
     by: str = ""  # "reading" | "method" | "": what the claim is judged under, each apart
     variant: str = ""  # a catalogue variant, or the data fraction, the claim line is evaluated on (labelled)
+    # judged at every checkpoint selection (`readings.SELECTIONS`); False: its measures are made on the best
+    # capture's hidden states (the figure stage's headline, Grad-CAM and PCA), which no other selection has
+    every_selection: bool = True
 
     @property
     def key(self) -> str:
@@ -194,7 +197,7 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
             f"the paper's ± {BAND:g} (capped at 1); log-fit R² > linear-fit R² for both; null: the earliest capture",
             paper=f"{100 * units['positive_share']:.1f} % positive, {100 * units['negative_share']:.1f} % negative; "
             f"log-fit R² {units['log_fit_r2_positive']:.2f} / {units['log_fit_r2_negative']:.2f}",
-            test=_no_label(headline.selective_units),
+            test=_no_label(headline.selective_units), every_selection=False,
         ),
         Claim(
             number=8, statement="RSA ρ 0.66-0.76, and Weber-like distance fits",
@@ -210,7 +213,7 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
             "step: it has no step-matched values)",
             paper=f"ρ {headline.RSA[0]:g}-{headline.RSA[1]:g}; ratio R² linear {headline.RATIO['linear']:g}, Weber "
             f"{headline.RATIO['weber']:g}; adjacent log {headline.ADJACENT['log']:g} > linear {headline.ADJACENT['linear']:g}",
-            test=_no_label(headline.rsa_weber),
+            test=_no_label(headline.rsa_weber), every_selection=False,
         ),
         *(Claim(
             number=9, statement=rotation, quote=phase_quote, section=RESULTS_4,
@@ -222,6 +225,7 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
             "the parts it has values for (the true final step)",
             paper=f"r {pr:g}, slope {ps:g} deg/count at {pct} data",
             test=lambda ev, method, f=f: headline.rotation(ev, method, f), by="method", variant=f"{pct} data",
+            every_selection=False,
         ) for f, (pr, ps) in sorted(PAPER_PHASE.items(), reverse=True) for pct in [f"{round(100 * f)} %"]),
         Claim(
             number=9, statement="Rotational jPCA dynamics: the rotation frequency ω",
@@ -232,7 +236,7 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
             f"{OMEGA_PAPER[1]:g} ± {OMEGA_BAND:g}; E3, the headline's mean over every fraction run; its fit uses "
             "every step: no step-matched value); under each jPCA method in the headline; null: the earliest capture",
             paper=f"ω {OMEGA_PAPER[0]:g}-{OMEGA_PAPER[1]:g} rad/step (repro/reference/headline.json)",
-            test=headline.rotation_frequency, by="method", variant="ω",
+            test=headline.rotation_frequency, by="method", variant="ω", every_selection=False,
         ),
         Claim(
             number=10, statement="Grad-CAM on the balls for E, on the background for V",
@@ -248,6 +252,7 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
             "the simulation records (the real data has none). Null: the same rule on untrained networks of the "
             "same configurations",
             paper="Fig. 2c shows the maps only: no share was measured", test=_no_label(maps.ball_attention),
+            every_selection=False,
         ),
         Claim(
             number=11, statement="Number-line PCA for E, a U shape for V",
@@ -259,7 +264,7 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
             f"strictly linear\": no bound on its linearity); V1: linearity index ≤ {U_INDEX:.2f}; E3 - V1 linearity "
             "index > 0 (lower 95 % bound, bootstrap over seeds only: one curve per run)",
             paper="Fig. 2d: E3 radial but ordinal, V1 U-shaped", test=_no_label(maps.number_line(maps.random_init_rows)),
-            variant="E3, V1: random init",
+            variant="E3, V1: random init", every_selection=False,
         ),
         Claim(
             number=11, statement="Number-line PCA for E, a U shape for V",
@@ -271,5 +276,6 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
             "(lower 95 % bound, bootstrap over seeds only)",
             paper="Fig. 2d: E9 a linear number line, V3 U-shaped",
             test=_no_label(maps.number_line(maps.pretrained_number_line_rows)), variant="E9, V3: ImageNet pretrained",
+            every_selection=False,
         ),
     ]  # fmt: skip

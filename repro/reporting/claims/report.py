@@ -1,4 +1,6 @@
-"""`claims.md` and `claims.csv`: every claim judged on every dataset condition, under each of its labels."""
+"""`claims.md` and `claims.csv`: every claim judged on every dataset condition, under each of its labels, at
+each checkpoint selection (`repro.readings.SELECTIONS`: one verdict per selection, the max flagged optimistic
+with its measured excess per row family beside it)."""
 
 from __future__ import annotations
 
@@ -6,6 +8,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from repro import readings
@@ -22,13 +25,21 @@ from repro.reporting.claims.rules import (
     NotTestable,
     Outcome,
 )
-from repro.tracking.reader import RunRecord
+from repro.reporting.table1.render import FAMILIES, row_family, selection_label
+from repro.tracking.reader import RunRecord, select
 
 FIELDS = ("verdict", "ours", "reason", "floor", "above_floor", "null", "null_verdict")
+OTHER_SELECTIONS = tuple(s for s in readings.SELECTIONS if s != readings.DEFAULT_SELECTION)
+BEST_CAPTURE_ONLY = (
+    "best capture only"  # the verdict at a selection a claim is not judged at (`every_selection`)
+)
 
 
-def evaluate(claim: Claim, ev: Evidence, label: str = "") -> Outcome:
-    """One claim on one condition under ``label`` (a reading, a jPCA method, or "")."""
+def evaluate(claim: Claim, ev: Evidence, label: str = "", selection: str | None = None) -> Outcome:
+    """One claim on one condition under ``label`` (a reading, a jPCA method, or "") at ``selection`` (None: the
+    evidence's own)."""
+    if selection is not None and selection != ev.selection:
+        ev = ev.at(selection)
     try:
         return claim.test(ev, label)
     except BelowFloorError as err:
@@ -57,8 +68,41 @@ def claims_table(evidence: Sequence[Evidence], paper_acc: Mapping[tuple[str, flo
             for label, out in outs.items():
                 s = f"_{label}" if label else ""
                 line |= {f"{k}{s}": getattr(out, k) for k in FIELDS}
+            # one verdict per selection, on the claim's first label (the default reading, the official method)
+            line[f"verdict@{readings.DEFAULT_SELECTION}"] = first.verdict
+            for sel in OTHER_SELECTIONS:
+                if not claim.every_selection:
+                    line[f"verdict@{sel}"] = BEST_CAPTURE_ONLY
+                    continue
+                out = evaluate(claim, ev, next(iter(outs)), sel)
+                line |= {f"{k}@{sel}": getattr(out, k) for k in FIELDS}
+            judged = {line[f"verdict@{s}"] for s in readings.SELECTIONS} - {BEST_CAPTURE_ONLY}
+            line["depends_selection"] = "selection" if len(judged) > 1 else ""
             lines.append(line)
     return pd.DataFrame(lines)
+
+
+def family_excess(evidence: Sequence[Evidence], fraction: float = 0.1) -> pd.DataFrame:
+    """Per condition and row family (`repro.reporting.table1.render.row_family`), the max's measured excess over
+    the lowest-loss validation at the default reading: the mean over the family's rows of their seed means of
+    (max - best), in points, from each finished run's validation history; and the rows pooled."""
+    out = []
+    for ev in evidence:
+        line: dict[str, Any] = {"condition": ev.condition}
+        for fam in FAMILIES:
+            per_row = {}
+            for row in dict.fromkeys(r.row for r in ev.runs if row_family(r.row) == fam):
+                diffs = [
+                    r.reading(readings.DEFAULT_READING, "max") - r.reading(readings.DEFAULT_READING, "best")
+                    for r in select(ev.runs, row, fraction)
+                ]
+                diffs = [d for d in diffs if np.isfinite(d)]
+                if diffs:
+                    per_row[row] = 100 * float(np.mean(diffs))
+            line[fam] = float(np.mean(list(per_row.values()))) if per_row else float("nan")
+            line[f"{fam}_rows"] = ", ".join(per_row)
+        out.append(line)
+    return pd.DataFrame(out)
 
 
 def _label_name(by: str, label: str) -> str:
@@ -70,17 +114,61 @@ def _label_name(by: str, label: str) -> str:
 
 def floor_count(table: pd.DataFrame) -> str:
     """How many verdicts (claim lines x conditions, at the default reading or the official method) rest on
-    models above their floor, and how many the floor or something else left untested."""
+    models above their floor, and how many the floor or something else left untested: at the lowest-loss
+    validation first, then per selection."""
     n = len(table)
     below = int((table["verdict"] == BELOW_FLOOR).sum())
     untested = int((table["verdict"] == NOT_TESTABLE).sum())
     judged = n - below - untested
-    return (
+    lines = [
         f"**{judged} of {n} verdicts rest on models above their step-only floor** (by {FLOOR_MARGIN_PTS:g} "
         f"points at the reading judged: a claim is judged only there); {below} are not testable because a model "
         f"it needs is below its floor, and {untested} are not testable for another reason (runs, captures or "
         "headline numbers missing). Counted on each line's first verdict (the default reading, the official "
-        "jPCA method)."
+        "jPCA method) at the lowest-loss validation.",
+        "",
+        "Verdicts per selection (each line's first verdict):",
+        "",
+    ]
+    for sel in readings.SELECTIONS:
+        col = f"verdict@{sel}"
+        got = table[col] if col in table else table["verdict"]
+        got = got[got != BEST_CAPTURE_ONLY]
+        counts = got.value_counts()
+        parts = ", ".join(f"{int(counts[v])} {v}" for v in counts.index)
+        skipped = n - len(got)
+        rest = f"; {skipped} lines judged on the best capture only" if skipped else ""
+        above = len(got) - int((got == BELOW_FLOOR).sum()) - int((got == NOT_TESTABLE).sum())
+        lines.append(
+            f"- {selection_label(sel)} (`{sel}`): {above} of {len(got)} rest on models above their floor; "
+            f"{parts or 'none'}{rest}."
+        )
+    return "\n".join(lines)
+
+
+def selection_note(evidence: Sequence[Evidence]) -> str:
+    """The selections, how each is read, and the max's measured excess per family and condition."""
+    ex = family_excess(evidence)
+    parts = []
+    for _, e in ex.iterrows():
+        fams = "; ".join(
+            f"{fam} {e[fam]:+.1f} ({e[f'{fam}_rows']})" for fam in FAMILIES if not np.isnan(e[fam])
+        )
+        gap = e["embodied"] - e["vision-only"]
+        inflation = (
+            f", a max-selected embodied - vision-only gap inflated by {gap:+.1f}" if np.isfinite(gap) else ""
+        )
+        parts.append(f"{e['condition']}: {fams or 'no run with a history'}{inflation}")
+    return (
+        "Every claim gets one verdict per checkpoint selection (`repro.readings.SELECTIONS`): the lowest-loss "
+        "validation (`best`, the kept checkpoint, the default), the last epoch (`last`), the mean of the last "
+        "20 % of the validations (`late`, robust: no single epoch), and the max over validations (`max`, "
+        "optimistic: it selects on the reported set, and flatters a volatile curve more than a steady one). At "
+        "`best` accuracies are read per validation sequence from each run's best capture; at the other "
+        "selections, whose epochs have no capture, from each run's validation history, one value per run, so "
+        "their intervals resample the seeds only. Claims 7-11 are judged at `best` only: their measures are "
+        "made on the best capture's hidden states. The max's measured excess over the lowest loss at the "
+        f"last real frame, 10 % data, mean over each family's rows (points): {'; '.join(parts) or '-'}."
     )
 
 
@@ -96,7 +184,9 @@ def _present(value: Any) -> bool:
     return isinstance(value, str) and value not in ("", "-")
 
 
-def render_claims(table: pd.DataFrame, conditions: Sequence[str], note: str = "") -> str:
+def render_claims(
+    table: pd.DataFrame, conditions: Sequence[str], note: str = "", evidence: Sequence[Evidence] | None = None
+) -> str:
     default = readings.READINGS[readings.DEFAULT_READING].label
     lines = [
         "# The paper's claims, as verdicts",
@@ -104,16 +194,24 @@ def render_claims(table: pd.DataFrame, conditions: Sequence[str], note: str = ""
         floor_count(table),
         "",
         "Each claim quotes the paper's sentence, states its rule, and gets its verdict from that rule "
-        '(`repro/reporting/claims/`, docs/figures.md "Claims"). A claim is judged only where every model it needs scores '
-        f"at least {FLOOR_MARGIN_PTS:g} points above the step-only floor of the reading it is judged on (the "
-        "accuracy of a predictor that knows only the step number and the prior over counts, "
-        "`repro.data.ceilings.floors`; for a model that predicts once per sequence, the majority count); each "
-        "section prints its models' accuracy beside that floor. Accuracy comparisons are read from each run's "
+        '(`repro/reporting/claims/`, docs/figures.md "Claims"). The floor gate, as the code applies it, is two '
+        "checks: (1) every model a claim needs has a seed mean at least "
+        f"{FLOOR_MARGIN_PTS:g} points above the step-only floor of the reading it is judged on, read at the "
+        "selection it is judged at (the floor: the accuracy of a predictor that knows only the step number and "
+        "the prior over counts, `repro.data.ceilings.floors`; for a model that predicts once per sequence, the "
+        'majority count); (2) no run it needs is "not learned" by the convergence rule, a diagnosis made once '
+        "per run at the last real frame over its whole validation history (its best accuracy there not above "
+        "that floor by the rule's margin): this one gates every reading and every selection alike, since a "
+        "model that cannot beat a clock at the last real frame has not learned to count; a run still learning "
+        "passes it and makes the verdict provisional. Each section prints its models' accuracy beside the "
+        "floor. Accuracy comparisons are read from each run's "
         "best capture: the per-validation-sequence scores, paired between rows, with a bootstrap over sequences "
         "and seeds (95 % intervals; the 90 % interval for an equivalence). Each carries a power note: the "
         f"smallest difference the design detects with {round(100 * POWER)} % power. Claims 1-4 are judged under "
         f"each reading at the best checkpoint ({default} first, the default); claims 5-6 on the default "
         "reading's validation curve and epoch captures; claim 9 under each jPCA method, one line per data fraction.",
+        "",
+        selection_note(evidence) if evidence is not None else "",
         "",
         "Verdicts: **reproduced** = every part holds; **mixed** = some do; **not reproduced** = none does; "
         "**uninformative** = the verdict (whichever it is) is also that of the claim's cheap null: the same rule "
@@ -128,14 +226,26 @@ def render_claims(table: pd.DataFrame, conditions: Sequence[str], note: str = ""
         "still rising." + (f" {note}" if note else ""),
         "",
     ]
-    head = ["#", "claim", *(f"verdict ({c})" for c in conditions)]
+    head = ["#", "claim", *(f"{_short(s)} ({c})" for c in conditions for s in readings.SELECTIONS)]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     keys = list(dict.fromkeys(zip(table["claim"], table["variant"].fillna(""), strict=True)))
     for number, variant in keys:
         sub = table[(table["claim"] == number) & (table["variant"].fillna("") == variant)]
         by_c = {r["condition"]: r for _, r in sub.iterrows()}
         name = sub.iloc[0]["statement"] + (f" [{variant.split(':')[0]}]" if variant else "")
-        cells = [str(number), name, *("-" if by_c.get(c) is None else _cell(by_c[c]) for c in conditions)]
+        cells = [str(number), name]
+        for c in conditions:
+            for sel in readings.SELECTIONS:
+                r = by_c.get(c)
+                if r is None:
+                    cells.append("-")
+                elif sel == readings.DEFAULT_SELECTION:
+                    cells.append(_cell(r))
+                else:
+                    v = r.get(f"verdict@{sel}")
+                    cells.append(
+                        "-" if not isinstance(v, str) else v if v == BEST_CAPTURE_ONLY else f"**{v}**"
+                    )
         lines.append("| " + " | ".join(cells).replace("\n", " ") + " |")
     for number, variant in keys:
         sub = table[(table["claim"] == number) & (table["variant"].fillna("") == variant)]
@@ -150,7 +260,30 @@ def render_claims(table: pd.DataFrame, conditions: Sequence[str], note: str = ""
         for _, r in sub.iterrows():
             lines += ["", f"**{r['condition']}**: **{r['verdict']}**", ""]
             lines += _label_lines(r)
+            lines += _selection_lines(r)
     return "\n".join(lines) + "\n"
+
+
+def _short(selection: str) -> str:
+    return f"{selection}, optimistic" if selection in readings.OPTIMISTIC else selection
+
+
+def _selection_lines(r: pd.Series) -> list[str]:
+    """A claim line's verdict at each selection other than the lowest loss, with its reason and floor."""
+    out = []
+    for sel in OTHER_SELECTIONS:
+        v = r.get(f"verdict@{sel}")
+        if not isinstance(v, str) or v == BEST_CAPTURE_ONLY:
+            continue
+        ours = f" Ours: {r[f'ours@{sel}']}." if _present(r.get(f"ours@{sel}")) else ""
+        out.append(f"- at the {selection_label(sel)} (`{sel}`): **{v}**.{ours} {r[f'reason@{sel}']}.")
+        if _present(r.get(f"floor@{sel}")):
+            out.append(f"  Accuracy vs the step-only floor (points above it): {r[f'floor@{sel}']}.")
+        if _present(r.get(f"null@{sel}")):
+            out.append(f"  Null, {r[f'null@{sel}']}.")
+    if r.get("depends_selection"):
+        out.append("- The verdict depends on the checkpoint selection.")
+    return out
 
 
 def _label_lines(r: pd.Series) -> list[str]:
@@ -212,7 +345,7 @@ def write_claims(
     table = claims_table(evidence, paper_acc)
     paths = {"claims.md": out_dir / "claims.md", "claims.csv": out_dir / "claims.csv"}
     table.to_csv(paths["claims.csv"], index=False)
-    paths["claims.md"].write_text(render_claims(table, order))
+    paths["claims.md"].write_text(render_claims(table, order, evidence=evidence))
     if headline is not None:
         paths[f"headline_{configured}.csv"] = out_dir / f"headline_{configured}.csv"
     if attention is not None:

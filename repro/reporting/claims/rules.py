@@ -102,7 +102,9 @@ class Floor:
     reading: str
     models: tuple[tuple[str, float, float, str], ...]
     shown: tuple[tuple[str, float, float, str], ...] = ()
-    at: str = ""  # the selection the accuracies are read at, as a suffix (" at the last epoch"), "" at the best
+    at: str = (
+        ""  # the selection the accuracies are read at, as a suffix (" at the last epoch"), "" at the best
+    )
 
     def below(self) -> list[str]:
         """The models less than `FLOOR_MARGIN_PTS` above their floor, each with its runs."""
