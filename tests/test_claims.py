@@ -387,13 +387,15 @@ def test_latent_period_sharp_rise_and_early_vision_plateau():
     # the step number scores the counts its prior favours at their own step
     chance = floors(TRUTH, TRUTH)["last_real"]
     assert chance > majority
-    late_sharp = sig(80, chance, 0.99)  # at chance until ~epoch 70, then a sharp rise in ~20 epochs
+    late_sharp = sig(40, chance, 0.99)  # at the clock's level until epoch 30, then a sharp rise in ~20 epochs
     v_early = sig(10, majority, 0.65)
     out = verdict(5, Evidence("c", curve_runs(late_sharp, v_early)))
     assert out.verdict == R.REPRODUCED, out.reason
-    assert "E3 latent period" in out.reason and "≥ 20 needed, paper 20-50" in out.reason
+    assert (
+        "E3 latent period" in out.reason and '20-50 needed, the paper\'s "approximately 20-50"' in out.reason
+    )
     # the null's flat curve at the floor has no latent period: it is not testable, and cannot match
-    assert out.null_verdict == R.NOT_TESTABLE and "never rises above the step-only floor" in out.null
+    assert out.null_verdict == R.NOT_TESTABLE and "never rises above the clock's level" in out.null
     # an embodied curve that rises from the start, slowly: no latent period, no sharp transition
     slow = chance + 0.06 + (0.99 - chance - 0.06) * EPOCHS / EPOCHS[-1]
     out = verdict(5, Evidence("c", curve_runs(slow, v_early)))
@@ -417,7 +419,7 @@ def test_a_curve_that_never_leaves_the_floor_has_no_latent_period():
     out = verdict(5, Evidence("c", curve_runs(np.full(len(EPOCHS), chance), sig(10, majority, 0.65))))
     assert (
         out.verdict == R.NOT_TESTABLE
-        and "E3 10% s1: its curve never rises above the step-only floor" in out.reason
+        and "E3 10% s1: its curve never rises above the clock's level" in out.reason
     )
     # a part that cannot be computed after the gate keeps the models' distance to the floor
     assert out.above_floor is True and "E3 10% 90.1 % vs 70.7 %" in out.floor
@@ -432,7 +434,7 @@ def test_latent_period_is_checked_against_the_clock_only_network():
 
     chance = floors(TRUTH, TRUTH)["last_real"]
     majority = np.bincount(TRUTH).max() / N_SEQ
-    late_sharp, key = sig(80, chance, 0.99), "val/true_final_accuracy"
+    late_sharp, key = sig(40, chance, 0.99), "val/true_final_accuracy"
     runs = curve_runs(late_sharp, sig(10, majority, 0.65))
 
     def clock(curve: np.ndarray) -> list[RunRecord]:

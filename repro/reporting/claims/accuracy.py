@@ -107,14 +107,50 @@ def comparisons(
     return dataclasses.replace(out, ours="; ".join(ours))
 
 
+def clock_against_v1(ev: Evidence, reading: str) -> str:
+    """Claim 1's clock-against-V1 null in words: the clock-only network (or the step-only predictor, where the
+    store has no clock runs) in place of E3, minus V1, and what it means for the verdict; "" when it cannot be
+    read (no V1 runs, no captures)."""
+    try:
+        v1_runs = ev.aligned(["V1"], reading)["V1"]
+        v1 = float(np.mean([s.mean() for s in ev.row_scores("V1", reading)]))
+    except NotTestable:
+        return ""
+    try:
+        clock = float(np.mean([s.mean() for s in ev.null_scores("E3", reading)]))
+    except (
+        NotTestable
+    ):  # E3 not judged (below its floor, not converged): the clock's runs, where the store has them
+        if not ev.clock_runs():
+            return ""
+        try:
+            clock = float(np.mean([s.mean() for s in ev.finished_scores(CLOCK_ROW, v1_runs[0], reading)]))
+        except NotTestable:
+            return ""
+    name = f"the clock-only network ({CLOCK_ROW})" if ev.clock_runs() else "the step-only predictor (a clock)"
+    lead = 100 * (clock - v1)
+    said = (
+        f"the clock-against-V1 null: {name} in place of E3 scores {100 * clock:.1f} %, V1 {100 * v1:.1f} % "
+        f"({lead:+.1f} points)"
+    )
+    if lead > CONSIDERABLE_PTS:
+        return (
+            f"{said}: a clock beats V1 by more than the {CONSIDERABLE_PTS:g}-point margin, so claim 1 cannot "
+            "come out reproduced (at best uninformative) while it does"
+        )
+    return f"{said}: within the {CONSIDERABLE_PTS:g}-point margin, a clock alone does not pass E3 - V1"
+
+
 def embodied_beats_vision(
     ev: Evidence, reading: str, paper_acc: Mapping[tuple[str, float], float]
 ) -> Outcome:
     p = {r: paper_acc[(r, FRACTION)] for r in ("E3", "V1", "V2")}
-    return comparisons(ev, reading, ("E3", "V1", "V2"), [
+    out = comparisons(ev, reading, ("E3", "V1", "V2"), [
         ("E3", "V1", lambda iv, lab: superiority(iv, lab, CONSIDERABLE_PTS, p["E3"] - p["V1"])),
         ("E3", "V2", lambda iv, lab: superiority(iv, lab, CONSIDERABLE_PTS, p["E3"] - p["V2"])),
     ])  # fmt: skip
+    clock = clock_against_v1(ev, reading)
+    return dataclasses.replace(out, reason=f"{out.reason}; {clock}") if clock else out
 
 
 def pretrained_rows(ev: Evidence, rows: Sequence[str] = ("E9", "V3")) -> dict[str, list[RunRecord]]:

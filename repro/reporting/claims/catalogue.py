@@ -19,6 +19,7 @@ from repro.reporting.claims.rules import (
     FLOOR_MARGIN_PTS,
     FRACTION,
     LATENT_ABOVE_FLOOR_PTS,
+    LATENT_MAX_EPOCHS,
     LATENT_MIN_EPOCHS,
     LINEAR_INDEX,
     OMEGA,
@@ -130,7 +131,11 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
             rule=f"{gate}; superiority by a margin: the lower 95 % bound of E3 - V1 and of E3 - V2 above "
             f"{CONSIDERABLE_PTS:g} points (\"considerably\": above the ~3-point standard error of one accuracy on 242 "
             "sequences, well below the paper's 12-15); contradicted when the upper bound is below it; and whether "
-            f"the paper's difference lies inside our interval; {NULL_RULE}",
+            f"the paper's difference lies inside our interval; {NULL_RULE}. The clock-against-V1 null: the "
+            "clock-only network (E3-clock, constant inputs: it counts only the steps) in place of E3 beats V1 by "
+            "about 15 points on the twin (67.8 vs 52.6 % at the last real frame, 10 %), above the margin, so the "
+            "null's verdict is reproduced and claim 1 cannot come out reproduced (at best uninformative) while a "
+            f"clock beats V1 by more than {CONSIDERABLE_PTS:g} points; each verdict states the clock's lead over V1",
             paper=f"E3 {p.get('E3')}, V1 {p.get('V1')}, V2 {p.get('V2')} %",
             test=lambda ev, reading: accuracy.embodied_beats_vision(ev, reading, paper_acc), by="reading",
         ),
@@ -161,9 +166,12 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
             "within the first 20 epochs, but subsequently plateaued", section=RESULTS_1,
             rule=f"E3 and V1 {FLOOR_MARGIN_PTS:g} points above their step-only floor at the last real frame (best "
             f"checkpoint); on the default reading's validation curve, smoothed by a centred mean over {SMOOTH} "
-            f"validations: E3's latent period (epochs at ≤ the reading's step-only floor, the accuracy of a network "
-            f"that knows only the step number, + {LATENT_ABOVE_FLOOR_PTS:g} points) ≥ {LATENT_MIN_EPOCHS} epochs, "
-            "not testable for a curve that never rises above it; sharp: its largest "
+            f"validations: E3's latent period (epochs at ≤ a clock's level, + {LATENT_ABOVE_FLOOR_PTS:g} points: "
+            "not chance but the reading's step-only floor, the accuracy of a network that knows only the step "
+            "number, which the clock-only null E3-clock reaches) within the paper's window, "
+            f"{LATENT_MIN_EPOCHS}-{LATENT_MAX_EPOCHS} epochs (\"approximately 20-50\": both bounds, so that a "
+            "latency far longer, or far shorter, fails), not testable for a curve that never rises above it; "
+            "sharp: its largest "
             f"{SHARP_WINDOW_EPOCHS}-epoch gain ≥ {round(100 * SHARP_SHARE)} % of its whole gain; V1 reaches ≥ "
             f"{round(100 * V_EARLY_OF_PLATEAU)} % of its plateau (the mean of the last {round(100 * EARLY_SHARE)} % "
             f"of the epochs) in the first {round(100 * EARLY_SHARE)} % of the epochs (the paper's 20 of 250 epochs, "

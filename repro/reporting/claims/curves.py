@@ -21,6 +21,7 @@ from repro.reporting.claims.evidence import Evidence, fmt
 from repro.reporting.claims.rules import (
     EARLY_SHARE,
     LATENT_ABOVE_FLOOR_PTS,
+    LATENT_MAX_EPOCHS,
     LATENT_MIN_EPOCHS,
     ORDER_RHO,
     PARTIAL,
@@ -58,8 +59,9 @@ def smoothed_curve(run: RunRecord) -> pd.Series:
 
 
 def latent_period(curve: pd.Series, floor: float) -> float | None:
-    """The last validated epoch at or below the floor + `LATENT_ABOVE_FLOOR_PTS` before the curve first rises
-    above it (0 when the first validation is already above); None when it never rises above it."""
+    """The last validated epoch at or below the clock's level (``floor``, the step-only floor: the clock-only
+    null's accuracy) + `LATENT_ABOVE_FLOOR_PTS` before the curve first rises above it (0 when the first
+    validation is already above); None when it never rises above it."""
     above = curve.to_numpy() > floor + LATENT_ABOVE_FLOOR_PTS / 100
     if not above.any():
         return None
@@ -96,6 +98,11 @@ def _seed_list(values: Sequence[float], digits: int = 0) -> str:
     return ", ".join(f"{v:.{digits}f}" for v in values)
 
 
+def latent_in_window(epochs: float) -> bool:
+    """The paper's "approximately 20-50 epochs": `LATENT_MIN_EPOCHS` <= ``epochs`` <= `LATENT_MAX_EPOCHS`."""
+    return bool(LATENT_MIN_EPOCHS <= epochs <= LATENT_MAX_EPOCHS)
+
+
 def _latent_parts(
     e: Sequence[tuple[str, pd.Series, float]], v: Sequence[pd.Series]
 ) -> tuple[list[Part], str]:
@@ -105,17 +112,19 @@ def _latent_parts(
         got = latent_period(curve, floor)
         if got is None:
             raise NotTestable(
-                f"{label}: its curve never rises above the step-only floor + {LATENT_ABOVE_FLOOR_PTS:g} points "
-                f"({100 * floor:.1f} + {LATENT_ABOVE_FLOOR_PTS:g} %): no latent period to measure"
+                f"{label}: its curve never rises above the clock's level + {LATENT_ABOVE_FLOOR_PTS:g} points (the "
+                f"step-only floor, {100 * floor:.1f} + {LATENT_ABOVE_FLOOR_PTS:g} %): no latent period to measure"
             )
         latent.append(got)
     latent_a = np.array(latent)
     sharp = np.array([sharp_share(c) for _, c, _ in e])
     vv = np.array([early_plateau(c) for c in v])
     parts = [
-        threshold(latent_a.mean(), latent_a.mean() >= LATENT_MIN_EPOCHS,
-                  f"E3 latent period (smoothed accuracy ≤ the step-only floor + {LATENT_ABOVE_FLOOR_PTS:g} points) "
-                  f"{latent_a.mean():.0f} epochs (seeds {_seed_list(latent_a)}; ≥ {LATENT_MIN_EPOCHS} needed, paper 20-50)"),
+        threshold(latent_a.mean(), latent_in_window(latent_a.mean()),
+                  f"E3 latent period (smoothed accuracy ≤ the clock's level, the step-only floor that the clock-only "
+                  f"null reaches, + {LATENT_ABOVE_FLOOR_PTS:g} points) {latent_a.mean():.0f} epochs (seeds "
+                  f"{_seed_list(latent_a)}; {LATENT_MIN_EPOCHS}-{LATENT_MAX_EPOCHS} needed, the paper's "
+                  '"approximately 20-50")'),
         threshold(sharp.mean(), bool(sharp.mean() >= SHARP_SHARE),
                   f"E3 largest {SHARP_WINDOW_EPOCHS}-epoch gain {sharp.mean():.2f} of its whole gain "
                   f"(seeds {_seed_list(sharp, 2)}; ≥ {SHARP_SHARE:g} needed)"),

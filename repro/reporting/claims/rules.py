@@ -41,8 +41,14 @@ EQUIVALENCE_PTS = 5.0
 EQUIVALENCE_LEVEL = 0.90
 # Claim 5: the learning curves, smoothed by a centred moving mean over SMOOTH validations.
 SMOOTH = 3
-LATENT_ABOVE_FLOOR_PTS = 5.0  # "near chance" = at most the reading's step-only floor + 5 points
-LATENT_MIN_EPOCHS = 20  # "approximately 20-50 epochs": at least 20
+# "near chance": at most the clock's level + 5 points. The level is the reading's step-only floor, what a network
+# that knows only the step number scores (the clock-only null, E3-clock, reaches it: 70.7 % at the last real frame
+# on the paper's split), not chance: a clock gets the counts 1-4 right at their own step.
+LATENT_ABOVE_FLOOR_PTS = 5.0
+# "performance remained near chance for approximately 20-50 epochs" (Results; Fig. 2b, Fig. 3d): the paper's
+# window, both bounds, so that a latency of 5 epochs and one of 148 both fail.
+LATENT_MIN_EPOCHS = 20
+LATENT_MAX_EPOCHS = 50
 SHARP_WINDOW_EPOCHS = 30
 SHARP_SHARE = 0.5  # "sharp": the largest 30-epoch gain is at least half of the whole gain
 EARLY_SHARE = 0.2  # "within the first 20 epochs" of the paper's 250 ~ the first 20 % of the epochs
