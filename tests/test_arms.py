@@ -202,6 +202,7 @@ class _SeedRun:
 
         self.values = {metric_name(r, "best"): best for r in READINGS}
         self.values.update({metric_name(r, "last"): last for r in READINGS})
+        self.values.update({metric_name(r, "late"): last for r in READINGS})  # a flat end: the late mean
         self.values.update({metric_name(r, "max"): max(best, last) for r in READINGS})
         self.scores, self.tags, self.history = scores, {"convergence": status}, pd.DataFrame()
         self.best = {"best/val/true_final_accuracy_5up": best / 2}
@@ -232,9 +233,12 @@ def test_a_study_over_seeds_is_summarised_per_arm_and_paired_against_its_own_row
             found[cell.key] = _SeedRun(base + 0.01 * seed, base, half if name == "raw" else ones)
     text = arms.over_seeds(cells, found)
     lines = {line.split(" | ")[0].lstrip("| "): line for line in text.splitlines() if line.startswith("| ")}
-    assert "| raw | E3-joints | 10 % | 3 of 3 | 52.0 (1.0) | 50.0 (0.0) | 52.0 (1.0) |" in lines["raw"]
+    assert (
+        "| raw | E3-joints | 10 % | 3 of 3 | 52.0 (1.0) | 50.0 (0.0) | 50.0 (0.0) | 52.0 (1.0) |"
+        in lines["raw"]
+    )
     assert lines["raw"].endswith("| 26.0 (0.5) | +2.0 | reference | 3 of 3 |")
-    assert "| 2 of 3 | 101.5 (0.7) | 100.0 (0.0) | 101.5 (0.7) |" in lines["zscore"]
+    assert "| 2 of 3 | 101.5 (0.7) | 100.0 (0.0) | 100.0 (0.0) | 101.5 (0.7) |" in lines["zscore"]
     assert (
         "+50.0 " in lines["zscore"]
         and "(2 seeds)" in lines["zscore"]
