@@ -7,8 +7,9 @@ reading. `repro anchor` writes, into `paper_figures/anchor/`:
 
 - `twin_vs_real.png`: one panel per (row, fraction): the twin's curve over the real one, epochs on x, the last
   real frame solid and padded step 10 dashed (V0: its one reading, every real frame), the floor dotted;
-- `twin_vs_real.md` / `.csv`: per curve and reading, each selection (lowest validation loss, last epoch, max), the
-  first epoch at 50 % and at 80 %, and the value at 750 optimizer steps (the paper's budget at 10 % data);
+- `twin_vs_real.md` / `.csv`: per curve and reading, each selection (lowest validation loss, last epoch, the mean of
+  the last 20 % of validations, max), the first epoch at 50 % and at 80 %, and the value at 750 optimizer steps
+  (the paper's budget at 10 % data);
 - `schedules.md` / `.csv` and `schedules.png`: E3, E6, V1 and V2 at 10 % data under a constant learning rate and
   under cosine, every reading and selection, mean (sd) over seeds beside the floor, and their curves beside the real
   embodied curve.
@@ -78,6 +79,8 @@ def summarise(curve: pd.DataFrame, reading: str, steps_per_epoch: int) -> dict[s
         "best_epoch": int(curve["epoch"].iloc[best]),
         "last": values[-1],
         "last_epoch": int(curve["epoch"].iloc[-1]),
+        # the mean of the last 20 % of the validations (`readings.late_epochs`: ceil(20 %), at least one)
+        "late": float(np.nanmean(values[-max(1, math.ceil(readings.LATE_SHARE * len(values) - 1e-9)) :])),
         "max": float(np.nanmax(values)),
     }
     for threshold in THRESHOLDS:
@@ -153,16 +156,17 @@ def comparison_markdown(table: pd.DataFrame, floors: Mapping[tuple[str, str, flo
             continue
         parts.append(f"### {readings.READINGS[reading].label}\n")
         parts.append(
-            "| row | data | curve | floor | lowest val loss (epoch) | last epoch (epoch) | max | first epoch ≥ 50 % "
-            "| first epoch ≥ 80 % | at 750 steps |"
+            "| row | data | curve | floor | lowest val loss (epoch) | last epoch (epoch) | mean of the last 20 % "
+            "| max (optimistic) | first epoch ≥ 50 % | first epoch ≥ 80 % | at 750 steps |"
         )
-        parts.append("|---|---|---|---|---|---|---|---|---|---|")
+        parts.append("|---|---|---|---|---|---|---|---|---|---|---|")
         for _, line in part.sort_values(["row", "fraction", "source"], key=_real_first).iterrows():
             floor = floors.get((str(line.row), reading, float(line.fraction)), math.nan)
             curve = f"twin s{line.seed}" if line.source == "twin" else str(line.source)
             parts.append(
                 f"| {line.row} | {round(100 * line.fraction)} % | {curve} | {_fmt(floor)} | {_fmt(line.best)} "
-                f"({line.best_epoch}) | {_fmt(line['last'])} ({line.last_epoch}) | {_fmt(line['max'])} "
+                f"({line.best_epoch}) | {_fmt(line['last'])} ({line.last_epoch}) | {_fmt(line.get('late', math.nan))} "
+                f"| {_fmt(line['max'])} "
                 f"| {_fmt_epoch(line.first_50)} | {_fmt_epoch(line.first_80)} | {_fmt(line.at_750)} |"
             )
         parts.append("")
@@ -272,7 +276,9 @@ def schedule_markdown(
     "mean (sd) [floor distance]"."""
     parts = []
     for selection, label in readings.SELECTIONS.items():
-        note = " (selects on the reported set)" if selection == "max" else ""
+        if not any(c.endswith(f"_{selection}_mean") for c in table.columns):
+            continue  # a table made before this selection existed
+        note = " (selects on the reported set)" if selection in readings.OPTIMISTIC else ""
         parts.append(f"### {label}{note}\n")
         heads = [readings.READINGS[r].label for r in readings.READINGS]
         parts.append("| row | schedule | seeds | " + " | ".join(heads) + " |")
