@@ -403,6 +403,10 @@ def test_watch_parent_stops_a_worker_whose_parent_was_killed(tmp_path):
         (["train", "seed=[1"], "repro: error: seed=[1: not a valid override (no viable alternative at input '[1')"),
         (["train", "experiment=E99"], "repro: error: experiment=E99: no such option; choose one of "
          + ", ".join(sorted(row_order()))),  # every row of the catalogue, as Hydra sorts them
+        (["table", "table.selection=bogus"], "repro: error: table.selection: unknown selection 'bogus'; choose one "
+         "of best, last, late, max"),
+        (["table", "table.reading=final"], "repro: error: table.reading: unknown reading 'final'; choose one of "
+         "last_real, padded_final, all_steps"),
         (["grid", "launcher=x"], "repro: error: launcher: 'x' is not a launcher; choose one of local, slurm, "
          "submitit_local"),
         # the default model (embodied) has the key, V1's single-image model has not: the grid says so
