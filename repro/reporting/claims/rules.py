@@ -4,8 +4,10 @@ A claim is one or more **parts** (`Part`: holds, contradicted or unresolved). `j
 `Outcome`:
 
 - **below the floor**: a model the claim needs scores less than `FLOOR_MARGIN_PTS` above the step-only floor
-  of the reading it is judged on (`repro.data.ceilings.floors`), or a run it needs has "not learned" by the
-  convergence rule (`BelowFloorError`): the verdict is `BELOW_FLOOR`, naming them;
+  of the reading it is judged on (`repro.data.ceilings.floors`), its seed mean read at the selection judged
+  (`Floor`), or a run it needs has "not learned" by the convergence rule (`BelowFloorError`), a diagnosis made
+  once per run at the last real frame over its whole history, which gates every reading and selection alike:
+  the verdict is `BELOW_FLOOR`, naming them;
 - else `reproduced` (every part holds), `mixed` (some do) or `not reproduced` (none does);
 - **uninformative** when that verdict is the verdict of the claim's cheap null (`Null`: the same rule on a
   clock-only network, the step-only predictor, the earliest capture or untrained networks), whatever it is. A

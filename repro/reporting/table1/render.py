@@ -463,7 +463,7 @@ def caption_for(
     return (
         f"Table 1 reproduced (profile `{profile}`{others}; the `profile` column names each cell's; dataset "
         f"`{dataset}`): validation accuracy (%), read at the "
-        f"{readings.READINGS[reading].label} at the {readings.SELECTIONS[selection]} (`table.reading={reading}`, "
+        f"{readings.READINGS[reading].label} at the {selection_label(selection)} (`table.reading={reading}`, "
         f"`table.selection={selection}`; every reading side by side in `table1_readings.md`) and joint MSE "
         f"(x10^2) at the best checkpoint, mean (std over seeds, ddof = 1). Seeds {', '.join(map(str, seeds)) or '-'}; "
         f"{', '.join(map(str, epochs)) or '-'} epochs; {', '.join(map(str, sizes)) or '-'} px frames; "
