@@ -133,9 +133,10 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
             "sequences, well below the paper's 12-15); contradicted when the upper bound is below it; and whether "
             f"the paper's difference lies inside our interval; {NULL_RULE}. The clock-against-V1 null: the "
             "clock-only network (E3-clock, constant inputs: it counts only the steps) in place of E3 beats V1 by "
-            "about 15 points on the twin (67.8 vs 52.6 % at the last real frame, 10 %), above the margin, so the "
-            "null's verdict is reproduced and claim 1 cannot come out reproduced (at best uninformative) while a "
-            f"clock beats V1 by more than {CONSIDERABLE_PTS:g} points; each verdict states the clock's lead over V1",
+            "about 15 points on the twin at the last real frame (67.8 vs 52.6 %, 10 %, lowest-loss validation; not at "
+            "padded step 10, where a clock holds only the majority count), above the margin, so the null's verdict "
+            "is reproduced and claim 1 cannot come out reproduced there (at best uninformative) while a clock beats "
+            f"V1 by more than {CONSIDERABLE_PTS:g} points; each verdict states the clock's lead over V1",
             paper=f"E3 {p.get('E3')}, V1 {p.get('V1')}, V2 {p.get('V2')} %",
             test=lambda ev, reading: accuracy.embodied_beats_vision(ev, reading, paper_acc), by="reading",
         ),
