@@ -54,10 +54,12 @@ def test_every_cell_is_read_under_each_selection(tracker, tmp_path, selection, e
     bold = {"best": "30.0 (0.0)", "last": "80.0 (0.0)", "late": "75.0 (0.0)", "max": "90.0 (0.0)"}[selection]
     assert f"**{bold}**" in md
     # the max's excess per family: E3 +60.0 (90 - 30), V1 +5.0 (55 - 50); the gap inflated by 55.0
-    assert "| 10% | +60.0 (E3) | +5.0 (V1) | +55.0 |" in md
+    assert "| 10% | last real frame | +60.0 (E3) | +5.0 (V1) | +55.0 |" in md
     readings_md = paths["readings_md"].read_text()
     assert "last real frame, max over validations (optimistic)" in readings_md
-    assert "| 10% | +60.0 (E3) | +5.0 (V1) | +55.0 |" in readings_md
+    for label in ("last real frame", "padded step 10", "all steps"):
+        assert f"| 10% | {label} | +60.0 (E3) | +5.0 (V1) | +55.0 |" in readings_md
+    assert readings_md.count("The max over validations is optimistic") == 1
 
 
 def test_the_max_excess_pools_each_family_and_leaves_the_stream_ablations_out():

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 
 import numpy as np
 import pandas as pd
@@ -350,15 +351,15 @@ def max_excess(table: pd.DataFrame, reading: str, optimistic: str = "max") -> pd
     return pd.DataFrame(out)
 
 
-def render_max_excess(table: pd.DataFrame, reading: str) -> str:
-    """`max_excess` of ``reading`` as a paragraph and a small table, for the markdown files."""
-    ex = max_excess(table, reading)
+def render_max_excess(table: pd.DataFrame, names: Sequence[str]) -> str:
+    """`max_excess` of each reading of ``names`` as a paragraph and one small table, for the markdown files."""
+    ex = pd.concat([max_excess(table, n) for n in names], ignore_index=True)
     ex = ex[ex[["embodied", "vision-only"]].notna().any(axis=1)]
-    label = readings.READINGS[reading].label
+    which = f"the {readings.READINGS[names[0]].label}" if len(names) == 1 else "each reading"
     lines = [
         "",
         "The max over validations is optimistic: it selects on the reported set, and flatters a volatile curve "
-        f"more than a steady one. Its measured excess over the lowest-loss validation at the {label} (points, "
+        f"more than a steady one. Its measured excess over the lowest-loss validation under {which} (points, "
         "mean over the family's rows with runs of max - lowest loss; embodied: the embodied rows that see joints "
         "and frames; vision-only: the single-image and pooling rows; the stream ablations belong to neither), "
         "and by how much it inflates a max-selected embodied - vision-only gap:",
@@ -367,11 +368,11 @@ def render_max_excess(table: pd.DataFrame, reading: str) -> str:
     if ex.empty:
         return "\n".join([*lines, "(no cell has runs of both selections)", ""])
     lines += [
-        "| Data | embodied: max - lowest loss | vision-only: max - lowest loss | embodied - vision-only |",
-        "|---|---|---|---|",
+        "| Data | reading | embodied: max - lowest loss | vision-only: max - lowest loss | embodied - vision-only |",
+        "|---|---|---|---|---|",
     ]
     for _, e in ex.iterrows():
-        cells = [f"{round(100 * e['fraction'])}%"]
+        cells = [f"{round(100 * e['fraction'])}%", readings.READINGS[e["reading"]].label]
         for fam in FAMILIES:
             cells.append("-" if math.isnan(e[fam]) else f"{e[fam]:+.1f} ({e[f'{fam}_rows']})")
         gap = e["gap_inflation"]
@@ -401,7 +402,7 @@ def render_selections(table: pd.DataFrame, reading: str) -> str:
                 cells.append(f"**{cell}**" if s == line["selection"] else cell)
             cells.append(_num(line["paper_acc"]))
             lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n" + render_max_excess(table, reading)
+    return "\n".join(lines) + "\n" + render_max_excess(table, [reading])
 
 
 def render_readings(table: pd.DataFrame, caption: str) -> str:
@@ -427,8 +428,7 @@ def render_readings(table: pd.DataFrame, caption: str) -> str:
                 cells.append(cell)
             cells.append(_num(line["paper_acc"]))
             lines.append("| " + " | ".join(cells) + " |")
-    excess = "".join(render_max_excess(table, n) for n in readings.READINGS)
-    return "\n".join(lines) + "\n" + excess
+    return "\n".join(lines) + "\n" + render_max_excess(table, list(readings.READINGS))
 
 
 def readings_caption(reading: str, selection: str) -> str:
