@@ -268,7 +268,8 @@ def test_a_verdict_that_depends_on_the_reading_says_so(tmp_path):
     md = paths["claims.md"].read_text()
     block = md.split("## Claim 1:")[1].split("## Claim 2")[0]
     assert "The verdict depends on the reading." in block
-    assert block.index("last real frame (default)") < block.index("padded step 10")
+    body = block.split("**c**:")[1]  # the verdicts, after the rule (which names padded step 10 too)
+    assert body.index("last real frame (default)") < body.index("padded step 10")
     assert "Accuracy vs the step-only floor (points above it): E3 10% 95.0 % vs 70.7 % (+24.4)" in block
     assert "depends on the reading" in md.split("## Claim 1:")[0]  # in the summary table too
     # a verdict that is the same on every reading has no such line

@@ -76,7 +76,8 @@ def claims_table(evidence: Sequence[Evidence], paper_acc: Mapping[tuple[str, flo
                     continue
                 out = evaluate(claim, ev, next(iter(outs)), sel)
                 line |= {f"{k}@{sel}": getattr(out, k) for k in FIELDS}
-            judged = {line[f"verdict@{s}"] for s in readings.SELECTIONS} - {BEST_CAPTURE_ONLY}
+            # where a verdict is reached (or gated) at two selections and differs; "not testable here" is no verdict
+            judged = {line[f"verdict@{s}"] for s in readings.SELECTIONS} - {BEST_CAPTURE_ONLY, NOT_TESTABLE}
             line["depends_selection"] = "selection" if len(judged) > 1 else ""
             lines.append(line)
     return pd.DataFrame(lines)
