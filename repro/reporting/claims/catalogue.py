@@ -19,6 +19,7 @@ from repro.reporting.claims.rules import (
     FLOOR_MARGIN_PTS,
     FRACTION,
     LATENT_ABOVE_FLOOR_PTS,
+    LATENT_MAX_EPOCHS,
     LATENT_MIN_EPOCHS,
     LINEAR_INDEX,
     OMEGA,
@@ -56,6 +57,9 @@ class Claim:
     test: Test
     by: str = ""  # "reading" | "method" | "": what the claim is judged under, each apart
     variant: str = ""  # a catalogue variant, or the data fraction, the claim line is evaluated on (labelled)
+    # judged at every checkpoint selection (`readings.SELECTIONS`); False: its measures are made on the best
+    # capture's hidden states (the figure stage's headline, Grad-CAM and PCA), which no other selection has
+    every_selection: bool = True
 
     @property
     def key(self) -> str:
@@ -127,7 +131,12 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
             rule=f"{gate}; superiority by a margin: the lower 95 % bound of E3 - V1 and of E3 - V2 above "
             f"{CONSIDERABLE_PTS:g} points (\"considerably\": above the ~3-point standard error of one accuracy on 242 "
             "sequences, well below the paper's 12-15); contradicted when the upper bound is below it; and whether "
-            f"the paper's difference lies inside our interval; {NULL_RULE}",
+            f"the paper's difference lies inside our interval; {NULL_RULE}. The clock-against-V1 null: the "
+            "clock-only network (E3-clock, constant inputs: it counts only the steps) in place of E3 beats V1 by "
+            "about 15 points on the twin at the last real frame (67.8 vs 52.6 %, 10 %, lowest-loss validation; not at "
+            "padded step 10, where a clock holds only the majority count), above the margin, so the null's verdict "
+            "is reproduced and claim 1 cannot come out reproduced there (at best uninformative) while a clock beats "
+            f"V1 by more than {CONSIDERABLE_PTS:g} points; each verdict states the clock's lead over V1",
             paper=f"E3 {p.get('E3')}, V1 {p.get('V1')}, V2 {p.get('V2')} %",
             test=lambda ev, reading: accuracy.embodied_beats_vision(ev, reading, paper_acc), by="reading",
         ),
@@ -158,9 +167,12 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
             "within the first 20 epochs, but subsequently plateaued", section=RESULTS_1,
             rule=f"E3 and V1 {FLOOR_MARGIN_PTS:g} points above their step-only floor at the last real frame (best "
             f"checkpoint); on the default reading's validation curve, smoothed by a centred mean over {SMOOTH} "
-            f"validations: E3's latent period (epochs at ≤ the reading's step-only floor, the accuracy of a network "
-            f"that knows only the step number, + {LATENT_ABOVE_FLOOR_PTS:g} points) ≥ {LATENT_MIN_EPOCHS} epochs, "
-            "not testable for a curve that never rises above it; sharp: its largest "
+            f"validations: E3's latent period (epochs at ≤ a clock's level, + {LATENT_ABOVE_FLOOR_PTS:g} points: "
+            "not chance but the reading's step-only floor, the accuracy of a network that knows only the step "
+            "number, which the clock-only null E3-clock reaches) within the paper's window, "
+            f"{LATENT_MIN_EPOCHS}-{LATENT_MAX_EPOCHS} epochs (\"approximately 20-50\": both bounds, so that a "
+            "latency far longer, or far shorter, fails), not testable for a curve that never rises above it; "
+            "sharp: its largest "
             f"{SHARP_WINDOW_EPOCHS}-epoch gain ≥ {round(100 * SHARP_SHARE)} % of its whole gain; V1 reaches ≥ "
             f"{round(100 * V_EARLY_OF_PLATEAU)} % of its plateau (the mean of the last {round(100 * EARLY_SHARE)} % "
             f"of the epochs) in the first {round(100 * EARLY_SHARE)} % of the epochs (the paper's 20 of 250 epochs, "
@@ -194,7 +206,7 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
             f"the paper's ± {BAND:g} (capped at 1); log-fit R² > linear-fit R² for both; null: the earliest capture",
             paper=f"{100 * units['positive_share']:.1f} % positive, {100 * units['negative_share']:.1f} % negative; "
             f"log-fit R² {units['log_fit_r2_positive']:.2f} / {units['log_fit_r2_negative']:.2f}",
-            test=_no_label(headline.selective_units),
+            test=_no_label(headline.selective_units), every_selection=False,
         ),
         Claim(
             number=8, statement="RSA ρ 0.66-0.76, and Weber-like distance fits",
@@ -210,7 +222,7 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
             "step: it has no step-matched values)",
             paper=f"ρ {headline.RSA[0]:g}-{headline.RSA[1]:g}; ratio R² linear {headline.RATIO['linear']:g}, Weber "
             f"{headline.RATIO['weber']:g}; adjacent log {headline.ADJACENT['log']:g} > linear {headline.ADJACENT['linear']:g}",
-            test=_no_label(headline.rsa_weber),
+            test=_no_label(headline.rsa_weber), every_selection=False,
         ),
         *(Claim(
             number=9, statement=rotation, quote=phase_quote, section=RESULTS_4,
@@ -222,6 +234,7 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
             "the parts it has values for (the true final step)",
             paper=f"r {pr:g}, slope {ps:g} deg/count at {pct} data",
             test=lambda ev, method, f=f: headline.rotation(ev, method, f), by="method", variant=f"{pct} data",
+            every_selection=False,
         ) for f, (pr, ps) in sorted(PAPER_PHASE.items(), reverse=True) for pct in [f"{round(100 * f)} %"]),
         Claim(
             number=9, statement="Rotational jPCA dynamics: the rotation frequency ω",
@@ -232,7 +245,7 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
             f"{OMEGA_PAPER[1]:g} ± {OMEGA_BAND:g}; E3, the headline's mean over every fraction run; its fit uses "
             "every step: no step-matched value); under each jPCA method in the headline; null: the earliest capture",
             paper=f"ω {OMEGA_PAPER[0]:g}-{OMEGA_PAPER[1]:g} rad/step (repro/reference/headline.json)",
-            test=headline.rotation_frequency, by="method", variant="ω",
+            test=headline.rotation_frequency, by="method", variant="ω", every_selection=False,
         ),
         Claim(
             number=10, statement="Grad-CAM on the balls for E, on the background for V",
@@ -248,6 +261,7 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
             "the simulation records (the real data has none). Null: the same rule on untrained networks of the "
             "same configurations",
             paper="Fig. 2c shows the maps only: no share was measured", test=_no_label(maps.ball_attention),
+            every_selection=False,
         ),
         Claim(
             number=11, statement="Number-line PCA for E, a U shape for V",
@@ -259,7 +273,7 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
             f"strictly linear\": no bound on its linearity); V1: linearity index ≤ {U_INDEX:.2f}; E3 - V1 linearity "
             "index > 0 (lower 95 % bound, bootstrap over seeds only: one curve per run)",
             paper="Fig. 2d: E3 radial but ordinal, V1 U-shaped", test=_no_label(maps.number_line(maps.random_init_rows)),
-            variant="E3, V1: random init",
+            variant="E3, V1: random init", every_selection=False,
         ),
         Claim(
             number=11, statement="Number-line PCA for E, a U shape for V",
@@ -271,5 +285,6 @@ def claims(paper_acc: Mapping[tuple[str, float], float]) -> list[Claim]:
             "(lower 95 % bound, bootstrap over seeds only)",
             paper="Fig. 2d: E9 a linear number line, V3 U-shaped",
             test=_no_label(maps.number_line(maps.pretrained_number_line_rows)), variant="E9, V3: ImageNet pretrained",
+            every_selection=False,
         ),
     ]  # fmt: skip

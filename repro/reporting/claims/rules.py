@@ -4,8 +4,10 @@ A claim is one or more **parts** (`Part`: holds, contradicted or unresolved). `j
 `Outcome`:
 
 - **below the floor**: a model the claim needs scores less than `FLOOR_MARGIN_PTS` above the step-only floor
-  of the reading it is judged on (`repro.data.ceilings.floors`), or a run it needs has "not learned" by the
-  convergence rule (`BelowFloorError`): the verdict is `BELOW_FLOOR`, naming them;
+  of the reading it is judged on (`repro.data.ceilings.floors`), its seed mean read at the selection judged
+  (`Floor`), or a run it needs has "not learned" by the convergence rule (`BelowFloorError`), a diagnosis made
+  once per run at the last real frame over its whole history, which gates every reading and selection alike:
+  the verdict is `BELOW_FLOOR`, naming them;
 - else `reproduced` (every part holds), `mixed` (some do) or `not reproduced` (none does);
 - **uninformative** when that verdict is the verdict of the claim's cheap null (`Null`: the same rule on a
   clock-only network, the step-only predictor, the earliest capture or untrained networks), whatever it is. A
@@ -41,8 +43,14 @@ EQUIVALENCE_PTS = 5.0
 EQUIVALENCE_LEVEL = 0.90
 # Claim 5: the learning curves, smoothed by a centred moving mean over SMOOTH validations.
 SMOOTH = 3
-LATENT_ABOVE_FLOOR_PTS = 5.0  # "near chance" = at most the reading's step-only floor + 5 points
-LATENT_MIN_EPOCHS = 20  # "approximately 20-50 epochs": at least 20
+# "near chance": at most the clock's level + 5 points. The level is the reading's step-only floor, what a network
+# that knows only the step number scores (the clock-only null, E3-clock, reaches it: 70.7 % at the last real frame
+# on the paper's split), not chance: a clock gets the counts 1-4 right at their own step.
+LATENT_ABOVE_FLOOR_PTS = 5.0
+# "performance remained near chance for approximately 20-50 epochs" (Results; Fig. 2b, Fig. 3d): the paper's
+# window, both bounds, so that a latency of 5 epochs and one of 148 both fail.
+LATENT_MIN_EPOCHS = 20
+LATENT_MAX_EPOCHS = 50
 SHARP_WINDOW_EPOCHS = 30
 SHARP_SHARE = 0.5  # "sharp": the largest 30-epoch gain is at least half of the whole gain
 EARLY_SHARE = 0.2  # "within the first 20 epochs" of the paper's 250 ~ the first 20 % of the epochs
@@ -102,6 +110,9 @@ class Floor:
     reading: str
     models: tuple[tuple[str, float, float, str], ...]
     shown: tuple[tuple[str, float, float, str], ...] = ()
+    at: str = (
+        ""  # the selection the accuracies are read at, as a suffix (" at the last epoch"), "" at the best
+    )
 
     def below(self) -> list[str]:
         """The models less than `FLOOR_MARGIN_PTS` above their floor, each with its runs."""
@@ -182,7 +193,7 @@ def judge(
             return Outcome(
                 BELOW_FLOOR,
                 f"{mark}{', '.join(floor.below())} less than {FLOOR_MARGIN_PTS:g} points above the step-only "
-                f"floor of the {floor.reading} reading: not judged",
+                f"floor of the {floor.reading} reading{floor.at}: not judged",
                 **base,
             )
     try:
