@@ -40,6 +40,7 @@ from repro.training.convergence import (
     recorded,
     run_converged,
     run_convergence,
+    run_floors,
 )
 
 REPORTED, PADDED, STEP = "val/true_final_accuracy", "val/final_accuracy", "val/count_accuracy"
@@ -292,10 +293,11 @@ def test_too_few_validations_in_the_window_cannot_show_a_plateau():
     assert diagnose(sparse, VAL_COUNTS, ConvergenceRule(min_window_points=5)).status == CONVERGED
 
 
-def test_unknown_counts_skip_the_learned_test_and_say_so():
+def test_unknown_counts_fail_the_diagnosis_closed_and_say_so():
     e = np.arange(1, 181)
     d = diagnose(history(e, np.full(180, 1.9), 1.9 + 0.001 * e, np.full(180, 0.3)), None)
-    assert d.status == CONVERGED and "floor unknown" in d.reason and math.isnan(d.floor_accuracy)
+    assert d.status == DIAGNOSIS_FAILED and d.failed and not d.converged
+    assert "floor is unknown" in d.reason and math.isnan(d.floor_accuracy)
 
 
 def test_the_rule_thresholds_are_the_ones_used():
@@ -382,11 +384,25 @@ def test_a_diagnosis_recorded_under_an_earlier_version_is_made_again(tmp_path):
     assert run_convergence(v5).status == CONVERGED
 
 
-def test_a_diagnosis_that_fails_says_why_and_is_not_converged():
+def _confusion_file(tmp_path: Path) -> Path:
+    confusion = tmp_path / "val_confusion.json"
+    confusion.write_text(json.dumps({"180": np.diag(np.bincount(VAL_COUNTS)).tolist()}))
+    return confusion
+
+
+def _plateau() -> pd.DataFrame:
     e = np.arange(1, 181)
     loss = np.exp(-e / 20) + 0.5 + 0.01 * (e > 150)  # lowest before the window, at epoch 150
-    plateau = history(e, np.exp(-e / 20) + 0.2, loss, 0.8 - 0.4 * np.exp(-e / 20) - 0.001 * (e > 150))
-    good, unreadable, empty = StoredRun(1, plateau), StoredRun(2), StoredRun(3, pd.DataFrame())
+    return history(e, np.exp(-e / 20) + 0.2, loss, 0.8 - 0.4 * np.exp(-e / 20) - 0.001 * (e > 150))
+
+
+def test_a_diagnosis_that_fails_says_why_and_is_not_converged(tmp_path):
+    plateau = _plateau()
+    good, unreadable, empty = (
+        StoredRun(1, plateau, confusion=_confusion_file(tmp_path)),
+        StoredRun(2),
+        StoredRun(3, pd.DataFrame()),
+    )
     assert run_converged(good) and run_convergence(good).status == CONVERGED
     for run, why in (
         (unreadable, "ConnectionError: the store went away"),
@@ -398,6 +414,49 @@ def test_a_diagnosis_that_fails_says_why_and_is_not_converged():
     mark, note, n = cell_convergence([good, unreadable])
     assert (mark, n) == (UNKNOWN_MARK, 1)
     assert "s2: convergence unknown (ConnectionError: the store went away)" in note
+
+
+class UnreadableFloorRun(StoredRun):
+    """A run whose validation counts (its confusion matrix artifact) cannot be read: its floor is unknown."""
+
+    def artifact_file(self, path: str) -> Path:
+        raise OSError(f"{path}: the artifact store went away")
+
+
+@pytest.mark.parametrize("unreadable", [True, False], ids=["unreadable counts", "no counts"])
+def test_an_unreadable_floor_is_a_failed_diagnosis_and_does_not_pass_the_floor_gate(tmp_path, unreadable):
+    from repro.reporting.claims.evidence import Evidence
+    from repro.reporting.claims.rules import NotTestable
+
+    plateau = _plateau()
+    runs = []
+    for seed in (1, 2):
+        if unreadable:
+            run = UnreadableFloorRun(seed, plateau, confusion=tmp_path / "never-read.json")
+        else:
+            run = StoredRun(seed, plateau)
+        run.row, run.fraction, run.run_id, run.model_kind = "E3", 0.1, f"r{seed}", "embodied"
+        run.label = f"E3 10% s{seed}"
+        runs.append(run)
+    d = run_convergence(runs[0])
+    assert d.status == DIAGNOSIS_FAILED and not d.converged
+    assert ("went away" if unreadable else "floor is unknown") in d.reason
+    assert math.isnan(run_floors(runs[0])["last_real"])
+    with pytest.raises(NotTestable, match="not converged"):  # the claims' floor gate
+        Evidence("c", runs).seeds("E3", 0.1, unlearned=True)
+    with pytest.raises(NotTestable):
+        Evidence("c", runs).floor(["E3"], "last_real", 0.1)
+
+
+def test_a_recorded_diagnosis_read_back_from_a_run_carries_its_numbers(tmp_path):
+    d = diagnose(_plateau(), VAL_COUNTS)
+    run = StoredRun(1, None, d.tags())  # its history cannot be read: the recorded diagnosis is used as it is
+    run.summary = d.metrics()
+    back = run_convergence(run)
+    assert back.status == d.status and back.best_epoch == d.best_epoch > 0 and back.epochs == d.epochs == 180
+    assert back.peak_epoch == d.peak_epoch and back.peak_acc == pytest.approx(d.peak_acc)
+    assert back.floor_accuracy == pytest.approx(d.floor_accuracy) and not math.isnan(back.floor_accuracy)
+    assert back.best_acc_over_floor == pytest.approx(d.best_acc_over_floor)
 
 
 def test_a_failed_diagnosis_recorded_by_the_run_reads_back_as_failed():

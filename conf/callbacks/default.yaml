@@ -18,7 +18,7 @@ rng_state:                      # the global RNGs in the checkpoint: a resumed r
 validate_last_epoch:            # the last epoch is validated whatever check_val_every_n_epoch is
   _target_: repro.training.callbacks.ValidateLastEpoch
 convergence:                    # after the last validation: docs/training.md "Convergence"
-  _target_: repro.training.convergence.ConvergenceDiagnostic
+  _target_: repro.training.callbacks.ConvergenceDiagnostic
   run: ???
 checkpoint:                     # last.ckpt (to resume) and best.ckpt (lowest validation loss)
   _target_: repro.training.callbacks.AtomicModelCheckpoint

@@ -120,6 +120,8 @@ class RunRecord:
     history: pd.DataFrame = dataclasses.field(default=_FromStore("_read_history"), repr=False, compare=False)
     artifacts: list[str] = dataclasses.field(default=_FromStore("_read_artifacts"), repr=False, compare=False)
     status: str = "FINISHED"
+    # the latest value of every other summary metric the run logged (`convergence/*`: its recorded diagnosis)
+    summary: dict[str, float] = dataclasses.field(default_factory=dict, repr=False)
     tags: dict[str, str] = dataclasses.field(default_factory=dict, repr=False)
     metric_keys: list[str] = dataclasses.field(default_factory=list, repr=False)
     tracker: Tracker | None = dataclasses.field(default=None, repr=False, compare=False)
@@ -334,6 +336,7 @@ def _record(run: Any, tracker: Tracker, cache_dir: Path | None) -> RunRecord:
         profile=tags.get("profile", ""),
         params=dict(run.data.params),
         best={k: v for k, v in metrics.items() if k.startswith("best/")},
+        summary={k: v for k, v in metrics.items() if k.startswith("convergence/")},
         status=run.info.status,
         tags=dict(tags),
         metric_keys=list(metrics),

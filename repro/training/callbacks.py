@@ -342,3 +342,30 @@ class PlateauStop(L.Callback):
         self.history = {int(k): dict(v) for k, v in state["history"].items()}
         self.stopped_epoch = int(state["stopped_epoch"])
         self.reason = str(state["reason"])
+
+
+class ConvergenceDiagnostic(L.Callback):
+    """At the end of fit: the run's diagnosis (`repro.training.convergence.diagnose`) from its history in the store, logged to the run.
+    The validation counts are the row sums of the last validation's confusion matrix."""
+
+    def __init__(self, run: Any, rule: convergence.ConvergenceRule | None = None) -> None:
+        # run: a `repro.training.callbacks.TrainingRun` (its store and run id)
+        self.tracker = run.tracker
+        self.run_id = str(run.run_id)
+        self.rule = rule or convergence.ConvergenceRule()
+        self.diagnosis: convergence.Diagnosis | None = None
+
+    def on_fit_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if trainer.interrupted:
+            return
+        history = self.tracker.history(self.run_id, convergence.HISTORY_KEYS)
+        if history.empty:
+            return
+        try:
+            counts = convergence.confusion_counts(pl_module.metrics["val"].confusion)
+            self.diagnosis = convergence.diagnose(history, counts, self.rule)
+        except Exception as err:  # noqa: BLE001 - the run trained; its diagnosis says why it could not be made
+            self.diagnosis = convergence.Diagnosis.of_error(err)
+        self.tracker.log_metrics(self.run_id, self.diagnosis.metrics(), step=int(history.index.max()))
+        self.tracker.set_tags(self.run_id, self.diagnosis.tags())
+        print(f"[train] convergence: {self.diagnosis.status} ({self.diagnosis.reason})", flush=True)

@@ -1,9 +1,11 @@
 """Has a run finished learning? A convergence diagnostic from its metric history, recorded in MLflow.
 
-Every run ends with `ConvergenceDiagnostic` (a Lightning callback, after the last validation): it reads the
+Every run ends with `repro.training.callbacks.ConvergenceDiagnostic` (a Lightning callback, after the last
+validation; this module imports no Lightning, so that the tables read a store without it): it reads the
 run's epoch history back from the store and logs
 
-- `convergence/best_epoch`: the epoch of the lowest validation loss (the best checkpoint's epoch);
+- `convergence/best_epoch`: the epoch of the lowest validation loss (the best checkpoint's epoch), and
+  `convergence/epochs` the last epoch of the history diagnosed;
 - `convergence/peak_epoch`, `convergence/peak_acc`: the epoch and value of the highest reported accuracy;
 - `convergence/val_acc_change`: the rise of the *reported accuracy* over the patience window (the last
   `patience_fraction` of the epochs): its least-squares slope over the window's validations x the window's
@@ -44,7 +46,8 @@ the epochs:
    anything less is a plateau whose best checkpoint or peak moved by noise.
 5. A plateau is "converged" when the run learned: its reported accuracy at the best checkpoint is more than
    `min_acc_over_floor` (5 points) above the reading's step-only floor, else "not learned" (it does no better
-   than a clock). Counts unknown (no confusion matrix): the test is skipped and the reason says so.
+   than a clock). Counts unknown (no confusion matrix), so the floor unknown: the rule fails closed, a plateau
+   is a failed diagnosis (`DIAGNOSIS_FAILED`), never "converged", and the reason says so.
 
 Why (version 5). Successive validations of one run are autocorrelated (the weights change little between them),
 and an ordinary least-squares standard error reads a smooth drift as a steep one (version 4 read t = 13.5 on a
@@ -68,7 +71,6 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-import lightning as L
 import numpy as np
 import pandas as pd
 
@@ -158,6 +160,7 @@ class Diagnosis:
         return {
             f"{PREFIX}converged": float(self.converged),
             f"{PREFIX}best_epoch": float(self.best_epoch),
+            f"{PREFIX}epochs": float(self.epochs),
             f"{PREFIX}peak_epoch": float(self.peak_epoch),
             f"{PREFIX}peak_acc": self.peak_acc,
             f"{PREFIX}train_loss_change_rel": self.train_loss_change_rel,
@@ -373,8 +376,12 @@ def diagnose(
             f"{' and '.join(recent)}, but {key} shows no rise over it "
             f"({100 * rise:+.1f} points, HAC t = {t:.1f}, {crit:.1f} needed)"
         )
-    if math.isnan(floor):
-        return Diagnosis(CONVERGED, f"{plateau} (step-only floor unknown)", **values)
+    if math.isnan(floor):  # fails closed: a plateau whose floor is unknown may be a clock's
+        return Diagnosis(
+            DIAGNOSIS_FAILED,
+            f"{plateau}, but the step-only floor is unknown (no validation counts): learned cannot be told",
+            **values,
+        )
     if best_acc - floor <= rule.min_acc_over_floor:
         return Diagnosis(
             NOT_LEARNED,
@@ -399,37 +406,10 @@ def recorded(tags: Mapping[str, str], metrics: Mapping[str, float]) -> Diagnosis
 
     return Diagnosis(
         tags[STATUS_TAG], tags.get(REASON_TAG, ""), epoch("best_epoch"), m("train_loss_change_rel"),
-        m("val_acc_change"), m("best_acc_over_chance"), 0, m("val_acc_change_t"), m("chance_accuracy"),
+        m("val_acc_change"), m("best_acc_over_chance"), epoch("epochs"), m("val_acc_change_t"), m("chance_accuracy"),
         m("val_acc_change_t_critical"), epoch("peak_epoch"), m("peak_acc"), m("floor_accuracy"),
         m("best_acc_over_floor"),
     )  # fmt: skip
-
-
-class ConvergenceDiagnostic(L.Callback):
-    """At the end of fit: the run's diagnosis (`diagnose`) from its history in the store, logged to the run.
-    The validation counts are the row sums of the last validation's confusion matrix."""
-
-    def __init__(self, run: Any, rule: ConvergenceRule | None = None) -> None:
-        # run: a `repro.training.callbacks.TrainingRun` (its store and run id)
-        self.tracker = run.tracker
-        self.run_id = str(run.run_id)
-        self.rule = rule or ConvergenceRule()
-        self.diagnosis: Diagnosis | None = None
-
-    def on_fit_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
-        if trainer.interrupted:
-            return
-        history = self.tracker.history(self.run_id, HISTORY_KEYS)
-        if history.empty:
-            return
-        try:
-            counts = confusion_counts(pl_module.metrics["val"].confusion)
-            self.diagnosis = diagnose(history, counts, self.rule)
-        except Exception as err:  # noqa: BLE001 - the run trained; its diagnosis says why it could not be made
-            self.diagnosis = Diagnosis.of_error(err)
-        self.tracker.log_metrics(self.run_id, self.diagnosis.metrics(), step=int(history.index.max()))
-        self.tracker.set_tags(self.run_id, self.diagnosis.tags())
-        print(f"[train] convergence: {self.diagnosis.status} ({self.diagnosis.reason})", flush=True)
 
 
 # --- reading it back: the tables and figures ----------------------------------------------------------
@@ -447,7 +427,7 @@ def run_convergence(run: Any) -> Diagnosis:
     cached = getattr(run, "_convergence", None)
     if cached is not None:
         return cached
-    found = recorded(getattr(run, "tags", None) or {}, {})
+    found = recorded(getattr(run, "tags", None) or {}, recorded_metrics(run))
     if found is None:
         try:
             counts = run_val_counts(run)
@@ -459,6 +439,20 @@ def run_convergence(run: Any) -> Diagnosis:
     except AttributeError:  # a frozen or slotted stand-in: read again next time
         pass
     return found
+
+
+def recorded_metrics(run: Any) -> dict[str, float]:
+    """A stored run's `convergence/*` metrics (their latest values, `RunRecord.summary`), and for a diagnosis
+    recorded before `convergence/epochs` was logged, its epochs from the run's `trainer.max_epochs` (the epochs
+    it was set to train: an early-stopped run of that time trained fewer)."""
+    out = {k: float(v) for k, v in (getattr(run, "summary", None) or {}).items() if k.startswith(PREFIX)}
+    if f"{PREFIX}epochs" not in out:
+        epochs = (getattr(run, "params", None) or {}).get("trainer.max_epochs")
+        try:
+            out[f"{PREFIX}epochs"] = float(epochs) if epochs is not None else math.nan
+        except ValueError:
+            pass
+    return out
 
 
 def run_val_counts(run: Any) -> np.ndarray | None:
