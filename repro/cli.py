@@ -190,25 +190,25 @@ def runs_page_url(cfg: DictConfig) -> str:
 
 
 def _table(cfg: DictConfig, overrides: Sequence[str] = ()) -> int:
-    from repro.grid.cells import grid_cells
-    from repro.reporting.table1.runs import condition_runs, every_profile
+    from repro.grid.cells import grid_triples
+    from repro.reporting.table1.runs import condition_runs, table_scheduler
     from repro.reporting.table1.write import write_tables
     from repro.tracking.client import Tracker
-    from repro.tracking.reader import load_runs
-    from repro.training.build import plain_cell_key
+    from repro.tracking.identity import dataset_condition
 
     tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
-    # The runs of this profile's grid as configured now, overrides included (`repro.tracking.reader.load_runs`),
-    # and for a cell it has none of, another profile's finished runs (`every_profile`); the same grid under the other
-    # dataset conditions beside it where those have runs.
-    keys = grid_cells(cfg, _cell_overrides(overrides))
-    found = every_profile(
-        tracker,
-        load_runs(tracker, keys),
-        cfg.tracking.artifact_root,
-        str(cfg.dataset.name),
-        plain=plain_cell_key,
-        profile=str(cfg.profile_name),
+    # Which runs count, from their tags alone (`repro.tracking.select`): every profile's plain cells on this
+    # dataset, each cell from one profile (this one where it has runs of it), under the schedule the command line
+    # names (`scheduler=cosine`) or else each profile's own; this profile's grid says which cells are missing.
+    # The same under each other dataset condition with runs beside it.
+    choose = {
+        "profile": str(cfg.profile_name),
+        "dataset": str(cfg.dataset.name),
+        "scheduler": table_scheduler(cfg, overrides),
+        "wanted": grid_triples(cfg.grid),
+    }
+    conditions = condition_runs(
+        tracker, dataset_condition(OmegaConf.to_container(cfg, resolve=True)), **choose
     )
     paths = write_tables(
         tracker,
@@ -216,9 +216,8 @@ def _table(cfg: DictConfig, overrides: Sequence[str] = ()) -> int:
         cfg.table.out_dir,
         str(cfg.profile_name),
         str(cfg.dataset.name),
-        keys=keys,
-        found=found,
-        conditions=condition_runs(tracker, cfg, _cell_overrides(overrides), keys),
+        found=next(iter(conditions.values())),
+        conditions=conditions,
         reading=str(cfg.table.reading),
         selection=str(cfg.table.selection),
     )

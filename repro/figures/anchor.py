@@ -20,7 +20,7 @@ store and the reference data.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +28,7 @@ import numpy as np
 import pandas as pd
 
 from repro import readings
+from repro.tracking.select import select_runs
 
 # The readings each family's real log holds (the single-image log has only its per-frame accuracy).
 FAMILY_READINGS = {"embodied": ("last_real", "padded_final", "all_steps"), "single_image": ("all_steps",)}
@@ -296,41 +297,30 @@ def _steps_per_epoch(record: Any, sequences: Mapping[float, int]) -> int:
     return max(1, math.ceil(math.ceil(sequences[round(record.fraction, 3)] / batch) / accumulate))
 
 
-def schedule_cells(
+def schedule_runs(
     runs: Iterable[Any],
     rows: Iterable[str],
     fraction: float,
     dataset: str = "paper",
-    plain: Callable[[Mapping[str, str], Sequence[str]], str | None] | None = None,
+    plain: bool | None = True,
 ) -> dict[str, list[Any]]:
-    """The finished MLflow runs of ``rows`` at ``fraction`` on ``dataset`` (the runs' `dataset` tag) as cells
-    (row, fraction, seed, key) per schedule: a store reader keeps one run per (row, fraction, seed), so each
-    schedule is read on its own and a constant-rate run never hides the cosine run of the same seed. With
-    ``plain`` (`repro.training.build.plain_cell_key`), only a run whose key is its cell's plain key under its
-    schedule counts: a study's arm of the same seed (another joint form, another image size) is not the
-    profile's run. ``runs`` newest first; the newest run of a cell counts."""
-    from types import SimpleNamespace
-
-    from repro.tracking.identity import RUN_KEY_TAG
-
-    wanted = set(rows)
-    out: dict[str, dict[tuple[str, int], Any]] = {}
-    for run in runs:
-        tags, params = run.data.tags, run.data.params
-        if run.info.status != "FINISHED" or tags.get("row") not in wanted or RUN_KEY_TAG not in tags:
-            continue
-        if not math.isclose(float(tags.get("fraction", "nan")), fraction):
-            continue
-        if tags.get("dataset", "paper") != dataset:
-            continue
-        schedule = scheduler_name(params.get("scheduler._target_", ""))
-        if plain is not None and plain(tags, (f"scheduler={schedule}",)) != tags[RUN_KEY_TAG]:
-            continue
-        cell = SimpleNamespace(
-            row=tags["row"], fraction=fraction, seed=int(tags.get("seed", -1)), key=tags[RUN_KEY_TAG]
+    """The finished runs (`repro.tracking.reader.RunRecord`s, newest first) of ``rows`` at ``fraction`` on
+    ``dataset`` per learning-rate schedule, each chosen by the store's one selector
+    (`repro.tracking.select.select_runs`, a schedule at a time): filtered first, then one run per (row, seed),
+    so a constant-rate run never hides the cosine run of the same seed and a study's arm of a seed (another
+    joint form, another image size) never hides the profile's run. ``plain`` True: the profile's cells (a run
+    that differs from its cell by its schedule alone is that cell under the schedule); None: any run."""
+    runs = list(runs)
+    wanted = list(rows)
+    schedules = dict.fromkeys(r.scheduler for r in runs if r.row in wanted)
+    out = {}
+    for schedule in schedules:
+        chosen = select_runs(
+            runs, rows=wanted, fractions=[fraction], dataset=dataset, scheduler=schedule, plain=plain
         )
-        out.setdefault(schedule, {}).setdefault((cell.row, cell.seed), cell)
-    return {schedule: list(cells.values()) for schedule, cells in out.items()}
+        if chosen:
+            out[schedule] = chosen
+    return out
 
 
 def main(cfg: Any) -> int:
@@ -341,8 +331,7 @@ def main(cfg: Any) -> int:
     from repro.data.splits import VAL, split_for_fraction
     from repro.reference.real_logs import REAL_CURVES_CSV, SOURCE_COMMIT, SOURCE_REPO, load_real_curves
     from repro.tracking.client import Tracker
-    from repro.tracking.reader import load_runs
-    from repro.training.build import plain_cell_key
+    from repro.tracking.reader import StoreRuns, load_runs, records
 
     out_dir = Path(str(cfg.anchor.out_dir))
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -409,8 +398,10 @@ def main(cfg: Any) -> int:
 
     tracker = Tracker(str(t.uri), t.artifact_root, "repro-cpu")
     stores = [
-        load_runs(tracker, keys=cells, rows=list(SCHEDULE_ROWS))
-        for cells in schedule_cells(tracker.runs(), SCHEDULE_ROWS, 0.1, plain=plain_cell_key).values()
+        StoreRuns(chosen, [], chosen)
+        for chosen in schedule_runs(
+            records(tracker), SCHEDULE_ROWS, 0.1, dataset=str(cfg.dataset.name)
+        ).values()
     ]
     runs = [
         r

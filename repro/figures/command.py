@@ -24,9 +24,10 @@ def main(cfg: Any, overrides: Sequence[str] = ()) -> int:
     from omegaconf import OmegaConf, open_dict
 
     from repro.data.datamodule import datamodule_from_config
-    from repro.grid.cells import grid_cells
-    from repro.reporting.table1.runs import condition_runs
+    from repro.grid.cells import grid_triples
+    from repro.reporting.table1.runs import condition_runs, table_scheduler
     from repro.tracking.client import Tracker
+    from repro.tracking.identity import dataset_condition
 
     tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
 
@@ -40,11 +41,16 @@ def main(cfg: Any, overrides: Sequence[str] = ()) -> int:
 
     out_dir = Path(str(cfg.table.out_dir))
     cache_dir = Path(str(cfg.tracking.artifact_root)).parent / "figure_cache" / str(cfg.experiment_name)
-    # The runs of the profile's grid as configured now, as `repro table` counts them.
-    cells = grid_cells(cfg, overrides)
+    # The profile's own plain cells, chosen by the store's one selector as `repro table` chooses (on this
+    # experiment's runs alone: the figures draw this profile), under each dataset condition with runs.
+    configured = dataset_condition(OmegaConf.to_container(cfg, resolve=True))
+    conditions = condition_runs(
+        tracker, configured, cache_dir, profile=str(cfg.profile_name), dataset=str(cfg.dataset.name),
+        scheduler=table_scheduler(cfg, overrides), wanted=grid_triples(cfg.grid), every_experiment=False,
+    )  # fmt: skip
     files = make_figures(
-        tracker, out_dir, cache_dir, frames_source, str(cfg.profile_name), options_from_config(cfg), cells,
-        {c: f.runs for c, f in condition_runs(tracker, cfg, overrides, cells, cache_dir).items()},
+        tracker, out_dir, cache_dir, frames_source, str(cfg.profile_name), options_from_config(cfg),
+        conditions={c: f.runs for c, f in conditions.items()}, found=conditions[configured],
     )  # fmt: skip
     manifest = json.loads(files["manifest.json"].read_text())
     failed = {k: v for k, v in manifest["panels"].items() if v["status"] == "failed"}

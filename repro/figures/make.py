@@ -1,6 +1,6 @@
 """`repro figures`: every figure of the paper and Table 2, regenerated from the tracked runs alone.
 
-    MLflow store -> repro.tracking.reader.load_runs -> sources -> compute (analyses, cached) -> drawing -> report
+    MLflow store -> repro.tracking.reader.load_runs (repro.tracking.select) -> sources -> compute (analyses, cached) -> drawing -> report
 
 This module only orchestrates: it loads the runs, builds the shared `builders.Stage`, runs Table 2 and then
 each figure's builder (`repro.figures.builders`) under the report's guard, and writes the headline numbers,
@@ -41,6 +41,7 @@ def make_figures(
     options: FigureOptions | None = None,
     cells: Iterable[Any] | None = None,
     conditions: dict[str, Sequence[RunRecord]] | None = None,
+    found: StoreRuns | None = None,
 ) -> dict[str, Path]:
     """Regenerate every figure and Table 2 from the finished runs of ``tracker``'s experiment.
 
@@ -50,8 +51,10 @@ def make_figures(
     frames_source: image size -> validation `SequenceDataset` (frames for Grad-CAM and the split counts of the
         dataset distribution); None draws those panels as missing.
     profile: the profile name, for captions.
-    cells: the grid's cells (`repro.grid.cells.grid_cells`): only their runs count, as in the tables; None:
-        every finished run, the newest per (row, fraction, seed).
+    cells: the grid's cells (`repro.grid.cells.grid_cells`): only their runs count; None: the plain cells the
+        store's selector chooses (`repro.tracking.select.select_runs`).
+    found: the runs already chosen (`repro.figures.command.main`: as `repro table` chooses them); then
+        ``cells`` is not read.
     Returns file name -> path (PNG and PDF of every figure, tables, headline.csv, manifest.json, README.md);
     `manifest.json` holds every panel's status ("ok", "partial", "missing", "failed") and message.
     """
@@ -61,7 +64,7 @@ def make_figures(
     # contention there (measured: a 143 x 512 SVD took 3 s with 2 OpenBLAS threads on a loaded machine, 0.01 s
     # with one).
     with threadpool_limits(limits=1, user_api="blas"):
-        found = load_runs(tracker, cells, cache_dir=cache_dir)
+        found = found if found is not None else load_runs(tracker, cells, cache_dir=cache_dir)
         return _make_figures(
             tracker, found, out_dir, frames_source, profile, options or FigureOptions(), conditions
         )

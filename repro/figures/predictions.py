@@ -218,11 +218,10 @@ def plot(steps: pd.DataFrame, path: Path) -> Path:
 
 def main(argv: Sequence[str] | None = None) -> int:
     from repro.config import runs_dir
-    from repro.figures.anchor import schedule_cells
+    from repro.figures.anchor import schedule_runs
     from repro.figures.diagnostics import machine
     from repro.tracking.client import Tracker, sqlite_uri
-    from repro.tracking.reader import load_runs
-    from repro.training.build import plain_cell_key
+    from repro.tracking.reader import records
 
     p = argparse.ArgumentParser(
         prog="python -m repro.figures.predictions", description=__doc__.split("\n")[0]
@@ -240,7 +239,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--any-run",
         action="store_true",
         help="read the newest finished run of each row and seed whatever its overrides (default: only the "
-        "profile's own cells, not a study's arms: repro.training.build.plain_cell_key)",
+        "profile's own cells, not a study's arms: repro.tracking.select)",
     )
     p.add_argument("--out", type=Path, default=OUT_DIR)
     p.add_argument(
@@ -253,14 +252,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     rows = [r for r in args.rows.split(",") if r]
     root = runs_dir()
     tracker = Tracker(sqlite_uri(root / "mlflow.db"), root / "mlartifacts", args.experiment)
-    cells = schedule_cells(
-        tracker.runs(),
-        rows,
-        args.fraction,
-        dataset=args.dataset,
-        plain=None if args.any_run else plain_cell_key,
+    runs = schedule_runs(
+        records(tracker), rows, args.fraction, dataset=args.dataset, plain=None if args.any_run else True
     ).get(args.scheduler, [])
-    runs = load_runs(tracker, keys=cells, rows=rows).runs if cells else []
     if not runs:
         print(
             f"error: no finished run of rows {','.join(rows)} at {args.fraction:g} under {args.scheduler} in "

@@ -108,6 +108,7 @@ class Tracker:
         self.uri = uri
         self.client = open_store(uri)
         self.experiment_name = experiment_name
+        self.artifact_root = Path(artifact_root)
         self.experiment_id = self._experiment(Path(artifact_root))
         self._keys_upgraded = False  # `repro.tracking.migration.upgrade_run_keys` has run on this store
 

@@ -48,6 +48,13 @@ IDENTITY_DEFAULTS = {"model": {"visual_stream": True, "motor_input": "raw", "zer
 TRACKED_PACKAGES = ("repro", "torch", "torchvision", "lightning", "mlflow", "numpy", "mujoco", "dm-control")
 # The precision a run trained in, resolved (`auto-bf16` -> bf16-mixed or 32-true)
 PRECISION_TAG = "precision"
+# Which cell a run is, written when it trains (`arm_tags`): the key of its profile's plain cell (row, fraction,
+# seed, dataset and condition, nothing else overridden), and what differs from that cell (`arm_difference`, as
+# JSON: {} for the plain cell itself). The store's one selector (`repro.tracking.select`) reads them.
+CELL_KEY_TAG = "cell_key"
+ARM_TAG = "arm_overrides"
+# A fingerprint's part for split CSVs that the dataset's own fingerprint does not cover (`with_splits`)
+SPLITS_PART = "+splits:"
 
 
 def dataset_condition(cfg: Mapping[str, Any]) -> str:
@@ -65,10 +72,15 @@ def _without_defaults(values: dict[str, Any], section: str) -> dict[str, Any]:
     return {k: v for k, v in values.items() if not (k in defaults and defaults[k] == v)}
 
 
-def run_identity(cfg: Mapping[str, Any], dataset_fingerprint: str) -> dict[str, Any]:
+def run_identity(
+    cfg: Mapping[str, Any], dataset_fingerprint: str, precision: str | None = None
+) -> dict[str, Any]:
     """What defines a run, from its resolved config (a plain dict) and its dataset's content hash: what
     docs/training.md "Run identity" lists (the cell, the data, model, optim, scheduler and trainer sections less
-    `NOT_IDENTITY`, the dataset's content hash, the code's version)."""
+    `NOT_IDENTITY`, the dataset's content hash with the split CSVs where it does not cover them, `with_splits`,
+    the code's version). ``precision``: the precision the run actually ran in (a stored run's `precision` tag),
+    which stands for a `trainer.precision: auto-bf16` setting; None: `auto-bf16` as this machine runs it (right
+    for the machine that trains, never for one that reads a stored run)."""
     data = _section(cfg.get("data"), NOT_IDENTITY["data"])
     identity = {
         "row": str(cfg.get("row")),
@@ -83,7 +95,7 @@ def run_identity(cfg: Mapping[str, Any], dataset_fingerprint: str) -> dict[str, 
         "model": _without_defaults(_section(cfg.get("model"), NOT_IDENTITY["model"]), "model"),
         "optim": _section(cfg.get("optim")),
         "scheduler": _section(cfg.get("scheduler")),
-        "trainer": _trainer_identity(cfg.get("trainer")),
+        "trainer": _trainer_identity(cfg.get("trainer"), precision),
         "code": {"training": TRAINING_CODE_VERSION, "cache": CACHE_VERSION},
     }
     early_stop = _early_stop_identity((cfg.get("callbacks") or {}).get("early_stop"))
@@ -101,13 +113,72 @@ def _early_stop_identity(spec: Mapping[str, Any] | None) -> dict[str, Any] | Non
     return {"_target_": str(spec.get("_target_")), **settings.early_stop_settings(**given)}
 
 
-def _trainer_identity(section: Mapping[str, Any] | None) -> dict[str, Any]:
-    """The trainer settings of the identity, precision as this machine runs it (`auto-bf16` is bf16-mixed on a
-    CPU with native bf16 and 32-true elsewhere: different numbers, so different runs)."""
+def _trainer_identity(section: Mapping[str, Any] | None, precision: str | None = None) -> dict[str, Any]:
+    """The trainer settings of the identity, `auto-bf16` as the run ran it: ``precision`` (the run's resolved
+    `precision` tag) where given, else as this machine runs it (bf16-mixed on a CPU with native bf16 and 32-true
+    elsewhere: different numbers, so different runs)."""
     resolved = _section(section, NOT_IDENTITY["trainer"])
     if resolved.get("precision") == "auto-bf16":
-        resolved["precision"] = settings.trainer_precision(section or {})
+        resolved["precision"] = precision or settings.trainer_precision(section or {})
     return resolved
+
+
+def _flat(values: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in values.items():
+        if isinstance(v, Mapping):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def arm_difference(plain: Mapping[str, Any], identity: Mapping[str, Any]) -> dict[str, Any]:
+    """What makes a run an arm: the entries (flattened, `section.key`) of its ``identity`` that differ from its
+    plain cell's (``plain``, both `run_identity`), with the run's value (None where the run lacks the entry)."""
+    a, b = _flat(plain), _flat(identity)
+    return {k: b.get(k) for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)}
+
+
+def arm_tags(plain: Mapping[str, Any], identity: Mapping[str, Any]) -> dict[str, str]:
+    """The tags that say which cell a run is (`CELL_KEY_TAG`, `ARM_TAG`), from its plain cell's identity and its
+    own (`run_identity`)."""
+    diff = arm_difference(plain, identity)
+    return {
+        CELL_KEY_TAG: identity_key(plain),
+        ARM_TAG: json.dumps(diff, sort_keys=True, default=str)[:5000],
+    }
+
+
+def splits_hash(files: Iterable[Path]) -> str:
+    """The content hash of split CSV files (their names and bytes)."""
+    h = hashlib.sha256()
+    for path in sorted(Path(p) for p in files):
+        h.update(f"{path.name}:".encode())
+        h.update(hashlib.sha256(path.read_bytes()).digest())
+    return h.hexdigest()[:20]
+
+
+def with_splits(fingerprint: str, files: Iterable[Path], manifest: Path | None = None) -> str:
+    """The dataset fingerprint a run key holds: ``fingerprint`` and, where it does not already cover the split
+    CSVs ``files`` the run reads, `SPLITS_PART` and their hash (`splits_hash`). A content fingerprint
+    (`content:`) hashes the splits it read; a simulated dataset's manifest fingerprint (`manifest:`) covers the
+    split CSVs written with it, so it holds for those files and no other (the ``manifest``'s `files` say their
+    sha256): a run on other split CSVs over the same recordings gets another key, and is not skipped as done."""
+    if SPLITS_PART in fingerprint or not fingerprint.startswith("manifest:"):
+        return fingerprint
+    paths = [Path(p) for p in files]
+    recorded: dict[str, str] = {}
+    if manifest is not None and Path(manifest).is_file():
+        try:
+            recorded = dict(json.loads(Path(manifest).read_text()).get("files") or {})
+        except ValueError:
+            recorded = {}
+    written = {Path(k).name: v for k, v in recorded.items()}
+    same = all(
+        written.get(p.name) == hashlib.sha256(p.read_bytes()).hexdigest() for p in paths if p.is_file()
+    )
+    return fingerprint if same and paths else f"{fingerprint}{SPLITS_PART}{splits_hash(paths)}"
 
 
 def counted_run(runs: Iterable[T], status: Callable[[T], str] = lambda run: run.info.status) -> T | None:
@@ -118,11 +189,15 @@ def counted_run(runs: Iterable[T], status: Callable[[T], str] = lambda run: run.
     return next((run for run in runs if status(run) == "FINISHED"), None)
 
 
-def run_key(cfg: Mapping[str, Any], dataset_fingerprint: str) -> str:
-    """The run key: a hash of `run_identity` (20 hex digits)."""
-    identity = run_identity(cfg, dataset_fingerprint)
+def identity_key(identity: Mapping[str, Any]) -> str:
+    """The run key of an identity (`run_identity`): its hash, 20 hex digits."""
     blob = json.dumps(identity, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def run_key(cfg: Mapping[str, Any], dataset_fingerprint: str, precision: str | None = None) -> str:
+    """The run key: a hash of `run_identity` (20 hex digits)."""
+    return identity_key(run_identity(cfg, dataset_fingerprint, precision))
 
 
 def run_tags(cfg: Mapping[str, Any], dataset_fingerprint: str) -> dict[str, str]:

@@ -34,6 +34,7 @@ from repro.experiments import row_index
 from repro.tracking.client import Tracker
 from repro.tracking.identity import CONDITION_TAG, DEFAULT_CONDITION, PRECISION_TAG, RUN_KEY_TAG, counted_run
 from repro.tracking.migration import upgrade_run_keys
+from repro.tracking.select import filter_runs, select_runs
 
 # The figure stage downloads hundreds of small artifacts; MLflow's per-file progress bar would bury its own log.
 os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
@@ -75,6 +76,15 @@ class Missing:
 
 
 SCHEDULER_NAMES = {"CosineAnnealingLR": "cosine", "ConstantLR": "constant"}  # conf/scheduler/<name>.yaml
+
+
+def scheduler_name(target: str | None) -> str:
+    """The name of a learning-rate schedule from its class path (a `scheduler._target_`): "cosine", "constant",
+    another class's name; "none" for no schedule (None)."""
+    if target is None:
+        return "none"
+    name = target.rsplit(".", 1)[-1]
+    return SCHEDULER_NAMES.get(name, name)
 
 
 class _FromStore:
@@ -120,6 +130,7 @@ class RunRecord:
     history: pd.DataFrame = dataclasses.field(default=_FromStore("_read_history"), repr=False, compare=False)
     artifacts: list[str] = dataclasses.field(default=_FromStore("_read_artifacts"), repr=False, compare=False)
     status: str = "FINISHED"
+    start_time: int = 0  # ms since the epoch (MLflow's), what "newest" means across experiments
     # the latest value of every other summary metric the run logged (`convergence/*`: its recorded diagnosis)
     summary: dict[str, float] = dataclasses.field(default_factory=dict, repr=False)
     tags: dict[str, str] = dataclasses.field(default_factory=dict, repr=False)
@@ -162,8 +173,7 @@ class RunRecord:
             if self.params.get("scheduler") in ("None", "null"):
                 return "none"
             return self.params.get("optim.scheduler", "")
-        name = target.rsplit(".", 1)[-1]
-        return SCHEDULER_NAMES.get(name, name)
+        return scheduler_name(target)
 
     def reading(self, reading: str, selection: str = "best") -> float:
         """The validation accuracy (fraction) under ``reading`` at ``selection`` (`repro.readings`): at the best
@@ -338,6 +348,7 @@ def _record(run: Any, tracker: Tracker, cache_dir: Path | None) -> RunRecord:
         best={k: v for k, v in metrics.items() if k.startswith("best/")},
         summary={k: v for k, v in metrics.items() if k.startswith("convergence/")},
         status=run.info.status,
+        start_time=int(run.info.start_time or 0),
         tags=dict(tags),
         metric_keys=list(metrics),
         tracker=tracker,
@@ -380,49 +391,48 @@ def load_runs(
     *,
     cache_dir: str | Path | None = None,
     rows: Iterable[str] | None = None,
+    every_experiment: bool = False,
+    wanted: Iterable[tuple[str, float, int]] | None = None,
+    **choose: Any,
 ) -> StoreRuns:
     """The runs of ``tracker``'s experiment that count, and why each wanted cell without one has none.
 
-    keys: the wanted cells (objects with row, fraction, seed and key, e.g. `repro.grid.cells.Cell`); None:
-        every run with a `row` tag, each (row, fraction, seed) seen being a cell.
+    keys: the wanted cells by run key (objects with row, fraction, seed and key, e.g. `repro.grid.cells.Cell`:
+        the grid's own accounting, `repro train`'s); None: the cells `repro.tracking.select.select_runs` chooses
+        (filters first, then one run per cell), with ``choose`` its filters (profile, prefer, plain, dataset,
+        condition, scheduler, fractions, one_profile; default: plain cells, each from one profile).
     cache_dir: where `RunRecord.artifact_file` downloads artifacts to (the figure stage's cache).
     rows: only these Table 1 rows.
+    every_experiment: without keys, the runs of every experiment of the store (one per profile), not only
+        ``tracker``'s: what Table 1 reads.
+    wanted: without keys, the (row, fraction, seed) cells whose absence is reported (`StoreRuns.missing`, from
+        the attempts that pass the filters), e.g. a profile's grid (`repro.grid.cells.grid_triples`).
     """
     cache = Path(cache_dir) if cache_dir is not None else None
     wanted_rows = set(rows) if rows is not None else None
-    cells = list(keys) if keys is not None else None
-    if cells is not None:
-        upgrade_run_keys(tracker)
-    by_key = {c.key: c for c in cells} if cells is not None else None
+    if keys is None:
+        return _chosen(tracker, cache, wanted_rows, every_experiment, wanted, choose)
+    cells = list(keys)
+    upgrade_run_keys(tracker)
+    by_key = {c.key: c for c in cells}
     groups: dict[tuple, list[RunRecord]] = {}
     attempts: list[RunRecord] = []
     for run in tracker.runs():  # newest first
         tags = run.data.tags
         if "row" not in tags or "fraction" not in tags:
             continue
-        if by_key is not None:
-            cell = by_key.get(tags.get(RUN_KEY_TAG, ""))
-            if cell is None:
-                continue
-            where = (str(cell.row), float(cell.fraction), int(cell.seed))
-        else:
-            # Without keys a cell is also its dataset condition: runs of the control never stand in for the
-            # as-recorded runs (a key already tells them apart).
-            where = (
-                tags["row"],
-                float(tags["fraction"]),
-                int(tags.get("seed", -1)),
-                tags.get("condition", "as_recorded"),
-            )
+        cell = by_key.get(tags.get(RUN_KEY_TAG, ""))
+        if cell is None:
+            continue
+        where = (str(cell.row), float(cell.fraction), int(cell.seed))
         if wanted_rows is not None and where[0] not in wanted_rows:
             continue
         record = _record(run, tracker, cache)
         groups.setdefault(where, []).append(record)
         attempts.append(record)
-    if cells is not None:
-        for c in cells:
-            if wanted_rows is None or c.row in wanted_rows:
-                groups.setdefault((str(c.row), float(c.fraction), int(c.seed)), [])
+    for c in cells:
+        if wanted_rows is None or c.row in wanted_rows:
+            groups.setdefault((str(c.row), float(c.fraction), int(c.seed)), [])
     runs, missing = [], []
     for where, group in groups.items():
         counted = counted_run(group, lambda r: r.status)  # `group` is newest first
@@ -430,6 +440,59 @@ def load_runs(
             runs.append(counted)
         else:
             missing.append(_missing(*where[:3], group))
+    return StoreRuns(sorted(runs, key=_sort_key), sorted(missing, key=_sort_key), attempts)
+
+
+def records(
+    tracker: Tracker, cache_dir: str | Path | None = None, every_experiment: bool = False
+) -> list[RunRecord]:
+    """Every run with a `row` tag, any status, newest first: of ``tracker``'s experiment, or with
+    ``every_experiment`` of every experiment of its store (each store upgraded first,
+    `repro.tracking.migration.upgrade_run_keys`, so that every run says which cell it is)."""
+    cache = Path(cache_dir) if cache_dir is not None else None
+    trackers = [tracker]
+    if every_experiment:
+        trackers += [
+            Tracker(tracker.uri, tracker.artifact_root, exp.name)
+            for exp in tracker.client.search_experiments()
+            if exp.name not in ("Default", tracker.experiment_name)
+        ]
+    out = []
+    for t in trackers:
+        upgrade_run_keys(t)
+        out += [
+            _record(run, t, cache)
+            for run in t.runs()
+            if "row" in run.data.tags and "fraction" in run.data.tags
+        ]
+    return sorted(out, key=lambda r: -r.start_time)
+
+
+def _chosen(
+    tracker: Tracker,
+    cache: Path | None,
+    rows: set[str] | None,
+    every_experiment: bool,
+    wanted: Iterable[tuple[str, float, int]] | None,
+    choose: dict[str, Any],
+) -> StoreRuns:
+    """`load_runs` without keys: the runs `select_runs` chooses, and the wanted cells' absences."""
+    every = records(tracker, cache, every_experiment)
+    if rows is not None:
+        every = [r for r in every if r.row in rows]
+    runs = select_runs(every, **choose)
+    # the attempts of the cells the filters keep, any status: what a missing cell's reason is read from
+    attempts = filter_runs(every, **{k: v for k, v in choose.items() if k not in ("prefer", "one_profile")})
+    missing = []
+    for row, fraction, seed in wanted or ():
+        if rows is not None and row not in rows:
+            continue
+        if any(r.row == row and math.isclose(r.fraction, fraction) and r.seed == seed for r in runs):
+            continue
+        at = [r for r in attempts if r.row == row and math.isclose(r.fraction, fraction) and r.seed == seed]
+        own = choose.get("prefer") or choose.get("profile")
+        at = [r for r in at if own is None or r.profile == own] or at
+        missing.append(_missing(str(row), float(fraction), int(seed), at))
     return StoreRuns(sorted(runs, key=_sort_key), sorted(missing, key=_sort_key), attempts)
 
 

@@ -14,11 +14,7 @@ that `apply_budget` turns into epochs for the run's data fraction before anythin
 
 from __future__ import annotations
 
-import dataclasses
-import functools
-import math
-from collections.abc import Mapping, Sequence
-from pathlib import Path
+from collections.abc import Sequence
 from typing import Any
 
 import lightning as L
@@ -26,10 +22,8 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from repro.data.datamodule import datamodule_from_config
-from repro.data.reader import default_splits_dir, read_split_csv
-from repro.data.splits import split_csv_name, split_for_fraction
-from repro.overrides import OverrideError
 from repro.progress import lightning_progress_bar
+from repro.tracking.cells import EpochPlan, apply_budget, epoch_plan, key_fingerprint, train_sequences
 from repro.tracking.identity import run_key
 from repro.tracking.settings import trainer_precision
 from repro.training.modules import CountingModule, build_module
@@ -42,6 +36,7 @@ __all__ = [
     "datamodule_from_config",
     "dataset_fingerprint",
     "epoch_plan",
+    "key_fingerprint",
     "module_from_config",
     "train_sequences",
     "trainer_from_config",
@@ -99,108 +94,6 @@ def trainer_from_config(cfg: DictConfig, callbacks: Sequence[L.Callback] = (), *
     return instantiate(settings, callbacks=list(callbacks), _convert_="all")
 
 
-# --- a run's length: epochs, or a budget of optimizer steps -------------------------------------------
-@dataclasses.dataclass(frozen=True)
-class EpochPlan:
-    """How long a run trains: the optimizer steps of one epoch (its training sequences in batches, over the
-    gradient accumulation) and its epochs, either `trainer.max_epochs` or those of a step budget (`budget.steps`:
-    the fewest whole epochs that hold it, so a run takes at least its budget and the last epoch is complete),
-    and its validation interval in epochs (`trainer.check_val_every_n_epoch`, or `budget.val_every_steps`'s)."""
-
-    fraction: float
-    train_sequences: int
-    batch_size: int
-    steps_per_epoch: int
-    epochs: int
-    val_every_epochs: int
-    budget_steps: int | None = None  # `budget.steps`; None: the epochs are `trainer.max_epochs`
-    val_every_steps: int | None = None  # `budget.val_every_steps`; None: `trainer.check_val_every_n_epoch`
-
-    @property
-    def batches_per_epoch(self) -> int:
-        """The training batches of one epoch (the last one may be short): what the estimate times a step of."""
-        return math.ceil(self.train_sequences / self.batch_size)
-
-    @property
-    def steps(self) -> int:
-        """The optimizer steps of the whole run."""
-        return self.epochs * self.steps_per_epoch
-
-    def line(self) -> str:
-        """What `repro train` prints for a run with a step budget."""
-        budget = f"budget.steps={self.budget_steps}; " if self.budget_steps is not None else ""
-        val = f" (budget.val_every_steps={self.val_every_steps})" if self.val_every_steps is not None else ""
-        return (
-            f"[train] length at {round(100 * self.fraction)} % data: {self.epochs} epochs x {self.steps_per_epoch} "
-            f"steps = {self.steps} optimizer steps ({budget}{self.train_sequences} training sequences, batch "
-            f"{self.batch_size}), validated every {self.val_every_epochs} epochs{val}"
-        )
-
-    def tags(self) -> dict[str, str]:
-        """The run's tags for the conversion (its params hold `budget.*`, `trainer.max_epochs` and
-        `trainer.check_val_every_n_epoch`)."""
-        tags = {"steps_per_epoch": str(self.steps_per_epoch), "train_sequences": str(self.train_sequences)}
-        if self.budget_steps is not None:
-            tags.update(budget_steps=str(self.budget_steps), budget_epochs=str(self.epochs))
-        if self.val_every_steps is not None:
-            tags.update(
-                val_every_steps=str(self.val_every_steps), val_every_epochs=str(self.val_every_epochs)
-            )
-        return tags
-
-
-def train_sequences(cfg: DictConfig) -> int:
-    """The training sequences of a run: the rows of its data fraction's split CSV (the rows its DataModule
-    trains on: `repro.data.reader.read_dataset` reads a split from that file, one sequence per row), at most
-    `data.train_limit`."""
-    data = cfg.data
-    splits_dir = Path(data.splits_dir) if data.get("splits_dir") else default_splits_dir(Path(data.root))
-    n = len(read_split_csv(splits_dir / split_csv_name(split_for_fraction(float(data.fraction)))))
-    limit = data.get("train_limit")
-    return min(n, int(limit)) if limit else n
-
-
-def _steps_setting(cfg: DictConfig, key: str) -> int | None:
-    value = OmegaConf.select(cfg, key, default=None)
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise OverrideError(key, f"must be a positive number of optimizer steps or null, not {value!r}")
-    return value
-
-
-def epoch_plan(cfg: DictConfig, sequences: int | None = None) -> EpochPlan:
-    """The `EpochPlan` of a composed run config; ``sequences``: its training sequences if already known
-    (default: `train_sequences`). Lightning steps the optimizer every `accumulate_grad_batches` batches and at
-    an epoch's last batch: ceil(batches / accumulation) steps per epoch, batches = ceil(sequences / batch size).
-    `budget.val_every_steps` validates every floor(N / steps per epoch) epochs (at least every epoch), so that a
-    run validates at least every N steps at any fraction."""
-    n = train_sequences(cfg) if sequences is None else int(sequences)
-    batch = int(cfg.data.batch_size)
-    accumulate = int(cfg.trainer.get("accumulate_grad_batches") or 1)
-    per_epoch = max(1, math.ceil(math.ceil(n / batch) / accumulate))
-    budget = _steps_setting(cfg, "budget.steps")
-    epochs = math.ceil(budget / per_epoch) if budget is not None else int(cfg.trainer.max_epochs)
-    val_steps = _steps_setting(cfg, "budget.val_every_steps")
-    every = (
-        max(1, val_steps // per_epoch) if val_steps is not None else int(cfg.trainer.check_val_every_n_epoch)
-    )
-    return EpochPlan(float(cfg.data.fraction), n, batch, per_epoch, epochs, every, budget, val_steps)
-
-
-def apply_budget(cfg: DictConfig) -> EpochPlan | None:
-    """With `budget.steps` or `budget.val_every_steps` set: the run's `EpochPlan`, written to
-    `trainer.max_epochs` and `trainer.check_val_every_n_epoch` (so the cosine schedule's
-    `T_max: ${trainer.max_epochs}`, the checkpoint interval, the last validation and the run key follow); else
-    None and ``cfg`` untouched. Idempotent: the driver of a grid and each of its jobs call it on the same cell."""
-    if _steps_setting(cfg, "budget.steps") is None and _steps_setting(cfg, "budget.val_every_steps") is None:
-        return None
-    plan = epoch_plan(cfg)
-    cfg.trainer.max_epochs = plan.epochs
-    cfg.trainer.check_val_every_n_epoch = plan.val_every_epochs
-    return plan
-
-
 # --- a run's key ----------------------------------------------------------------------------------------------
 
 
@@ -213,50 +106,10 @@ def dataset_fingerprint(cfg: DictConfig) -> str:
 def cell_key(cfg: DictConfig, fingerprint: str | None = None) -> str:
     """The run key of a composed run config, the key `repro train` runs it under: its step budget applied
     (`apply_budget`, written into ``cfg``), then `repro.tracking.identity.run_key` of the resolved config and
-    its dataset's ``fingerprint`` (default: `dataset_fingerprint`). `repro train`, the grid's cells
-    (`repro.grid.cells.grid_cells`) and the studies' arms (`repro.grid.arms.arm_cells`) are keyed here."""
+    its dataset's ``fingerprint`` (default: `dataset_fingerprint`) with the split CSVs it reads
+    (`repro.tracking.cells.key_fingerprint`). `repro train`, the grid's cells (`repro.grid.cells.grid_cells`)
+    and the studies' arms (`repro.grid.arms.arm_cells`) are keyed here."""
     apply_budget(cfg)
     if fingerprint is None:
         fingerprint = dataset_fingerprint(cfg)
-    return run_key(OmegaConf.to_container(cfg, resolve=True), fingerprint)
-
-
-def plain_cell_key(tags: Mapping[str, str], extra: Sequence[str] = ()) -> str | None:
-    """The run key that the grid cell named by a stored run's tags has: its profile, row, data fraction, seed,
-    dataset and condition with nothing else overridden (but ``extra``, e.g. `scheduler=cosine`), keyed as
-    `repro train` keys it (`cell_key`) on the run's own dataset fingerprint (its `dataset_fingerprint` tag), so
-    the dataset need not be on disk. A run whose key differs is a study's arm (`repro.grid.arms`: another image
-    size, another joint form, ...), which a table of the grid's cells must not count. None when the tags do not
-    name a cell or its config cannot be composed (a profile or row that no longer exists)."""
-    needed = ("profile", "row", "fraction", "seed", "dataset_fingerprint")
-    if any(not tags.get(k) for k in needed):
-        return None
-    return _plain_cell_key(
-        tuple(str(tags[k]) for k in needed),
-        str(tags.get("dataset", "paper")),
-        str(tags.get("condition", "as_recorded")),
-        tuple(extra),
-    )
-
-
-@functools.lru_cache(maxsize=4096)
-def _plain_cell_key(
-    named: tuple[str, ...], dataset: str, condition: str, extra: tuple[str, ...]
-) -> str | None:
-    from repro.overrides import compose_checked
-
-    profile, row, fraction, seed, fingerprint = named
-    overrides = [
-        f"profile={profile}",
-        f"experiment={row}",
-        f"data.fraction={fraction}",
-        f"seed={seed}",
-        f"dataset={dataset}",
-        f"dataset.conditions={condition}",
-        *extra,
-    ]
-    try:
-        cfg = compose_checked("train", overrides)
-        return cell_key(cfg, fingerprint)
-    except (OverrideError, ValueError, KeyError, OSError, LookupError):
-        return None
+    return run_key(OmegaConf.to_container(cfg, resolve=True), key_fingerprint(cfg, fingerprint))

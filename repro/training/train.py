@@ -27,6 +27,7 @@ from repro.config import repo_root
 from repro.data.format import DATA_DIR_NAME
 from repro.data.reader import dataset_label
 from repro.data.splits import split_for_fraction
+from repro.tracking.cells import cell_tags, key_fingerprint
 from repro.tracking.client import Tracker
 from repro.tracking.identity import flatten, git_state, package_versions, run_identity, run_tags
 from repro.tracking.lifecycle import RunDescription, SystemMetrics, TrackedRun
@@ -93,8 +94,11 @@ def train(cfg: DictConfig) -> TrainResult:
         print(budget.line(), flush=True)
     container: dict[str, Any] = OmegaConf.to_container(cfg, resolve=True)  # type: ignore[assignment]
     dm = build_datamodule(cfg)
-    fingerprint = str(dm.load_cache().meta["fingerprint"])
+    # the dataset's content hash, with the split CSVs read where it does not cover them (a key, tags, identity)
+    fingerprint = key_fingerprint(cfg, str(dm.load_cache().meta["fingerprint"]))
     key = cell_key(cfg, fingerprint)
+    # which cell it is, written now, where config and data are at hand: its plain cell's key, what differs
+    cell = cell_tags(container, fingerprint)
     t = cfg.tracking
     # Lightning's, PyTorch's and MLflow's log lines and warnings go to the run's log file (artifact logs/train.log)
     with route_to_file(run_log_path(cfg, key)):
@@ -106,7 +110,7 @@ def train(cfg: DictConfig) -> TrainResult:
             run_name(cfg),
             Path(t.checkpoint_dir) / key,
             run_log_path(cfg, key),
-            lambda: _describe(cfg, container, fingerprint, budget.tags() if budget else {}),
+            lambda: _describe(cfg, container, fingerprint, {**(budget.tags() if budget else {}), **cell}),
             skip_finished=bool(t.skip_finished),
             resume=bool(t.resume),
             keep_checkpoints=bool(t.keep_checkpoints),
@@ -118,6 +122,7 @@ def train(cfg: DictConfig) -> TrainResult:
             with tracked as run:
                 if not run.training:
                     return TrainResult(str(run.state), run.run_id, key, run.best)
+                run.set_tags(cell)  # a resumed run from before the tags gets them too
                 return _fit(cfg, dm, run)
         finally:
             torch.set_grad_enabled(True)

@@ -28,7 +28,8 @@ from repro.aggregate import seed_stats, seed_values
 from repro.data.ceilings import step_predictor
 from repro.experiments import MSE
 from repro.reporting.claims.rules import FRACTION, BelowFloorError, Floor, NotTestable
-from repro.tracking.reader import RunRecord, select
+from repro.tracking.reader import RunRecord
+from repro.tracking.select import select_runs
 from repro.training.convergence import NOT_LEARNED, STILL_LEARNING, Diagnosis, run_convergence
 
 CLOCK_ROW = "E3-clock"  # the embodied model trained on constant inputs: it can count only the steps
@@ -69,6 +70,13 @@ class Evidence:
         return self._cache[key]
 
     # --- runs ---------------------------------------------------------------------------------------------
+    def at(self, row: str, fraction: float | None = None) -> list[RunRecord]:
+        """The finished runs of (row, fraction) among this condition's, as the store's one selector chooses
+        them (`repro.tracking.select.select_runs`: one run per seed, one profile per cell); the runs given are
+        already chosen, so this is the cell's runs as Table 1 reads them."""
+        fractions = None if fraction is None else [fraction]
+        return select_runs(self.runs, rows=[row], fractions=fractions, plain=None)
+
     def diagnosis(self, run: RunRecord) -> Diagnosis:
         return self._once(("diagnosis", run.run_id), lambda: run_convergence(run))
 
@@ -77,7 +85,7 @@ class Evidence:
         has not converged (a run whose convergence cannot be told is not a result), `BelowFloorError` when one
         has not learned (unless ``unlearned``: the floor gate judges them, `floor`). A run still learning when
         its training ended counts, as in Table 1 (`still_learning` names it)."""
-        at = select(self.runs, row, fraction)
+        at = self.at(row, fraction)
         if len(at) < 2:
             raise NotTestable(f"{row} {pct(fraction)}: {len(at)} finished seed(s), 2 needed")
         bad, not_learned = [], []
@@ -207,7 +215,7 @@ class Evidence:
 
         def model(row: str, needed: bool = True) -> tuple[str, float, float, str]:
             # a run that has not learned is the gate's to judge: below its floor, with the distance shown
-            runs = self.seeds(row, fraction, unlearned=True) if needed else select(self.runs, row, fraction)
+            runs = self.seeds(row, fraction, unlearned=True) if needed else self.at(row, fraction)
             return self.row_floor(row, fraction, runs, reading)
 
         beside = []
@@ -231,10 +239,10 @@ class Evidence:
 
     def clock_runs(self, fraction: float = FRACTION) -> list[RunRecord]:
         """The finished runs of the clock-only network at ``fraction`` (none where the store has none)."""
-        return select(self.runs, CLOCK_ROW, fraction)
+        return self.at(CLOCK_ROW, fraction)
 
     def embodied(self, row: str) -> bool:
-        return any(r.model_kind == "embodied" for r in select(self.runs, row))
+        return any(r.model_kind == "embodied" for r in self.at(row))
 
     def null_name(self, fraction: float = FRACTION) -> str:
         clock = self.clock_runs(fraction)
@@ -247,7 +255,7 @@ class Evidence:
     ) -> list[np.ndarray]:
         """Per finished run of ``row``, converged or not (a null need not have learned), its per-sequence
         scores, on ``like``'s validation sequences; `NotTestable` without runs or on other sequences."""
-        runs = select(self.runs, row, fraction)
+        runs = self.at(row, fraction)
         if not runs:
             raise NotTestable(f"{row} {pct(fraction)}: no finished runs")
         ids = self.run_scores(like, reading)[0]

@@ -39,31 +39,36 @@ def sequence_interval(
     return iv.low, iv.high
 
 
+def comparison_runs(found: StoreRuns, row: str, fraction: float, profile: str | None = None) -> list[Any]:
+    """The runs a comparison reads for (row, fraction): exactly those of Table 1's cell
+    (`repro.reporting.table1.compute.cell_runs`, one profile, ``profile`` preferred)."""
+    from repro.reporting.table1.compute import cell_runs
+
+    return cell_runs(found.runs, row, fraction, profile)[1]
+
+
 def comparisons(
     found: StoreRuns,
     paper: pd.DataFrame,
     reading: str = readings.DEFAULT_READING,
     selection: str = readings.DEFAULT_SELECTION,
+    profile: str | None = None,
 ) -> pd.DataFrame:
     """The paper's pairwise comparisons per fraction and metric: difference of means over seeds, Welch's t
     test, Hedges' g and a bootstrap 95% interval of the difference: for the accuracy at the best checkpoint
     over validation sequences and seeds (`sequence_interval`), otherwise over seeds within each arm
-    (`repro.stats.bootstrap_ci`; ``ci_over`` says which); the accuracy under ``reading`` at ``selection``."""
+    (`repro.stats.bootstrap_ci`; ``ci_over`` says which); the accuracy under ``reading`` at ``selection``. Each
+    side is the runs of Table 1's cell (`comparison_runs`, ``profile`` the table's own): the numbers printed
+    beside a cell are that cell's; ``run_ids_a``/``run_ids_b`` name them."""
     finished = found.frame(finished=True, reading=reading, selection=selection)
     out = []
     for label, a, b in COMPARISONS:
         for f in FRACTIONS:
+            side_a, side_b = comparison_runs(found, a, f, profile), comparison_runs(found, b, f, profile)
+            ids_a, ids_b = [r.run_id for r in side_a], [r.run_id for r in side_b]
             for metric in ("acc", "mse"):
-                xa = (
-                    finished[(finished["row"] == a) & np.isclose(finished["fraction"], f)][metric]
-                    .dropna()
-                    .to_numpy()
-                )
-                xb = (
-                    finished[(finished["row"] == b) & np.isclose(finished["fraction"], f)][metric]
-                    .dropna()
-                    .to_numpy()
-                )
+                xa = finished[finished["run_id"].isin(ids_a)][metric].dropna().to_numpy()
+                xb = finished[finished["run_id"].isin(ids_b)][metric].dropna().to_numpy()
                 if metric == "mse" and not (is_embodied(a) and is_embodied(b)):
                     continue
                 pa = paper[(paper["row"] == a) & np.isclose(paper["fraction"], f)][f"paper_{metric}"]
@@ -79,13 +84,15 @@ def comparisons(
                     "mean_a": float(xa.mean()) if len(xa) else math.nan,
                     "mean_b": float(xb.mean()) if len(xb) else math.nan,
                     "paper_diff": float(pa.iloc[0] - pb.iloc[0]) if len(pa) and len(pb) else math.nan,
+                    "run_ids_a": ",".join(ids_a),
+                    "run_ids_b": ",".join(ids_b),
                 }
                 line["diff"] = line["mean_a"] - line["mean_b"]
                 line["welch_t"], line["p_value"], line["welch_df"], _ = stats.welch(xa, xb)
                 line["hedges_g"] = stats.hedges_g(xa, xb)
                 per_sequence = None
                 if metric == "acc" and selection == "best":
-                    per_sequence = sequence_interval(found.runs, a, b, f, reading)
+                    per_sequence = sequence_interval([*side_a, *side_b], a, b, f, reading)
                 line["ci_over"] = "sequences x seeds" if per_sequence else "seeds"
                 line["ci_low"], line["ci_high"] = per_sequence or stats.bootstrap_ci(xa, xb)
                 if len(xa) or len(xb):

@@ -20,6 +20,7 @@ from repro.experiments import row as catalogue_row
 from repro.experiments import rows_in
 from repro.reference import FRACTIONS, by_fraction
 from repro.tracking.reader import StoreRuns, select
+from repro.tracking.select import pick_profile
 from repro.training.convergence import cell_convergence, run_floors
 
 
@@ -67,18 +68,17 @@ def _with_other_rows(paper: pd.DataFrame, found: StoreRuns) -> pd.DataFrame:
 def cell_runs(
     runs: Sequence[Any], row: str, fraction: float, prefer: str | None = None
 ) -> tuple[str, list[Any]]:
-    """The profile a Table 1 cell is read from and its finished runs under that profile: ``prefer`` (the
-    table's own profile) where it has a run of the cell, else the profile with the most runs of it (ties: the
-    first by name). A cell's seeds never mix profiles. ("", []) for a cell without a run."""
+    """The profile a Table 1 cell is read from and its finished runs under that profile, as the store's selector
+    picks it (`repro.tracking.select.pick_profile`): ``prefer`` (the table's own profile) where it has a run of
+    the cell, else the profile with the most runs of it (ties: the first by name). A cell's seeds never mix
+    profiles; the comparisons read the same runs. ("", []) for a cell without a run."""
     at = select(runs, row, fraction)
     by_profile: dict[str, list[Any]] = {}
     for r in at:
         by_profile.setdefault(str(getattr(r, "profile", "") or ""), []).append(r)
     if not by_profile:
         return "", []
-    if prefer is not None and prefer in by_profile:
-        return prefer, by_profile[prefer]
-    name = min(by_profile, key=lambda p: (-len(by_profile[p]), p))
+    name = pick_profile(by_profile, prefer)
     return name, by_profile[name]
 
 

@@ -46,11 +46,11 @@ def write_tables(
     reading."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    found = found if found is not None else collect_runs(tracker, keys)
+    found = found if found is not None else collect_runs(tracker, keys, profile=profile, dataset=dataset)
     runs = found.frame(reading=reading, selection=selection, every=True)
     paper = paper_table(paper_csv)
     table = table1(found, paper, reading, selection, profile)
-    comp = comparisons(found, paper, reading, selection)
+    comp = comparisons(found, paper, reading, selection, profile)  # the runs of Table 1's cells
     caption = caption_for(found, profile, dataset, reading, selection)
     paths = {
         "md": out_dir / "table1.md",
@@ -88,7 +88,9 @@ def write_tables(
     runs["acc_over_floor"] = runs["acc"] - runs[f"floor_{reading}"] if len(runs) else []
     runs.to_csv(paths["runs_csv"], index=False)
     if conditions and len([c for c, f in conditions.items() if f.runs]) > 1:
-        side = conditions_table({c: table1(f, paper, reading, selection) for c, f in conditions.items()})
+        side = conditions_table(
+            {c: table1(f, paper, reading, selection, profile) for c, f in conditions.items()}
+        )
         paths["conditions_md"] = out_dir / "table1_conditions.md"
         paths["conditions_csv"] = out_dir / "table1_conditions.csv"
         paths["conditions_md"].write_text(render_conditions(side, profile))
