@@ -244,34 +244,39 @@ def test_a_study_over_seeds_is_summarised_per_arm_and_paired_against_its_own_row
     assert arms.over_seeds(one_seed, found) == ""
 
 
-def test_a_stored_runs_tags_give_its_grid_cells_key_and_an_arm_of_the_same_cell_another(
+def test_a_runs_cell_tags_give_its_grid_cells_key_and_an_arm_of_the_same_cell_another(
     tiny, tmp_path, monkeypatch
 ):
-    """`plain_cell_key` recomputes from a run's tags (profile, row, fraction, seed, dataset, condition and its
-    dataset fingerprint) the key of the grid's own cell: a plain run matches it, an arm of the same (row,
-    fraction, seed) does not (a table counting it would average a study's arm into a grid cell), and tags
-    that name no cell give None."""
-    from repro.training.build import plain_cell_key
+    """`cell_tags` (what `repro train` tags a run with): a plain run's `cell_key` is its own key, the grid cell's,
+    with nothing in `arm_overrides`; an arm of the same (row, fraction, seed) has that cell's key as its
+    `cell_key` and says what differs (a table counting it would average a study's arm into a grid cell); a run
+    whose plain cell cannot be composed is no cell."""
+    import json
+
+    from omegaconf import OmegaConf
+
+    from repro.config import compose
+    from repro.tracking.cells import cell_tags, key_fingerprint
+    from repro.tracking.identity import ARM_TAG, CELL_KEY_TAG
+    from repro.tracking.select import is_plain
+    from repro.training.build import apply_budget, dataset_fingerprint
 
     monkeypatch.setenv("REPRO_RUNS_DIR", str(tmp_path / "runs"))
     ref = arms.Arm("the profile", "E3", fraction=0.1, seed=2048)
     other = arms.Arm("joints as changes", "E3", ("model.motor_input=change",), fraction=0.1, seed=2048)
     a, b = arms.arm_cells([ref, other], _base(tiny))
-    from repro.config import compose
-    from repro.training.build import dataset_fingerprint
 
-    fingerprint = dataset_fingerprint(compose("train", list(a.overrides)))
-    tags = {
-        "profile": "smoke",
-        "row": "E3",
-        "fraction": "0.1",
-        "seed": "2048",
-        "dataset": "paper",
-        "condition": "as_recorded",
-        "dataset_fingerprint": fingerprint,
-    }
-    plain = plain_cell_key(tags, (f"dataset.out_dir={tiny}", "tracking.system_metrics=false"))
-    assert plain == a.key and plain != b.key
-    assert plain_cell_key({**tags, "seed": "4096"}, (f"dataset.out_dir={tiny}",)) not in (None, a.key)
-    assert plain_cell_key({k: v for k, v in tags.items() if k != "profile"}) is None
-    assert plain_cell_key({**tags, "row": "no-such-row"}) is None
+    def tags_of(cell: arms.ArmCell) -> dict[str, str]:
+        cfg = compose("train", list(cell.overrides))
+        apply_budget(cfg)
+        fingerprint = key_fingerprint(cfg, dataset_fingerprint(cfg))
+        return cell_tags(OmegaConf.to_container(cfg, resolve=True), fingerprint)
+
+    plain, arm = tags_of(a), tags_of(b)
+    assert plain[CELL_KEY_TAG] == a.key and json.loads(plain[ARM_TAG]) == {}
+    assert arm[CELL_KEY_TAG] == a.key != b.key and json.loads(arm[ARM_TAG]) == {"model.motor_input": "change"}
+    record = type("Run", (), {"tags": arm})()
+    assert not is_plain(record) and is_plain(type("Run", (), {"tags": plain})())
+    cfg = OmegaConf.to_container(compose("train", list(a.overrides)), resolve=True)
+    lost = cell_tags({**cfg, "row": "no-such-row"}, "content:x")
+    assert lost[CELL_KEY_TAG] == "" and not is_plain(type("Run", (), {"tags": lost})())

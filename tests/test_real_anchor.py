@@ -211,17 +211,14 @@ def test_the_schedule_table_keeps_the_schedules_apart_and_shows_the_floor_distan
 
 
 def test_each_schedule_keeps_its_own_run_of_a_seed() -> None:
-    from types import SimpleNamespace
-
-    from repro.tracking.identity import RUN_KEY_TAG
+    from repro.tracking.reader import RunRecord
 
     def run(
-        key: str, target: str, seed: int = 2048, status: str = "FINISHED", row: str = "E3", fraction="0.1"
-    ):
-        tags = {"row": row, "fraction": fraction, "seed": str(seed), RUN_KEY_TAG: key}
-        return SimpleNamespace(
-            info=SimpleNamespace(status=status),
-            data=SimpleNamespace(tags=tags, params={"scheduler._target_": target}),
+        key: str, target: str, seed: int = 2048, status: str = "FINISHED", row: str = "E3", fraction=0.1
+    ) -> RunRecord:
+        tags = {"row": row, "fraction": str(fraction), "seed": str(seed), "dataset": "paper"}
+        return RunRecord(
+            key, row, fraction, seed, params={"scheduler._target_": target}, status=status, tags=tags
         )
 
     constant, cosine = "torch.optim.lr_scheduler.ConstantLR", "torch.optim.lr_scheduler.CosineAnnealingLR"
@@ -230,41 +227,38 @@ def test_each_schedule_keeps_its_own_run_of_a_seed() -> None:
         run("k-cos", cosine),
         run("k-const-old", constant),
         run("k-killed", cosine, seed=4096, status="KILLED"),
-        run("k-50", cosine, fraction="0.5"),
+        run("k-50", cosine, fraction=0.5),
         run("k-v0", cosine, row="V0"),
     ]
-    cells = anchor.schedule_cells(runs, ["E3", "V1"], 0.1)
-    assert {s: [c.key for c in v] for s, v in cells.items()} == {
+    chosen = anchor.schedule_runs(runs, ["E3", "V1"], 0.1)
+    assert {s: [r.run_id for r in v] for s, v in chosen.items()} == {
         "constant": ["k-const-new"],
         "cosine": ["k-cos"],
     }
-    assert (cells["cosine"][0].row, cells["cosine"][0].seed) == ("E3", 2048)
+    assert (chosen["cosine"][0].row, chosen["cosine"][0].seed) == ("E3", 2048)
 
 
 def test_a_studys_arm_of_a_seed_and_another_datasets_run_are_not_the_profiles_run() -> None:
-    """With ``plain`` (a run's plain cell key under its schedule), a newer arm of the same seed (another joint
-    form) does not hide the profile's run, and a run on another dataset (the close-up control) is not read."""
-    from types import SimpleNamespace
+    """A newer arm of the same seed (another joint form: its `arm_overrides` tag, written when it trained) does
+    not hide the profile's run, and a run on another dataset (the close-up control) is not read."""
+    import json
 
-    from repro.tracking.identity import RUN_KEY_TAG
+    from repro.tracking.identity import ARM_TAG
+    from repro.tracking.reader import RunRecord
 
-    def run(key: str, dataset: str = "paper"):
-        tags = {"row": "E3", "fraction": "0.1", "seed": "2048", "dataset": dataset, RUN_KEY_TAG: key}
-        return SimpleNamespace(
-            info=SimpleNamespace(status="FINISHED"),
-            data=SimpleNamespace(
-                tags=tags, params={"scheduler._target_": "torch.optim.lr_scheduler.ConstantLR"}
-            ),
-        )
+    def run(key: str, dataset: str = "paper", arm: dict | None = None) -> RunRecord:
+        tags = {
+            "row": "E3",
+            "fraction": "0.1",
+            "seed": "2048",
+            "dataset": dataset,
+            ARM_TAG: json.dumps(arm or {}),
+        }
+        params = {"scheduler._target_": "torch.optim.lr_scheduler.ConstantLR"}
+        return RunRecord(key, "E3", 0.1, 2048, params=params, tags=tags)
 
-    def plain(tags, extra):  # the plain cell's key: "k-<dataset>-<schedule>"
-        assert extra == ("scheduler=constant",)
-        return f"k-{tags['dataset']}-constant"
-
-    runs = [run("k-arm"), run("k-closeup-constant", "closeup"), run("k-paper-constant")]  # newest first
-    assert [c.key for c in anchor.schedule_cells(runs, ["E3"], 0.1, plain=plain)["constant"]] == [
-        "k-paper-constant"
-    ]
-    assert [c.key for c in anchor.schedule_cells(runs, ["E3"], 0.1)["constant"]] == ["k-arm"]
-    closeup = anchor.schedule_cells(runs, ["E3"], 0.1, dataset="closeup", plain=plain)
-    assert [c.key for c in closeup["constant"]] == ["k-closeup-constant"]
+    runs = [run("k-arm", arm={"model.motor_input": "change"}), run("k-closeup", "closeup"), run("k-paper")]
+    assert [r.run_id for r in anchor.schedule_runs(runs, ["E3"], 0.1)["constant"]] == ["k-paper"]
+    assert [r.run_id for r in anchor.schedule_runs(runs, ["E3"], 0.1, plain=None)["constant"]] == ["k-arm"]
+    closeup = anchor.schedule_runs(runs, ["E3"], 0.1, dataset="closeup")
+    assert [r.run_id for r in closeup["constant"]] == ["k-closeup"]

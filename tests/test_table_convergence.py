@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from repro.data.ceilings import floors
-from repro.reporting.table1.runs import every_profile, with_other_profiles
+from repro.reporting.table1.runs import collect_runs
 from repro.reporting.table1.write import write_tables
 from repro.tracking.client import Tracker
 from repro.tracking.reader import RunRecord, StoreRuns, load_runs
@@ -236,8 +236,14 @@ def test_one_table_holds_every_profiles_cells_and_names_the_profile(tmp_path):
     fake_run(paper, "E3", 1, 0.90, profile="paper", confusion=CONFUSION)  # the same cell: cpu's is shown
     fake_run(paper, "V1", 1, 0.60, profile="paper", confusion=CONFUSION)  # a cell only paper has
     fake_run(cpu, "E6", 1, 0.40, profile="cpu-curve")  # another profile in the same experiment
-    found = with_other_profiles(load_runs(cpu, rows=["E3"]), [load_runs(cpu), load_runs(paper)])
-    assert sorted(r.profile for r in found.runs) == ["cpu", "cpu", "cpu-curve", "paper", "paper"]
+    smoke = Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path / "art", "repro-smoke")
+    tiny = fake_run(smoke, "V2", 1, 0.99, profile="smoke")
+    smoke.set_tags(tiny, {"dataset": "tiny"})  # another dataset's run: not this table's
+    # what `repro table` reads: every experiment of the store, each cell from one profile, its own first
+    found = collect_runs(cpu, profile="cpu", dataset="paper", wanted=[("E1", 0.1, 1)])
+    assert sorted((r.row, r.profile) for r in found.runs) == [
+        ("E3", "cpu"), ("E3", "cpu"), ("E6", "cpu-curve"), ("V1", "paper")
+    ]  # fmt: skip
     paths = write_tables(cpu, PAPER_CSV, tmp_path / "pf", "cpu", "paper", found=found)
     table = pd.read_csv(paths["csv"], keep_default_na=False)
     e3, v1, e6 = cell(table, "E3"), cell(table, "V1"), cell(table, "E6")
@@ -253,36 +259,28 @@ def test_one_table_holds_every_profiles_cells_and_names_the_profile(tmp_path):
     # a cell no profile ran says why, with no profile
     e1 = cell(table, "E1")
     assert e1["profile"] == "" and e1["note"] == "not run" and "| - | (not run) |" in md
-    # what `repro table` reads: every experiment of the store, the runs of another dataset left out
-    smoke = Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path / "art", "repro-smoke")
-    tiny = fake_run(smoke, "V2", 1, 0.99, profile="smoke")
-    smoke.set_tags(tiny, {"dataset": "tiny"})
-    store = every_profile(cpu, load_runs(cpu, rows=["E3"]), tmp_path / "art", "paper")
-    assert sorted((r.row, r.profile) for r in store.runs) == sorted((r.row, r.profile) for r in found.runs)
+    # the runs handed in are chosen again by the same rule: the comparisons and Table 1 read the same cells
+    loose = StoreRuns(load_runs(cpu, one_profile=False).runs + load_runs(paper).runs, [], [])
+    again = write_tables(cpu, PAPER_CSV, tmp_path / "pf2", "cpu", "paper", found=loose)
+    assert cell(pd.read_csv(again["csv"], keep_default_na=False), "E3")["profile"] == "cpu"
 
 
-def test_a_studys_arm_and_the_tables_own_profiles_other_runs_are_not_another_profiles_cells(tmp_path):
-    """`every_profile` with ``plain`` leaves out a run whose plain cell key is known and differs from its own
-    key (a study's arm of the same row, fraction and seed), keeps one whose plain key cannot be computed, and
-    with ``profile`` takes that profile's runs from ``found`` alone (an arm or another schedule of the cpu
-    profile is not one of its cells)."""
+def test_a_studys_arm_is_not_a_cell_and_a_run_that_does_not_say_is_plain(tmp_path):
+    """A run whose `arm_overrides` tag names a difference from its plain cell (a study's arm of the same row,
+    fraction and seed) is left out of every profile's cells, even when newer than the cell's run of that seed;
+    a run without the tag (a store made by hand, a run whose config is lost) counts as plain."""
+    import json
+
+    from repro.tracking.identity import ARM_TAG
+
     cpu = Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path / "art", "repro-cpu")
     grid = fake_run(cpu, "E3", 1, 0.50, confusion=CONFUSION)
-    arm_of_cpu = fake_run(cpu, "E3", 2, 0.95, confusion=CONFUSION)  # an arm of the cpu profile (not in found)
-    curve = fake_run(cpu, "E6", 1, 0.40, profile="cpu-curve")  # a cell of another profile
-    curve_arm = fake_run(cpu, "E6", 2, 0.99, profile="cpu-curve")  # an arm of that profile
-    own = load_runs(cpu, rows=["E3"])
-    own = type(own)([r for r in own.runs if r.run_id == grid], [], [])
-    keys = {r.run_id: r.tags.get("repro.run_key") for r in load_runs(cpu).runs}
-
-    def plain(tags):  # the plain key of every run but the arm of cpu-curve is its own; unknown for one
-        if tags.get("seed") == "2" and tags.get("row") == "E6":
-            return "the-plain-cell-key"
-        return None if tags.get("seed") == "2" else tags.get("repro.run_key")
-
-    store = every_profile(cpu, own, tmp_path / "art", "paper", plain=plain, profile="cpu")
-    ids = {r.run_id for r in store.runs}
-    assert ids == {grid, curve}
-    assert arm_of_cpu not in ids and curve_arm not in ids and len(keys) == 4
-    lenient = every_profile(cpu, own, tmp_path / "art", "paper", plain=plain)
-    assert arm_of_cpu in {r.run_id for r in lenient.runs}  # its plain key is unknown: kept
+    cpu.set_tags(grid, {ARM_TAG: "{}"})
+    arm_of_cpu = fake_run(cpu, "E3", 1, 0.95, confusion=CONFUSION)  # newer, the same seed
+    cpu.set_tags(arm_of_cpu, {ARM_TAG: json.dumps({"data.image_size": 128})})
+    curve = fake_run(cpu, "E6", 1, 0.40, profile="cpu-curve")  # no tag: plain
+    curve_arm = fake_run(cpu, "E6", 2, 0.99, profile="cpu-curve")
+    cpu.set_tags(curve_arm, {ARM_TAG: json.dumps({"model.motor_input": "change"})})
+    store = collect_runs(cpu, profile="cpu", dataset="paper")
+    assert {r.run_id for r in store.runs} == {grid, curve}
+    assert {r.run_id for r in load_runs(cpu, plain=False).runs} == {arm_of_cpu, curve_arm}
