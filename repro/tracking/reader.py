@@ -1,6 +1,7 @@
 """The one reader of the MLflow store: which runs count, and why a cell has none.
 
     found = load_runs(tracker, keys=cells)      # cells: a grid's (row, fraction, seed, key)
+    found = load_runs(tracker, profile="cpu", dataset="paper", wanted=triples)   # the selector's choice
     found.runs                                  # one FINISHED run per cell (the newest), Table 1's order
     found.missing                               # one `Missing` per cell without one: its status and reason
     found.reason("E9", 0.1)                     # why a (row, fraction) has no finished run, or None
@@ -8,9 +9,12 @@
 The grid's progress (`repro.grid.progress`), the tables (`repro.reporting.table1`) and the figures (`repro.figures`)
 all read the store through `load_runs`, so they agree on which runs count (`repro.tracking.identity.counted_run`,
 the rule `repro train` skips by) and on what a missing cell says.
-With `keys`, only runs whose run key (`repro.tracking.identity.run_key`) is a wanted cell's count; a store
-written before the current run identity is re-keyed first (`repro.tracking.migration.upgrade_run_keys`). Without
-`keys`, every run with a `row` tag counts, the newest FINISHED one per (row, fraction, seed).
+With `keys` (the grid's own accounting, the studies' arms), only runs whose run key
+(`repro.tracking.identity.run_key`) is a wanted cell's count. Without `keys`, the runs that the store's one
+selector chooses from their tags (`repro.tracking.select.select_runs`: filtered first, by profile, plain cells
+or arms, dataset, condition and schedule, then one run per cell): what Table 1, its comparisons, the claims, the
+anchor, the predictions and the figures read. Either way a store written before the current run identity, or
+before runs said which cell they are, is upgraded first (`repro.tracking.migration.upgrade_run_keys`).
 
 Records are read lazily: a run's metric history and artifact list are fetched when first used, so the tables
 cost one query, and the figures fetch what their panels need. A record gives a run's files
