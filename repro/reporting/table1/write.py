@@ -39,14 +39,19 @@ def write_tables(
     reading: str = readings.DEFAULT_READING,
     selection: str = readings.DEFAULT_SELECTION,
 ) -> dict[str, Path]:
-    """Table 1 and the comparisons into ``out_dir``, from the runs of the cells ``keys`` (every run when None),
-    or from ``found`` when the caller has read the store already. ``conditions``: dataset condition -> its runs
+    """Table 1 and the comparisons into ``out_dir``, from the runs of the cells ``keys`` (None: the plain cells of
+    ``tracker``'s experiment, `collect_runs`), or from ``found`` when the caller has read the store already
+    (`repro table`: `collect_runs` over every experiment). Table 1 and the comparisons read the same runs of each
+    cell (`repro.reporting.table1.compute.cell_runs`, ``profile`` first). ``conditions``: dataset condition -> its runs
     (the configured one included); where more than one has runs, `table1_conditions.{md,csv}` as well.
     ``reading``/``selection``: how Table 1 reads the accuracy (`repro.readings`); `table1_readings.md` has every
     reading."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    found = found if found is not None else collect_runs(tracker, keys, profile=profile, dataset=dataset)
+    if (
+        found is None
+    ):  # this experiment's plain cells (or the cells ``keys``), as the store's selector chooses
+        found = collect_runs(tracker, keys, profile=profile, condition=None, every_experiment=False)
     runs = found.frame(reading=reading, selection=selection, every=True)
     paper = paper_table(paper_csv)
     table = table1(found, paper, reading, selection, profile)
