@@ -191,7 +191,7 @@ def runs_page_url(cfg: DictConfig) -> str:
 
 def _table(cfg: DictConfig, overrides: Sequence[str] = ()) -> int:
     from repro.grid.cells import grid_triples
-    from repro.reporting.table1.runs import condition_runs, table_scheduler
+    from repro.reporting.table1.runs import condition_runs, table_arm, table_scheduler
     from repro.reporting.table1.write import write_tables
     from repro.tracking.client import Tracker
     from repro.tracking.identity import dataset_condition
@@ -199,12 +199,14 @@ def _table(cfg: DictConfig, overrides: Sequence[str] = ()) -> int:
     tracker = Tracker(str(cfg.tracking.uri), cfg.tracking.artifact_root, str(cfg.experiment_name))
     # Which runs count, from their tags alone (`repro.tracking.select`): every profile's plain cells on this
     # dataset, each cell from one profile (this one where it has runs of it), under the schedule the command line
-    # names (`scheduler=cosine`) or else each profile's own; this profile's grid says which cells are missing.
+    # names (`scheduler=cosine`) or else each profile's own, or the study's arm its other overrides make; this
+    # profile's grid says which cells are missing.
     # The same under each other dataset condition with runs beside it.
     choose = {
         "profile": str(cfg.profile_name),
         "dataset": str(cfg.dataset.name),
         "scheduler": table_scheduler(cfg, overrides),
+        "arm": table_arm(cfg, _cell_overrides(overrides)),  # `repro table data.image_size=128`: that arm
         "wanted": grid_triples(cfg.grid),
     }
     conditions = condition_runs(

@@ -345,3 +345,22 @@ def test_a_profile_is_composed_for_the_plain_cell_without_data_under_a_budget(tm
     )
     plain = plain_cell_config(cfg, sequences=94)
     assert int(plain.trainer.max_epochs) >= 1 and str(plain.data.root).startswith(str(tmp_path))
+
+
+def test_a_table_under_an_arms_override_reads_that_arms_runs(tmp_path):
+    """`repro table data.image_size=128`: the study's arm those overrides make (`table_arm`), its runs alone."""
+    from repro.config import compose
+    from repro.reporting.table1.runs import table_arm
+
+    tracker = store(tmp_path)
+    fake(tracker, "E3", 1, 0.50)
+    fake(tracker, "E3", 1, 0.80, arm={"data.image_size": 128})
+    fake(tracker, "E3", 2, 0.84, arm={"data.image_size": 128})
+    fake(tracker, "E3", 2, 0.99, arm={"data.image_size": 128, "model.motor_input": "change"})
+    arm = table_arm(compose("train", [*SMOKE, "data.image_size=128"]), ["data.image_size=128"])
+    assert arm == {"data.image_size": 128}
+    assert table_arm(compose("train", SMOKE), ["table.out_dir=/tmp/x", "dataset=tiny"]) is None
+    frame, _ = table(tracker, tmp_path / "arm", arm=arm)
+    assert (int(cell(frame, "E3")["n_seeds"]), float(cell(frame, "E3")["acc"])) == (2, pytest.approx(82.0))
+    frame, _ = table(tracker, tmp_path / "plain")
+    assert (int(cell(frame, "E3")["n_seeds"]), float(cell(frame, "E3")["acc"])) == (1, pytest.approx(50.0))

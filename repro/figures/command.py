@@ -25,7 +25,7 @@ def main(cfg: Any, overrides: Sequence[str] = ()) -> int:
 
     from repro.data.datamodule import datamodule_from_config
     from repro.grid.cells import grid_triples
-    from repro.reporting.table1.runs import condition_runs, table_scheduler
+    from repro.reporting.table1.runs import condition_runs, table_arm, table_scheduler
     from repro.tracking.client import Tracker
     from repro.tracking.identity import dataset_condition
 
@@ -46,7 +46,8 @@ def main(cfg: Any, overrides: Sequence[str] = ()) -> int:
     configured = dataset_condition(OmegaConf.to_container(cfg, resolve=True))
     conditions = condition_runs(
         tracker, configured, cache_dir, profile=str(cfg.profile_name), dataset=str(cfg.dataset.name),
-        scheduler=table_scheduler(cfg, overrides), wanted=grid_triples(cfg.grid), every_experiment=False,
+        scheduler=table_scheduler(cfg, overrides), arm=table_arm(cfg, overrides), wanted=grid_triples(cfg.grid),
+        every_experiment=False,
     )  # fmt: skip
     files = make_figures(
         tracker, out_dir, cache_dir, frames_source, str(cfg.profile_name), options_from_config(cfg),

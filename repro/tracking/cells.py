@@ -170,11 +170,17 @@ def plain_cell_config(cfg: Mapping[str, Any], sequences: int | None = None) -> D
     for key in LOCATIONS:
         if (cfg.get("data") or {}).get(key) is not None:
             OmegaConf.update(plain, f"data.{key}", cfg["data"][key], force_add=True)
-    if _steps_setting(plain, "budget.steps") is not None or _steps_setting(plain, "budget.val_every_steps"):
-        plan = epoch_plan(plain, sequences)
-        plain.trainer.max_epochs = plan.epochs
-        plain.trainer.check_val_every_n_epoch = plan.val_every_epochs
-    return plain
+    return with_budget(plain, sequences)
+
+
+def with_budget(cfg: DictConfig, sequences: int | None = None) -> DictConfig:
+    """``cfg`` with its step budget applied (`apply_budget`), its training sequences ``sequences`` where known
+    (None: read from its split CSV)."""
+    if _steps_setting(cfg, "budget.steps") is not None or _steps_setting(cfg, "budget.val_every_steps"):
+        plan = epoch_plan(cfg, sequences)
+        cfg.trainer.max_epochs = plan.epochs
+        cfg.trainer.check_val_every_n_epoch = plan.val_every_epochs
+    return cfg
 
 
 def cell_tags(

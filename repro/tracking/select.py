@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, TypeVar
 
 from repro.tracking.identity import ARM_TAG, CELL_KEY_TAG, RUN_KEY_TAG, counted_run
@@ -60,6 +60,10 @@ def is_plain(run: Any, allow: Sequence[str] = ()) -> bool:
     return arm is None or all(any(k.startswith(p) for p in allow) for k in arm)
 
 
+def _normal(values: Mapping[str, Any]) -> dict[str, Any]:
+    return json.loads(json.dumps(dict(values), sort_keys=True, default=str))
+
+
 def _in(value: float, wanted: Iterable[float]) -> bool:
     return any(math.isclose(float(value), float(w)) for w in wanted)
 
@@ -74,9 +78,12 @@ def filter_runs(
     dataset: str | None = None,
     condition: str | None = None,
     scheduler: str | None = None,
+    arm: Mapping[str, Any] | None = None,
 ) -> list[T]:
     """The runs of ``runs`` (any status) that the filters keep, in their order: `select_runs` before it
-    collapses."""
+    collapses. ``arm``: only the runs of that arm (what differs from their plain cell, `arm_of`, is exactly
+    ``arm``, but for the schedule where ``scheduler`` is given); it replaces ``plain``."""
+    want_arm = _normal(arm) if arm is not None else None
     want_rows = set(rows) if rows is not None else None
     want_fractions = list(fractions) if fractions is not None else None
     allow = (SCHEDULE_SECTION,) if scheduler is not None else ()
@@ -94,7 +101,10 @@ def filter_runs(
             continue
         if scheduler is not None and r.scheduler != scheduler:
             continue
-        if plain is not None and is_plain(r, allow) != plain:
+        if want_arm is not None:
+            if _normal({k: v for k, v in (arm_of(r) or {}).items() if not k.startswith(allow)}) != want_arm:
+                continue
+        elif plain is not None and is_plain(r, allow) != plain:
             continue
         kept.append(r)
     return kept
@@ -109,7 +119,7 @@ def select_runs(
 ) -> list[T]:
     """The runs that count (module docstring): one FINISHED run per cell, filtered first (`filter_runs`).
 
-    filters: rows, fractions: only these; profile: only this profile's runs (None: every profile's, one per
+    filters: rows, fractions: only these; arm: only that study's arm (`filter_runs`); profile: only this profile's runs (None: every profile's, one per
     cell, with ``prefer`` first); plain: True only plain cells (`is_plain`; with ``scheduler`` a run that
     differs from its cell by its schedule alone is that cell under the schedule), False only a study's arms,
     None both; dataset: the runs' `dataset` tag (a run without it counts); condition: the dataset condition

@@ -6,7 +6,7 @@ condition (and schedule, where the command line names one), each cell from one p
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -23,13 +23,14 @@ def collect_runs(
     dataset: str | None = None,
     condition: str | None = DEFAULT_CONDITION,
     scheduler: str | None = None,
+    arm: Mapping[str, Any] | None = None,
     wanted: Iterable[tuple[str, float, int]] | None = None,
     cache_dir: str | Path | None = None,
     every_experiment: bool = True,
 ) -> StoreRuns:
     """The runs Table 1 counts: with ``keys``, exactly those cells (`load_runs` by run key); otherwise the plain
     cells of every experiment of the store (one per profile) on ``dataset`` under ``condition`` (None: any)
-    and ``scheduler`` (None: each profile's own), each (row, fraction) from one profile, ``profile`` (the
+    and ``scheduler`` (None: each profile's own), or with ``arm`` that study's arm's runs (`table_arm`), each (row, fraction) from one profile, ``profile`` (the
     table's own) where it has runs of it. ``wanted``: the table's grid (row, fraction, seed), whose cells
     without a finished run say why (`StoreRuns.missing`). ``every_experiment`` False: ``tracker``'s
     experiment's runs alone (the figures: one profile's)."""
@@ -45,6 +46,7 @@ def collect_runs(
         dataset=dataset,
         condition=condition,
         scheduler=scheduler,
+        arm=arm,
     )
 
 
@@ -75,3 +77,34 @@ def table_scheduler(cfg: Any, overrides: Sequence[str] = ()) -> str | None:
 
     section = cfg.get("scheduler")
     return scheduler_name(str(section.get("_target_", "")) if section is not None else None)
+
+
+# What a table's command line may name without making it a study's arm: where to read and write, which data.
+_NOT_ARM = ("profile", "dataset", "scheduler", "table", "tracking", "grid", "hydra", "runs_dir")
+
+
+def table_arm(cfg: Any, overrides: Sequence[str] = ()) -> dict[str, Any] | None:
+    """The study's arm a table reads where its command line overrides a setting of the runs (e.g.
+    `data.image_size=128`): what differs between the identity of the profile's first grid cell under those
+    overrides and its plain cell's (`repro.tracking.identity.arm_difference`, the schedule left to
+    `table_scheduler`); None (its plain cells) when nothing differs or the command line names no such setting.
+    Composes the command's own cell, never a stored run's."""
+    named = [o for o in overrides if o.lstrip("+~").split("=", 1)[0].split(".", 1)[0] not in _NOT_ARM]
+    if not named:
+        return None
+    from omegaconf import OmegaConf
+
+    from repro.grid.cells import grid_triples
+    from repro.overrides import compose_checked
+    from repro.tracking.cells import plain_cell_config, with_budget
+    from repro.tracking.identity import arm_difference, run_identity
+
+    row, fraction, seed = grid_triples(cfg.grid)[0]
+    cell = [f"experiment={row}", f"data.fraction={fraction}", f"seed={seed}"]
+    # a budget in steps turned into epochs on the same made-up sequences on both sides: no split CSV read
+    composed = with_budget(compose_checked("train", [f"profile={cfg.profile_name}", *overrides, *cell]), 1)
+    mine = OmegaConf.to_container(composed, resolve=True)
+    plain = OmegaConf.to_container(plain_cell_config(mine, sequences=1), resolve=True)
+    diff = arm_difference(run_identity(plain, "-"), run_identity(mine, "-"))
+    diff = {k: v for k, v in diff.items() if not k.startswith("scheduler.")}
+    return diff or None
