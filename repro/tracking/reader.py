@@ -410,7 +410,8 @@ def load_runs(
     every_experiment: without keys, the runs of every experiment of the store (one per profile), not only
         ``tracker``'s: what Table 1 reads.
     wanted: without keys, the (row, fraction, seed) cells whose absence is reported (`StoreRuns.missing`, from
-        the attempts that pass the filters), e.g. a profile's grid (`repro.grid.cells.grid_triples`).
+        the attempts that pass the filters), e.g. a profile's grid (`repro.grid.cells.grid_triples`); None: every
+        cell the filters keep an attempt of.
     """
     cache = Path(cache_dir) if cache_dir is not None else None
     wanted_rows = set(rows) if rows is not None else None
@@ -487,8 +488,10 @@ def _chosen(
     runs = select_runs(every, **choose)
     # the attempts of the cells the filters keep, any status: what a missing cell's reason is read from
     attempts = filter_runs(every, **{k: v for k, v in choose.items() if k not in ("prefer", "one_profile")})
+    if wanted is None:  # every cell the filters keep an attempt of
+        wanted = list(dict.fromkeys((r.row, round(float(r.fraction), 6), r.seed) for r in attempts))
     missing = []
-    for row, fraction, seed in wanted or ():
+    for row, fraction, seed in wanted:
         if rows is not None and row not in rows:
             continue
         if any(r.row == row and math.isclose(r.fraction, fraction) and r.seed == seed for r in runs):
