@@ -57,6 +57,7 @@ table:                          # `repro table`: Table 1 from the MLflow store
   # How Table 1 reads a run's accuracy (repro/readings.py; docs/discrepancies.md "The read-out"):
   reading: last_real            # last_real: the last real frame (paper, official ranking) | padded_final | all_steps
   selection: best               # best: lowest validation loss (the kept checkpoint) | last: last epoch | late: mean of the last 20 % of validations | max (optimistic)
+  against: null                # a profile whose 10 % plain cells sit beside this one's, paired (vs_<profile>.md; cpu-224: cpu)
 
 anchor:                         # `repro anchor`: the twin against the real recordings (repro/figures/anchor.py)
   out_dir: ${repo_root:}/paper_figures/anchor

@@ -224,9 +224,46 @@ def _table(cfg: DictConfig, overrides: Sequence[str] = ()) -> int:
         reading=str(cfg.table.reading),
         selection=str(cfg.table.selection),
     )
+    against = cfg.table.get("against")
+    if against:  # the same cells under the profile this one differs from in one setting (cpu-224: cpu)
+        paths["against"] = _against_table(tracker, cfg, str(against), choose)
     print(Path(paths["md"]).read_text())
     print(f"[table] wrote {', '.join(str(p) for p in paths.values())}")
     return 0
+
+
+def _against_table(tracker: Any, cfg: DictConfig, against: str, choose: dict[str, Any]) -> Path:
+    """`table.against=<profile>`: this profile's plain cells beside the other profile's, row by row at every
+    reading and selection, paired (`repro.reporting.image_size`), written as `vs_<profile>.md`."""
+    from repro.reporting.image_size import image_size_table
+    from repro.tracking.reader import load_runs
+    from repro.training.convergence import run_floors
+
+    def runs_of(profile: str) -> dict[tuple[str, int], Any]:
+        found = load_runs(
+            tracker,
+            every_experiment=True,
+            profile=profile,
+            plain=True,
+            dataset=choose["dataset"],
+            scheduler=choose["scheduler"],
+            fractions=[0.1],
+        )
+        return {(r.row, int(r.seed)): r for r in found.runs}
+
+    mine, theirs = runs_of(str(cfg.profile_name)), runs_of(against)
+    md = image_size_table(
+        {k: v for k, v in theirs.items() if k[0] in {r for r, _ in mine}},
+        mine,
+        small_label=f"profile {against}",
+        large_label=f"profile {cfg.profile_name}",
+        floors={k: run_floors(r) for k, r in mine.items()},
+    )
+    out = Path(cfg.table.out_dir) / f"vs_{against}.md"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    head = f"# Profile {cfg.profile_name} against profile {against}, 10 % data\n\n"
+    out.write_text(head + md)
+    return out
 
 
 def _figures(cfg: DictConfig, overrides: Sequence[str] = ()) -> int:

@@ -23,3 +23,4 @@ grid:
   threads_per_job: 1
 table:
   out_dir: ${repo_root:}/paper_figures/cpu-224
+  against: cpu                  # vs_cpu.md: each cell beside its 64 px cell, at every reading and selection
