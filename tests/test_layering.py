@@ -8,7 +8,8 @@ training:
 
 1. base: `repro.config`, `repro.kinds` (the model kinds), `repro.process`, `repro.progress`, `repro.provenance`,
    `repro.readings`, `repro.stats`,
-   `repro.aggregate`, `repro.experiments` (the row catalogue), `repro.reference` (the paper's numbers);
+   `repro.aggregate`, `repro.experiments` (the row catalogue), `repro.reference` (the paper's numbers),
+   `repro.diskfull` (a full disk in one line), `repro.menagerie` (the Panda's model file and joint limits);
 2. sim: the simulator;
 3. data: the dataset, its reader, cache and DataModule, the simulation driver, `repro.overrides`;
 4. models: the networks;
@@ -35,7 +36,8 @@ REPRO = Path(__file__).resolve().parents[1] / "repro"
 
 LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("base", ("repro.config", "repro.kinds", "repro.process", "repro.progress", "repro.provenance", "repro.readings",
-              "repro.stats", "repro.aggregate", "repro.experiments", "repro.reference")),
+              "repro.stats", "repro.aggregate", "repro.experiments", "repro.reference", "repro.diskfull",
+              "repro.menagerie")),
     ("sim", ("repro.sim",)),
     ("data", ("repro.data", "repro.overrides")),
     ("models", ("repro.models",)),

@@ -1,12 +1,11 @@
 """Franka Emika Panda with a wrist-mounted RealSense D435i, as a composer entity.
 
-The arm comes from MuJoCo Menagerie through the `mujoco_menagerie` package (never a hard-coded path); this entity
+The arm comes from MuJoCo Menagerie through the `mujoco_menagerie` package (never a hard-coded path;
+`repro.menagerie`); this entity
 adds the camera mount to the hand and declares the recorded observables (arm joint positions, wrist image).
 """
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -14,10 +13,14 @@ from dm_control import composer, mjcf
 from dm_control.composer import define
 from dm_control.composer.observation import observable
 
+from repro.menagerie import (  # noqa: F401 - MENAGERIE_ROBOT and MenagerieModelError: imported from here too
+    ARM_JOINT_NAMES,
+    MENAGERIE_ROBOT,
+    MenagerieModelError,
+    panda_model_path,
+)
 from repro.sim.camera import D435I_COLOR, CameraIntrinsics, PersistentMJCFCamera, lens_blur
 
-MENAGERIE_ROBOT = "franka_emika_panda"
-ARM_JOINT_NAMES = tuple(f"joint{i}" for i in range(1, 8))
 FINGER_JOINT_NAMES = ("finger_joint1", "finger_joint2")
 FINGER_OPEN_M = 0.04
 
@@ -29,27 +32,6 @@ CAMERA_MOUNT_POS_M = (0.048, 0.0, 0.040)  # housing centre in the hand frame
 # Camera axes in the hand frame: image right = hand +y, image up = hand +x (away from the gripper axis), so the
 # camera looks along hand +z (MuJoCo cameras look along their -z).
 CAMERA_XYAXES = (0.0, 1.0, 0.0, 1.0, 0.0, 0.0)
-
-
-class MenagerieModelError(RuntimeError):
-    """The Panda model could not be obtained from MuJoCo Menagerie."""
-
-
-def panda_model_path() -> Path:
-    """Path of the Menagerie Panda XML, downloaded on first use; offline machines need MENAGERIE_ROOT."""
-    import mujoco_menagerie
-
-    from repro.config import menagerie_root
-
-    try:
-        cache = mujoco_menagerie.Cache(root=menagerie_root())
-        return Path(mujoco_menagerie.get(MENAGERIE_ROBOT).xml("panda", cache))
-    except (mujoco_menagerie.MenagerieError, OSError) as err:
-        raise MenagerieModelError(
-            f"could not obtain the {MENAGERIE_ROBOT!r} model from MuJoCo Menagerie ({err}). Without network "
-            "access, set MENAGERIE_ROOT to a local copy of mujoco_menagerie (the folder that contains "
-            f"{MENAGERIE_ROBOT}/), e.g. MENAGERIE_ROOT=../shared/menagerie."
-        ) from err
 
 
 def panda_mjcf() -> mjcf.RootElement:

@@ -8,6 +8,8 @@
   features of every distinct frame, as `hidden_states/epoch_XXX.npz` (and `best.npz`).
 - `AtomicModelCheckpoint`: Lightning's ModelCheckpoint, but a checkpoint is written to a temporary file
   and renamed, so a run killed while saving still has an intact `last.ckpt` to resume from.
+
+A write that finds the disk full raises `repro.diskfull.DiskFull` naming the file, its partial file removed.
 - `RNGState`: saves and restores the global RNGs in checkpoints, so that a resumed run draws the same
   dropout masks as an uninterrupted one.
 - `ValidateLastEpoch`: the last epoch is always validated (and so captured as `epoch_<max>.npz`, the epoch of
@@ -33,6 +35,7 @@ import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 
 from repro import readings
+from repro.diskfull import writing
 from repro.tracking.settings import early_stop_settings
 from repro.training import convergence
 
@@ -77,8 +80,10 @@ class EpochMetricsLogger(L.Callback):
             self.tracker.set_tags(self.run_id, {"best_epoch": str(epoch)})
         metrics.update(self.best)
         self.tracker.log_metrics(self.run_id, metrics, step=epoch)
-        self.out_dir.mkdir(parents=True, exist_ok=True)
-        (self.out_dir / "val_confusion.json").write_text(json.dumps(self.confusions))
+        path = self.out_dir / "val_confusion.json"
+        with writing(path):
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(self.confusions))
 
     def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         """Epochs without validation (`trainer.check_val_every_n_epoch` > 1) still log their training metrics."""
@@ -137,11 +142,12 @@ class HiddenStateCapture(L.Callback):
         self.best_loss = float("inf")
 
     def _write(self, arrays: dict[str, np.ndarray], name: str, epoch: int, log: bool) -> Path:
-        self.out_dir.mkdir(parents=True, exist_ok=True)
         path = self.out_dir / f"{name}.npz"
         tmp = path.with_suffix(".tmp.npz")
-        np.savez_compressed(tmp, epoch=np.int64(epoch), **arrays)
-        tmp.replace(path)
+        with writing(path, tmp):  # a full disk: no half-written file left
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            np.savez_compressed(tmp, epoch=np.int64(epoch), **arrays)
+            tmp.replace(path)
         if log:
             self.tracker.log_artifact(self.run_id, path, "hidden_states")
         return path
@@ -225,7 +231,8 @@ class AtomicModelCheckpoint(ModelCheckpoint):
 
     def _save_checkpoint(self, trainer: L.Trainer, filepath: str) -> None:
         tmp = f"{filepath}.tmp"
-        super()._save_checkpoint(trainer, tmp)
+        with writing(filepath, tmp):  # a full disk names the checkpoint and leaves no partial `.tmp`
+            super()._save_checkpoint(trainer, tmp)
         if trainer.is_global_zero:
             os.replace(tmp, filepath)
         self._last_checkpoint_saved = filepath

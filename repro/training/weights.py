@@ -9,11 +9,14 @@ statistics the module applies to the joints before the network sees them.
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 from typing import Any
 
 import torch
 from torch import nn
+
+from repro.diskfull import writing
 
 
 def export_from_checkpoint(ckpt_path: Path, out_path: Path, kind: str) -> dict[str, Any]:
@@ -32,8 +35,13 @@ def export_from_checkpoint(ckpt_path: Path, out_path: Path, kind: str) -> dict[s
     for name in ("motor_shift", "motor_scale"):  # EmbodiedModule's buffers, outside the network
         if name in ckpt["state_dict"] and hp["model"].get("motor_input", "raw") != "raw":
             payload[name] = ckpt["state_dict"][name]
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save(payload, out_path)
+    buffer = (
+        io.BytesIO()
+    )  # serialised first: a full disk is then an OSError of the write, not torch's RuntimeError
+    torch.save(payload, buffer)
+    with writing(out_path, out_path):
+        out_path.parent.mkdir(parents=True, exist_ok=True)
+        out_path.write_bytes(buffer.getvalue())
     return payload
 
 
