@@ -3,8 +3,9 @@
 Every command composes a config from `conf/` and takes Hydra-style overrides, e.g.
 `repro simulate dataset=tiny workers=1` or `repro train experiment=E9 data.fraction=0.1 seed=2048`.
 `repro <command> --cfg` prints the composed config and exits. An override that cannot be used is one line,
-`repro: error: <key>: <reason>`, and exit status 2 (`repro.overrides`); a bad input file or a missing
-resource is one line `error: ...` and exit status 1.
+`repro: error: <key>: <reason>`, and exit status 2 (`repro.overrides`); a bad input file, a missing
+resource or a full disk (`repro.diskfull`, naming the path being written) is one line `error: ...` and exit
+status 1.
 """
 
 from __future__ import annotations
@@ -306,10 +307,11 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     Only modules already imported can have raised, so nothing new is imported here (importing torchvision
     after the simulator's EGL context crashes the process, see repro/sim/__init__.py)."""
     from repro.data.errors import DatasetError
+    from repro.diskfull import DiskFull
 
-    errors: list[type[BaseException]] = [DatasetError]
+    errors: list[type[BaseException]] = [DatasetError, DiskFull]
     for module, names in (
-        ("repro.sim.robot", ("MenagerieModelError",)),
+        ("repro.menagerie", ("MenagerieModelError",)),
         ("repro.models.encoders", ("PretrainedWeightsMissing", "PretrainedWeightsInvalid")),
     ):
         if module in sys.modules:

@@ -6,7 +6,8 @@
         trainer.fit(..., ckpt_path=run.resume_from)
         run.log_artifact(path, "checkpoints")
     # FINISHED on a clean exit; KILLED on KeyboardInterrupt or SystemExit, FAILED on any other exception (tag
-    # `error`); the run's library log is logged as `logs/train.log` in every case
+    # `error`); the run's library log is logged as `logs/train.log` in every case but a full disk; `end_status`
+    # is the status written (None where the store could not be written: the run stays RUNNING, resumable)
 
 The decision, made on entering:
 
@@ -33,6 +34,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
+from repro.diskfull import is_disk_full
 from repro.tracking.client import Tracker
 from repro.tracking.identity import counted_run
 from repro.tracking.retry import release_interrupted_writes
@@ -106,6 +108,7 @@ class TrackedRun:
         self.run_id: str | None = None
         self.resume_from: Path | None = None
         self.best: dict[str, float] = {}  # a SKIPPED run's best/* metrics
+        self.end_status: str | None = None  # the status written to the store on leaving (None: not written)
         self._lock: IO[str] | None = None
         self._monitor: Any = None
 
@@ -194,6 +197,7 @@ class TrackedRun:
                 if exc is None:
                     self._log_run_log()
                     self.tracker.terminate(self._id(), "FINISHED")
+                    self.end_status = "FINISHED"
                     if not self.keep_checkpoints:  # everything needed later is now in MLflow's artifact store
                         shutil.rmtree(self.checkpoint_dir, ignore_errors=True)
                         shutil.rmtree(self.log_path.parent, ignore_errors=True)
@@ -211,12 +215,18 @@ class TrackedRun:
         cause = err.__context__ if isinstance(err, SystemExit) and err.__context__ is not None else err
         error = f"{type(cause).__name__}: {cause}"[:4000]
         release_interrupted_writes(err)  # an interrupt outside `retry` too
+        full = is_disk_full(err)  # the store is written first, the log (which needs space) is not copied
         try:
             self.tracker.set_tags(self._id(), {"error": error})
-            self._log_run_log()
+            if not full:
+                self._log_run_log()
             self.tracker.terminate(self._id(), status)
+            self.end_status = status
         except Exception as track_err:  # noqa: BLE001 - never hide the training error behind this one
-            print(f"[train] could not mark run {self.run_id} {status}: {track_err}", flush=True)
+            if (
+                not full
+            ):  # a full disk's one line says that the run could not be marked (`repro.training.train`)
+                print(f"[train] could not mark run {self.run_id} {status}: {track_err}", flush=True)
 
     def _log_run_log(self) -> None:
         try:

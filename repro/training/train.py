@@ -7,7 +7,10 @@ their config sections (`repro.training.build`), fit, export the weights. The run
 `repro.tracking.lifecycle.TrackedRun`, keyed by the run key (docs/training.md "Run identity"): running the same
 command again skips a FINISHED run, resumes an interrupted one from its last checkpoint into the same MLflow
 run, and restarts one that died before its first checkpoint. A run that raises is marked FAILED (KILLED on
-Ctrl-C or SIGTERM), never FINISHED.
+Ctrl-C or SIGTERM), never FINISHED. A full disk, wherever the run writes (the cache, checkpoints, captures, the
+store, its log), is one `repro.diskfull.DiskFull` naming the path being written and saying whether the run is
+marked FAILED or, where the store could not be written either, left RUNNING, and how to go on (`repro` prints
+it in one line, exit status 1).
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from repro.config import repo_root
 from repro.data.format import DATA_DIR_NAME
 from repro.data.reader import dataset_label
 from repro.data.splits import split_for_fraction
+from repro.diskfull import DiskFull, disk_full
 from repro.tracking.client import Tracker
 from repro.tracking.identity import flatten, git_state, package_versions, run_identity, run_tags
 from repro.tracking.lifecycle import RunDescription, SystemMetrics, TrackedRun
@@ -96,31 +100,51 @@ def train(cfg: DictConfig) -> TrainResult:
     fingerprint = str(dm.load_cache().meta["fingerprint"])
     key = cell_key(cfg, fingerprint)
     t = cfg.tracking
-    # Lightning's, PyTorch's and MLflow's log lines and warnings go to the run's log file (artifact logs/train.log)
-    with route_to_file(run_log_path(cfg, key)):
-        tracker = Tracker(str(t.uri), t.artifact_root, str(cfg.experiment_name))
-        upgrade_run_keys(tracker)  # a store written under an older run identity
-        tracked = TrackedRun(
-            tracker,
-            key,
-            run_name(cfg),
-            Path(t.checkpoint_dir) / key,
-            run_log_path(cfg, key),
-            lambda: _describe(cfg, container, fingerprint, budget.tags() if budget else {}),
-            skip_finished=bool(t.skip_finished),
-            resume=bool(t.resume),
-            keep_checkpoints=bool(t.keep_checkpoints),
-            system_metrics=SystemMetrics(str(t.uri), float(t.system_metrics_interval_s))
-            if t.system_metrics
-            else None,
-        )
-        try:
+    tracked: TrackedRun | None = None
+    try:
+        # Lightning's, PyTorch's and MLflow's log lines and warnings go to the run's log file (logs/train.log)
+        with route_to_file(run_log_path(cfg, key)):
+            tracker = Tracker(str(t.uri), t.artifact_root, str(cfg.experiment_name))
+            upgrade_run_keys(tracker)  # a store written under an older run identity
+            tracked = TrackedRun(
+                tracker,
+                key,
+                run_name(cfg),
+                Path(t.checkpoint_dir) / key,
+                run_log_path(cfg, key),
+                lambda: _describe(cfg, container, fingerprint, budget.tags() if budget else {}),
+                skip_finished=bool(t.skip_finished),
+                resume=bool(t.resume),
+                keep_checkpoints=bool(t.keep_checkpoints),
+                system_metrics=SystemMetrics(str(t.uri), float(t.system_metrics_interval_s))
+                if t.system_metrics
+                else None,
+            )
             with tracked as run:
                 if not run.training:
                     return TrainResult(str(run.state), run.run_id, key, run.best)
                 return _fit(cfg, dm, run)
-        finally:
-            torch.set_grad_enabled(True)
+    except Exception as err:
+        full = disk_full(err, store=t.uri)
+        if full is None:
+            raise
+        raise DiskFull(full.path, _after_disk_full(tracked, str(t.uri))) from err
+    finally:
+        torch.set_grad_enabled(True)
+
+
+def _after_disk_full(tracked: TrackedRun | None, store: str) -> str:
+    """What a full disk left of the run, for its one line: its status in the store and how to go on."""
+    if tracked is None or tracked.run_id is None or not tracked.training:
+        return "no run was trained; free space and run the same command again"
+    last = tracked.checkpoint_dir / "last.ckpt"
+    again = f"resume it from {last}" if last.is_file() else "train it from the start"
+    if tracked.end_status == "FAILED":
+        return f"run {tracked.run_id} is marked FAILED; free space and run the same command again to {again}"
+    return (
+        f"run {tracked.run_id} could not be marked FAILED (its store {store.removeprefix('sqlite:///')} is on "
+        f"the full disk too) and is left RUNNING; free space and run the same command again to {again}"
+    )
 
 
 def _fit(cfg: DictConfig, dm: Any, run: TrackedRun) -> TrainResult:
