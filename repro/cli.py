@@ -41,9 +41,10 @@ def _audit_data(cfg: DictConfig) -> int:
 
 
 def _read(cfg: DictConfig):
-    from repro.data.reader import read_dataset
+    from repro.data.reader import Ranges, read_dataset
 
-    return read_dataset(cfg.data.root, cfg.data.splits_dir)
+    # ball counts 1..dataset.max_count, at most max_count + 1 frames, joint angles within the Panda's limits
+    return read_dataset(cfg.data.root, cfg.data.splits_dir, ranges=Ranges.panda(int(cfg.dataset.max_count)))
 
 
 def _check_data(cfg: DictConfig) -> int:
@@ -54,7 +55,8 @@ def _check_data(cfg: DictConfig) -> int:
     decode_images(dataset)  # an empty or corrupt JPEG is found here, not part-way through the cache build
     print(
         f"[check-data] {dataset.data_root}: {len(dataset.sequences)} sequences, {dataset.n_frames} frames, "
-        "all checked and every image decoded"
+        f"all checked (counts 1..{cfg.dataset.max_count}, joints within the Panda's limits) and every image "
+        "decoded"
     )
     for split in SPLITS:
         if split in dataset.splits:

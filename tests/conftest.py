@@ -31,6 +31,14 @@ class FakeRecord:
     exposure_gain: np.ndarray | None = None
 
 
+def _within_panda_limits(u: np.ndarray) -> np.ndarray:
+    """Joint angles in radians at the fractions ``u`` of the Panda's ranges (what `repro check-data` accepts)."""
+    from repro.menagerie import panda_joint_limits
+
+    lo, hi = panda_joint_limits().T
+    return lo + (hi - lo) * u
+
+
 def fake_record(ball_count: int, seed: tuple[int, ...], height: int = 48, width: int = 64) -> FakeRecord:
     rng = np.random.default_rng(list(seed))
     n = ball_count
@@ -47,7 +55,7 @@ def fake_record(ball_count: int, seed: tuple[int, ...], height: int = 48, width:
     return FakeRecord(
         ball_count=n,
         frames=frames,
-        joints=rng.uniform(-2.0, 2.0, size=(n + 1, 7)),
+        joints=_within_panda_limits(rng.uniform(0.0, 1.0, size=(n + 1, 7))),
         labels=np.arange(n + 1),
         ball_positions_m=rng.uniform(0.2, 0.8, size=(n, 3)),
         ball_rgb=rng.uniform(0, 1, size=(n, 3)),

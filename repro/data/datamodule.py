@@ -26,7 +26,7 @@ from torch.utils.data import DataLoader, Dataset
 from repro.data.cache import FrameCache, build_cache
 from repro.data.curriculum import CurriculumSampler
 from repro.data.joint_shuffle import MODES, shuffle_joints
-from repro.data.reader import BallCountingDataset, default_splits_dir, read_dataset
+from repro.data.reader import BallCountingDataset, Ranges, default_splits_dir, read_dataset
 from repro.data.splits import SPLITS, VAL, split_csv_name, split_for_fraction
 
 
@@ -163,12 +163,14 @@ class CountingDataModule(L.LightningDataModule):
 
     def read(self) -> BallCountingDataset:
         """The dataset as the cache holds it: every split present goes into one cache, so that all data
-        fractions share it and its rows (its `fingerprint` is the one a run key holds)."""
+        fractions share it and its rows (its `fingerprint` is the one a run key holds). Its values are held to
+        the ranges `repro check-data` holds them to (`repro.data.reader.Ranges`): ball counts up to
+        `max_len - 1` (`dataset.max_count`), the Panda's joint limits."""
         splits_dir = self.splits_dir or default_splits_dir(self.root)
         splits = [
             s for s in SPLITS if s in (self.train_split, VAL) or (splits_dir / split_csv_name(s)).is_file()
         ]
-        return read_dataset(self.root, splits_dir, splits=splits)
+        return read_dataset(self.root, splits_dir, splits=splits, ranges=Ranges.panda(self.max_len - 1))
 
     def load_cache(self) -> FrameCache:
         if self.cache is None:

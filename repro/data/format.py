@@ -38,6 +38,12 @@ N_JOINTS = 7  # Franka Panda joint1..joint7
 CONDITIONS = ("as_recorded", "shuffled", "fixed")
 
 
+def max_sequence_length(max_count: int) -> int:
+    """The most frames a recording may have: one per ball and the empty table's first frame, `max_count + 1`
+    (11 in the real dataset, the length the official loaders pad to, docs/official_code.md §2)."""
+    return int(max_count) + 1
+
+
 def folder_name(ball_count: int) -> str:
     return f"{ball_count}_balls"
 

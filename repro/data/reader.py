@@ -3,6 +3,11 @@
 Paths are built as `data_root / relative_path` (the official loaders open the CSV's cluster-relative
 `json_path` verbatim and silently return zeros when that fails, docs/official_code.md §1.3). Anything
 inconsistent raises a `DatasetError` that names the file.
+
+Given the dataset's `max_count` and the arm's joint limits (`repro check-data`, the training DataModule), values
+out of range are refused too, each naming the file and the value (`Ranges`): a ball count outside
+1..max_count, a recording longer than the format's `max_count + 1` frames (`repro.data.format.max_sequence_length`),
+a joint angle outside the Panda's limits (`repro.menagerie.panda_joint_limits`; e.g. angles in degrees).
 """
 
 from __future__ import annotations
@@ -25,12 +30,63 @@ from repro.data.format import (
     JSON_KEYS,
     N_JOINTS,
     SPLITS_DIR_NAME,
+    max_sequence_length,
     parse_collection_time,
     resolve_image_path,
 )
 from repro.data.splits import SPLITS, VAL, check_split, split_csv_name
 
 REQUIRED_CSV_COLUMNS = ("sample_id", "ball_count")
+# Slack on the joint limits for a recorded angle (encoder readings at a limit): 0.01 rad = 0.57 degrees
+JOINT_LIMIT_SLACK_RAD = 0.01
+
+
+@dataclasses.dataclass(frozen=True)
+class Ranges:
+    """The values a recording may hold: ball counts 1..`max_count` (so at most `max_count + 1` frames) and
+    joint angles within `joint_limits` ((7, 2) radians, lower and upper; None: not checked) give or take
+    `JOINT_LIMIT_SLACK_RAD`."""
+
+    max_count: int
+    joint_limits: np.ndarray | None = None
+
+    @classmethod
+    def panda(cls, max_count: int) -> Ranges:
+        """Counts up to ``max_count`` and the Menagerie Panda's joint limits (the model the simulator uses)."""
+        from repro.menagerie import panda_joint_limits
+
+        return cls(int(max_count), panda_joint_limits())
+
+    def check(self, json_path: Path, ball_count: int, n_frames: int, joints: np.ndarray) -> None:
+        """Raise a `DatasetError` naming ``json_path`` and the value for the first value out of range."""
+        if not 1 <= ball_count <= self.max_count:
+            raise _fail(
+                json_path,
+                f"ball_count {ball_count} is outside 1..{self.max_count} (dataset.max_count={self.max_count})",
+            )
+        longest = max_sequence_length(self.max_count)
+        if n_frames > longest:
+            raise _fail(
+                json_path,
+                f"{n_frames} frames: longer than the format allows ({longest} frames, ball_count + 1 with "
+                f"dataset.max_count={self.max_count})",
+            )
+        if self.joint_limits is None:
+            return
+        lo, hi = self.joint_limits[:, 0], self.joint_limits[:, 1]
+        outside = (joints < lo - JOINT_LIMIT_SLACK_RAD) | (joints > hi + JOINT_LIMIT_SLACK_RAD)
+        if outside.any():
+            k, j = (int(i) for i in np.argwhere(outside)[0])
+            hint = (
+                "; the angles look like degrees, the format's are radians"
+                if np.abs(joints).max() > 2 * math.pi
+                else ""
+            )
+            raise _fail(
+                json_path,
+                f"frame {k} joint{j + 1} = {joints[k, j]:.6g} rad is outside the Panda's limits "
+                f"[{lo[j]:.4f}, {hi[j]:.4f}] rad ({int(outside.sum())} value(s) out of range){hint}",
+            )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -261,9 +317,10 @@ def read_sequence(
     ball_count: int,
     check_images: bool = True,
     csv_path: Path | None = None,
+    ranges: Ranges | None = None,
 ) -> Sequence:
     """Parse and check one sequence JSON against what its CSV row says (the row of `csv_path`, named in the
-    message where the two disagree)."""
+    message where the two disagree) and, given ``ranges``, its values against them."""
     row = f"the row in {csv_path}" if csv_path else "the CSV row"
     if not json_path.is_file():
         raise _fail(json_path, f"sequence JSON of sample {sample_id} not found")
@@ -311,6 +368,8 @@ def read_sequence(
         if check_images and not image.is_file():
             raise _fail(image, f"image of frame {k} of {json_path.name} not found")
         images.append(image)
+    if ranges is not None:  # before the labels: a recording too long is named as such
+        ranges.check(json_path, ball_count, len(frames), joints)
     expected = np.arange(ball_count + 1)
     if labels.shape != expected.shape or not np.array_equal(labels, expected):
         raise _fail(json_path, f"frame labels {labels.tolist()} are not 0..{ball_count}")
@@ -330,8 +389,9 @@ def read_dataset(
     splits_dir: str | Path | None = None,
     splits: Iterable[str] = SPLITS,
     check_images: bool = True,
+    ranges: Ranges | None = None,
 ) -> BallCountingDataset:
-    """Read and check the split CSVs and every sequence they list."""
+    """Read and check the split CSVs and every sequence they list (and, given ``ranges``, its values)."""
     data_root = Path(data_root).resolve()
     if not data_root.is_dir():
         raise DatasetError(
@@ -374,7 +434,9 @@ def read_dataset(
                     )
             else:
                 json_path = data_root.joinpath(*_relative_json_path(row, csv_path).parts)
-                sequences[sid] = read_sequence(data_root, json_path, sid, count, check_images, csv_path)
+                sequences[sid] = read_sequence(
+                    data_root, json_path, sid, count, check_images, csv_path, ranges
+                )
                 listed_in[sid] = csv_path
             ids.append(sid)
         membership[split] = tuple(ids)
