@@ -25,6 +25,7 @@ from repro.data.cache import build_cache, remove_stale_builds, reserve
 from repro.data.format import DATA_DIR_NAME
 from repro.data.reader import read_dataset
 from repro.diskfull import DiskFull, disk_full, writing
+from repro.tracking.identity import RUN_KEY_TAG
 from tests.conftest import write_fake_dataset
 
 
@@ -156,17 +157,15 @@ def test_a_log_file_on_a_full_disk_prints_no_logging_tracebacks(tmp_path: Path, 
 # --- training ------------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory) -> Path:
-    return write_fake_dataset(tmp_path_factory.mktemp("data") / "fake", total=24)
+    """A fake dataset with its 64 px cache built (`<dataset>/cache`), so that training prints no cache progress."""
+    data = write_fake_dataset(tmp_path_factory.mktemp("data") / "fake", total=24)
+    build_cache(read_dataset(data / DATA_DIR_NAME), 64, data / "cache", progress=False)
+    return data
 
 
 def _train_argv(data: Path) -> list[str]:
-    return [
-        "train",
-        "profile=smoke",
-        "experiment=E3",
-        f"dataset.out_dir={data}",
-        "tracking.system_metrics=false",
-    ]
+    return ["train", "profile=smoke", "experiment=E3", f"dataset.out_dir={data}", f"data.cache_dir={data / 'cache'}",
+            "tracking.system_metrics=false"]  # fmt: skip
 
 
 def _full_on_write(n: int):
@@ -211,7 +210,7 @@ def test_a_full_disk_during_training_is_one_line_naming_the_checkpoint_and_the_r
     out, err = capfd.readouterr()
     line = _one_line(err)
     (run,) = _runs(runs)
-    folder = re.escape(str(runs / "checkpoints" / run.data.tags["run_key"]))
+    folder = re.escape(str(runs / "checkpoints" / run.data.tags[RUN_KEY_TAG]))
     assert re.fullmatch(
         rf"error: no space left on device writing {folder}/(best|last)\.ckpt; run {run.info.run_id} is marked "
         "FAILED; free space and run the same command again to train it from the start",
@@ -245,7 +244,7 @@ def test_a_full_disk_that_holds_the_store_too_leaves_the_run_running_and_resumab
     out, err = capfd.readouterr()
     line = _one_line(err)
     (run,) = _runs(runs)
-    folder = runs / "checkpoints" / run.data.tags["run_key"]
+    folder = runs / "checkpoints" / run.data.tags[RUN_KEY_TAG]
     assert re.fullmatch(
         rf"error: no space left on device writing {re.escape(str(folder))}/(best|last)\.ckpt; run "
         rf"{run.info.run_id} could not be marked FAILED \(its store {re.escape(str(runs / 'mlflow.db'))} is on the "
