@@ -13,7 +13,7 @@ from repro.data.errors import DatasetError
 from repro.data.format import DATA_DIR_NAME
 from repro.data.generate import simulate
 from repro.data.generate.config import SimulateConfig
-from repro.data.reader import read_dataset
+from repro.data.reader import Ranges, read_dataset
 from repro.data.splits import sequence_counts, split_sizes
 
 pytestmark = pytest.mark.slow
@@ -42,7 +42,7 @@ def generated(tmp_path_factory) -> tuple[Path, dict]:
 
 def test_generated_dataset_reads_back_with_the_planned_splits(generated):
     out, manifest = generated
-    ds = read_dataset(out / DATA_DIR_NAME)
+    ds = read_dataset(out / DATA_DIR_NAME, ranges=Ranges.panda(10))  # the simulator's joints: within limits
     counts = sequence_counts(total=20)
     assert len(ds.sequences) == sum(counts.values()) == manifest["n_sequences"]
     sizes = split_sizes(counts)
