@@ -71,6 +71,18 @@ def disk_full(err: BaseException | None, store: str | Path | None = None) -> Dis
     return DiskFull("unknown path")
 
 
+def remove_partial_copy(err: BaseException | None) -> Path | None:
+    """Remove the destination of a copy that a full disk stopped half-way (the second file name of a disk-full
+    ``OSError`` in the chain of ``err``, as `shutil` names it: an artifact copied into the store); returns it."""
+    for e in _chain(err):
+        if isinstance(e, OSError) and e.errno in DISK_FULL_ERRNOS and e.filename2:
+            path = Path(os.fsdecode(e.filename2))
+            if path.is_file():
+                _remove((path,))
+                return path
+    return None
+
+
 @contextlib.contextmanager
 def writing(path: str | Path, *partial: str | Path) -> Iterator[Path]:
     """Within the block, a full disk raises `DiskFull(path)`; the files ``partial`` (a temporary file being

@@ -24,7 +24,7 @@ from repro.data import cache as cache_module
 from repro.data.cache import build_cache, remove_stale_builds, reserve
 from repro.data.format import DATA_DIR_NAME
 from repro.data.reader import read_dataset
-from repro.diskfull import DiskFull, disk_full, writing
+from repro.diskfull import DiskFull, disk_full, remove_partial_copy, writing
 from repro.tracking.identity import RUN_KEY_TAG
 from tests.conftest import write_fake_dataset
 
@@ -131,6 +131,36 @@ def test_disk_full_finds_the_path_in_a_copy_error_and_the_store_in_an_sqlite_err
     except RuntimeError as err:
         assert disk_full(err, store="sqlite:////runs/mlflow.db").path == Path("/runs/mlflow.db")
     assert disk_full(ValueError("no")) is None and disk_full(OSError(errno.EACCES, "denied", "/x")) is None
+
+
+def test_a_copy_stopped_by_a_full_disk_leaves_no_partial_destination(tmp_path: Path):
+    source, dest = tmp_path / "best.pt", tmp_path / "store" / "best.pt"
+    dest.parent.mkdir()
+    source.write_bytes(b"weights")
+    dest.write_bytes(b"wei")  # what the copy got to write
+    err = OSError(errno.ENOSPC, "No space left on device", str(source), None, str(dest))
+    assert remove_partial_copy(err) == dest and not dest.exists() and source.is_file()
+    assert remove_partial_copy(OSError(errno.EACCES, "denied", str(source), None, str(dest))) is None
+
+
+def test_a_run_whose_description_finds_the_disk_full_is_marked_failed(tmp_path: Path):
+    from repro.tracking.client import Tracker
+    from repro.tracking.lifecycle import RunDescription, TrackedRun
+
+    tracker = Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path / "art", "repro-test")
+
+    def full(*_args) -> None:
+        raise DiskFull(tmp_path / "art" / "config.json")
+
+    tracker.log_dict = full  # the run is created, its config.json cannot be written
+    run = TrackedRun(
+        tracker, "k1", "E3", tmp_path / "ckpt" / "k1", tmp_path / "logs" / "train.log",
+        lambda: RunDescription({}, {}, {"config.json": {"seed": 1}}),
+    )  # fmt: skip
+    with pytest.raises(DiskFull), run:
+        pass
+    assert run.end_status == "FAILED" and tracker.run(run.run_id).info.status == "FAILED"
+    assert not (tmp_path / "ckpt" / "k1.lock").exists()
 
 
 def test_a_log_file_on_a_full_disk_prints_no_logging_tracebacks(tmp_path: Path, capfd):
@@ -247,8 +277,8 @@ def test_a_full_disk_that_holds_the_store_too_leaves_the_run_running_and_resumab
     folder = runs / "checkpoints" / run.data.tags[RUN_KEY_TAG]
     assert re.fullmatch(
         rf"error: no space left on device writing {re.escape(str(folder))}/(best|last)\.ckpt; run "
-        rf"{run.info.run_id} could not be marked FAILED \(its store {re.escape(str(runs / 'mlflow.db'))} is on the "
-        rf"full disk too\) and is left RUNNING; free space and run the same command again to resume it from "
+        rf"{run.info.run_id} could not be marked FAILED \(its store {re.escape(str(runs / 'mlflow.db'))} could not "
+        rf"be written either\) and is left RUNNING; free space and run the same command again to resume it from "
         rf"{re.escape(str(folder / 'last.ckpt'))}",
         line,
     ), line

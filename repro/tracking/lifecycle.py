@@ -130,7 +130,11 @@ class TrackedRun:
             self._decide()
             if self.training and self.system_metrics is not None:
                 self._start_monitor()
-        except BaseException:
+        except BaseException as err:
+            if (
+                self.training and self.run_id is not None
+            ):  # created, then its description could not be written
+                self._mark_stopped(err)
             self._unlock()
             raise
         return self

@@ -30,7 +30,7 @@ from repro.config import repo_root
 from repro.data.format import DATA_DIR_NAME
 from repro.data.reader import dataset_label
 from repro.data.splits import split_for_fraction
-from repro.diskfull import DiskFull, disk_full
+from repro.diskfull import DiskFull, disk_full, remove_partial_copy
 from repro.tracking.client import Tracker
 from repro.tracking.identity import flatten, git_state, package_versions, run_identity, run_tags
 from repro.tracking.lifecycle import RunDescription, SystemMetrics, TrackedRun
@@ -128,6 +128,7 @@ def train(cfg: DictConfig) -> TrainResult:
         full = disk_full(err, store=t.uri)
         if full is None:
             raise
+        remove_partial_copy(err)  # an artifact copied into the store half-way
         raise DiskFull(full.path, _after_disk_full(tracked, str(t.uri))) from err
     finally:
         torch.set_grad_enabled(True)
@@ -142,8 +143,8 @@ def _after_disk_full(tracked: TrackedRun | None, store: str) -> str:
     if tracked.end_status == "FAILED":
         return f"run {tracked.run_id} is marked FAILED; free space and run the same command again to {again}"
     return (
-        f"run {tracked.run_id} could not be marked FAILED (its store {store.removeprefix('sqlite:///')} is on "
-        f"the full disk too) and is left RUNNING; free space and run the same command again to {again}"
+        f"run {tracked.run_id} could not be marked FAILED (its store {store.removeprefix('sqlite:///')} could "
+        f"not be written either) and is left RUNNING; free space and run the same command again to {again}"
     )
 
 
