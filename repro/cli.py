@@ -3,8 +3,9 @@
 Every command composes a config from `conf/` and takes Hydra-style overrides, e.g.
 `repro simulate dataset=tiny workers=1` or `repro train experiment=E9 data.fraction=0.1 seed=2048`.
 `repro <command> --cfg` prints the composed config and exits. An override that cannot be used is one line,
-`repro: error: <key>: <reason>`, and exit status 2 (`repro.overrides`); a bad input file or a missing
-resource is one line `error: ...` and exit status 1.
+`repro: error: <key>: <reason>`, and exit status 2 (`repro.overrides`); a bad input file, a missing
+resource or a full disk (`repro.diskfull`, naming the path being written) is one line `error: ...` and exit
+status 1.
 """
 
 from __future__ import annotations
@@ -40,9 +41,10 @@ def _audit_data(cfg: DictConfig) -> int:
 
 
 def _read(cfg: DictConfig):
-    from repro.data.reader import read_dataset
+    from repro.data.reader import Ranges, read_dataset
 
-    return read_dataset(cfg.data.root, cfg.data.splits_dir)
+    # ball counts 1..dataset.max_count, at most max_count + 1 frames, joint angles within the Panda's limits
+    return read_dataset(cfg.data.root, cfg.data.splits_dir, ranges=Ranges.panda(int(cfg.dataset.max_count)))
 
 
 def _check_data(cfg: DictConfig) -> int:
@@ -53,7 +55,8 @@ def _check_data(cfg: DictConfig) -> int:
     decode_images(dataset)  # an empty or corrupt JPEG is found here, not part-way through the cache build
     print(
         f"[check-data] {dataset.data_root}: {len(dataset.sequences)} sequences, {dataset.n_frames} frames, "
-        "all checked and every image decoded"
+        f"all checked (counts 1..{cfg.dataset.max_count}, joints within the Panda's limits) and every image "
+        "decoded"
     )
     for split in SPLITS:
         if split in dataset.splits:
@@ -345,10 +348,11 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     Only modules already imported can have raised, so nothing new is imported here (importing torchvision
     after the simulator's EGL context crashes the process, see repro/sim/__init__.py)."""
     from repro.data.errors import DatasetError
+    from repro.diskfull import DiskFull
 
-    errors: list[type[BaseException]] = [DatasetError]
+    errors: list[type[BaseException]] = [DatasetError, DiskFull]
     for module, names in (
-        ("repro.sim.robot", ("MenagerieModelError",)),
+        ("repro.menagerie", ("MenagerieModelError",)),
         ("repro.models.encoders", ("PretrainedWeightsMissing", "PretrainedWeightsInvalid")),
     ):
         if module in sys.modules:

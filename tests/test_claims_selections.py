@@ -50,10 +50,10 @@ def test_history_values_at_each_selection():
     e3 = ev.seeds("E3")[0]
     assert ev.run_scores(e3, "last_real")[1].size == 242  # best: per sequence, on the best capture
     for selection, value in (("last", 0.722), ("late", 0.887), ("max", 0.962)):
-        ids, scores = ev.at(selection).run_scores(e3, "last_real")
+        ids, scores = ev.at_selection(selection).run_scores(e3, "last_real")
         assert ids.size == 1 and scores[0] == pytest.approx(value, abs=1e-3), selection
     # the step-only floor is the same at every selection: its mean on the run's validation sequences
-    assert ev.at("late").step_only_scores(e3, "last_real")[0] == pytest.approx(0.707, abs=1e-3)
+    assert ev.at_selection("late").step_only_scores(e3, "last_real")[0] == pytest.approx(0.707, abs=1e-3)
 
 
 @pytest.mark.parametrize(
@@ -61,7 +61,7 @@ def test_history_values_at_each_selection():
     [("best", R.REPRODUCED), ("last", R.BELOW_FLOOR), ("late", R.REPRODUCED), ("max", R.REPRODUCED)],
 )
 def test_claim_1_gets_one_verdict_per_selection(selection, expected):
-    out = verdict(1, Evidence("c", runs()).at(selection), "last_real")
+    out = verdict(1, Evidence("c", runs()).at_selection(selection), "last_real")
     assert out.verdict == expected, out.reason
     if selection == "last":
         assert "floor of the last real frame reading at the last epoch" in out.reason
@@ -72,7 +72,7 @@ def test_claim_1_gets_one_verdict_per_selection(selection, expected):
 
 def test_an_unknown_selection_is_refused():
     with pytest.raises(ValueError, match="unknown selection 'bogus'"):
-        Evidence("c", runs()).at("bogus")
+        Evidence("c", runs()).at_selection("bogus")
 
 
 def test_claims_md_has_a_verdict_per_selection_counted_in_the_header_with_the_gate_as_applied(tmp_path):

@@ -73,7 +73,7 @@ class Evidence:
     selection: str = readings.DEFAULT_SELECTION  # the checkpoint selection its runs are read at
     _cache: dict[tuple, Any] = dataclasses.field(default_factory=dict, repr=False)
 
-    def at(self, selection: str) -> Evidence:
+    def at_selection(self, selection: str) -> Evidence:
         """The same evidence read at ``selection``, sharing the captures and diagnoses read so far."""
         readings.check(readings.DEFAULT_READING, selection)
         return dataclasses.replace(self, selection=selection, _cache=self._cache)

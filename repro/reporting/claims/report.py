@@ -39,7 +39,7 @@ def evaluate(claim: Claim, ev: Evidence, label: str = "", selection: str | None 
     """One claim on one condition under ``label`` (a reading, a jPCA method, or "") at ``selection`` (None: the
     evidence's own)."""
     if selection is not None and selection != ev.selection:
-        ev = ev.at(selection)
+        ev = ev.at_selection(selection)
     try:
         return claim.test(ev, label)
     except BelowFloorError as err:
