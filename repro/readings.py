@@ -64,6 +64,20 @@ SELECTIONS: dict[str, str] = {
 LATE_SHARE = 0.2
 # The selections that choose on the reported set: never a result alone, their excess over ``best`` shown beside.
 OPTIMISTIC: tuple[str, ...] = ("max",)
+# Which selection the paper's Table 1 most likely reports ("validation performance at best checkpoint"), and why.
+# The official trainer keeps the lowest-loss checkpoint, but three facts point to the maximum: the authors' earlier
+# trainers saved their best checkpoint on the highest validation count accuracy; the official aggregator records
+# `max_val_*` columns beside `best_val_*` (lowest loss) and `final_val_*` (last epoch); and on the authors' own
+# real-data logs of the earlier model at 10 % data only the maximum (87.5 %) comes near the paper's 90.1, where
+# the lowest loss reads 59.8 and the last epoch 69.9 (repro/reference/real_curves.csv). The paper's small spread over
+# seeds (2.7 points) fits a maximum over a plateau better than a last epoch on a volatile curve.
+PAPER_SELECTION = "max"
+PAPER_SELECTION_WHY = (
+    "the paper's numbers are most likely the max over validations: the authors' earlier trainers kept the "
+    "checkpoint of highest validation count accuracy, their aggregator records the maxima beside the lowest-loss "
+    "and last-epoch values, and on their own real-data logs only the max (87.5 %) comes near the paper's 90.1 "
+    "(lowest loss 59.8, last epoch 69.9)"
+)
 # The selections that pick one validated epoch (a checkpoint); ``late`` averages several.
 CHECKPOINT_SELECTIONS: tuple[str, ...] = ("best", "last", "max")
 DEFAULT_READING = "last_real"

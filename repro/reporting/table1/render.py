@@ -389,7 +389,8 @@ def render_selections(table: pd.DataFrame, reading: str) -> str:
     lines = [
         "",
         f"Every cell under each selection (the {label}, mean (std over seeds); `table.selection=` picks the one "
-        "shown above; every reading in `table1_readings.md`):",
+        f"shown above; every reading in `table1_readings.md`). The paper's column: {readings.PAPER_SELECTION_WHY}, "
+        "so compare it with that column, and read the gap between rows under every column:",
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
