@@ -169,9 +169,32 @@ def check_values(cfg: DictConfig) -> None:
             ) from None
 
 
+def refused_setting(network: type, zero_inputs: str, joint_loss_weight: float) -> tuple[str, str] | None:
+    """``(key, reason)`` of the first embodied-module setting that ``network`` (a class) cannot train with, or None.
+
+    - ``model.zero_inputs`` on a network that reads its own joint predictions back in (E0, closed loop:
+      `reads_own_predictions`): zeroed joints would leave it reading its predictions, not frames only. Its
+      frames-only model is a row of its own (`frames_only_row`, E0-frames).
+    - ``model.joint_loss_weight`` other than 0 on a network without a joint head (`predicts_joints = False`)."""
+    if str(zero_inputs) != "none" and getattr(network, "reads_own_predictions", False):
+        row = getattr(network, "frames_only_row", None)
+        instead = f"; the frames-only model is experiment={row}" if row else ""
+        return (
+            "model.zero_inputs",
+            f"{network.__name__} feeds its own joint predictions back in (closed loop), so zeroed joints do not "
+            f"make it frames only{instead}",
+        )
+    if float(joint_loss_weight) != 0 and not getattr(network, "predicts_joints", True):
+        return (
+            "model.joint_loss_weight",
+            f"{network.__name__} has no joint head: must be 0, not {joint_loss_weight}",
+        )
+    return None
+
+
 def check_network(cfg: DictConfig) -> None:
     """Raise an `OverrideError` for an embodied setting that the config's own network cannot train with
-    (`repro.models.embodied.refused_setting`: `model.zero_inputs` on E0, which feeds its joint predictions back in;
+    (`refused_setting`: `model.zero_inputs` on E0, which feeds its joint predictions back in;
     a `model.joint_loss_weight` for a network without a joint head). Only a `model._target_` other than the kind's
     network is looked at (the earlier pipeline's rows), so other configs import no model code here."""
     from repro.kinds import KINDS
@@ -188,8 +211,6 @@ def check_network(cfg: DictConfig) -> None:
         network = get_class(str(target))
     except Exception:  # an unknown target fails where the network is built, with its own message
         return
-    from repro.models.embodied import refused_setting
-
     refused = refused_setting(
         network, str(model.get("zero_inputs", "none")), float(model.get("joint_loss_weight", 0.0))
     )

@@ -349,6 +349,8 @@ class StoredRun:
                  confusion: Path | None = None) -> None:  # fmt: skip
         self.seed, self.tags, self._history, self._confusion = seed, tags or {}, history, confusion
         self.artifacts = ["metrics/val_confusion.json"] if confusion else []
+        # what the store's one selector reads of a record (repro.tracking.select)
+        self.profile, self.condition, self.scheduler, self.status = "cpu", "as_recorded", "constant", "FINISHED"
 
     @property
     def history(self) -> pd.DataFrame:

@@ -134,6 +134,7 @@ def test_a_tiny_run_on_a_constructed_plateau_stops_early_and_records_it(tmp_path
     assert tags["convergence"] == convergence.STILL_LEARNING
 
 
+@pytest.mark.slow  # it trains (the fast tier refuses that)
 def test_the_last_checkpoint_holds_the_stop_epoch_and_follows_a_plateau(tmp_path):
     """`last.ckpt` (the resume point, `last.pt`) is written at every checkpoint epoch and at a stop, also when the
     validation loss did not improve (Lightning writes `last` only beside a new best checkpoint)."""

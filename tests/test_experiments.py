@@ -184,7 +184,8 @@ def test_a_new_row_is_one_declaration(monkeypatch, tmp_path: Path):
     table = pd.read_csv(paths["csv"], keep_default_na=False)
     line = table[(table["row"] == "E3-lr") & np.isclose(table["fraction"], 0.1)].iloc[0]
     assert (float(line["acc"]), line["paper_acc"], line["acc_diff"]) == (92.0, "", "")
-    md = [m for m in paths["md"].read_text().splitlines() if m.startswith("| E3-lr")]
+    main_table = paths["md"].read_text().split("Every cell under each selection")[0]  # Table 1 itself
+    md = [m for m in main_table.splitlines() if m.startswith("| E3-lr")]
     assert len(md) == 1 and "variant of E3" in md[0]
     cells = [c.strip() for c in md[0].split("|")[1:-1]]
     assert cells[4] == "-"  # the runs name no profile

@@ -33,6 +33,7 @@ def _numbers(line: str) -> list[str]:
     return [c.strip() for c in line.strip().strip("|").split("|")]
 
 
+@pytest.mark.slow  # it trains (the fast tier refuses that)
 def test_on_the_cpu_it_writes_the_table(monkeypatch, capsys, tmp_path):
     monkeypatch.setenv("REPRO_RUNS_DIR", str(tmp_path / "runs"))
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)

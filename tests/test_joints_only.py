@@ -156,6 +156,7 @@ def _fit(visual_stream: bool, tmp_path: Path, **model: Any) -> tuple[Any, L.Trai
     return module, trainer
 
 
+@pytest.mark.slow  # it trains (the fast tier refuses that)
 def test_a_training_step_logs_the_same_metrics_and_captures_no_frame(tmp_path) -> None:
     joints, trainer = _fit(False, tmp_path / "joints")
     full, _ = _fit(True, tmp_path / "full")
@@ -249,6 +250,7 @@ def test_the_encoder_pca_of_a_joints_only_capture_is_refused_in_one_line() -> No
         visual_pca(capture)
 
 
+@pytest.mark.slow  # it trains (the fast tier refuses that)
 def test_the_gates_weights_are_logged_per_stream_over_the_real_steps(tmp_path) -> None:
     """With the modality gate on, each epoch logs each stream's mean gate weight over the real (unpadded)
     steps; they sum to 1, and they are the mean of what the network's gate put out on those steps."""

@@ -124,6 +124,7 @@ def test_stopped_grid_marks_runs_killed_leaves_no_workers_and_resumes(
         assert log2.read_text().count("[train] resuming") == 2
 
 
+@pytest.mark.slow  # it trains (the fast tier refuses that)
 def test_last_epoch_is_validated_and_captured_and_library_lines_go_to_the_run_log(
     tmp_path, tiny_data, capfd, monkeypatch
 ):
@@ -219,6 +220,7 @@ def test_grid_cfg_prints_the_composed_config_and_runs_nothing(tmp_path, capsys, 
     assert not (tmp_path / "runs" / "mlflow.db").exists()
 
 
+@pytest.mark.slow  # it trains (the fast tier refuses that)
 def test_wall_time_estimate_times_the_slowest_cell(tmp_path, tiny_data, monkeypatch):
     from repro.config import compose
     from repro.grid.cells import grid_cells

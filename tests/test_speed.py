@@ -121,6 +121,7 @@ def test_speed_options_stay_out_of_the_run_key_and_auto_bf16_enters_as_what_runs
     assert key("trainer.precision=auto-bf16", "trainer.accelerator=cpu") == key("trainer.accelerator=cpu")
 
 
+@pytest.mark.slow  # it trains (the fast tier refuses that)
 def test_the_benchmark_runs_the_configured_precision_and_prices_the_checkpoint(cfg, tmp_path):
     import json
 

@@ -17,6 +17,7 @@ import torch
 from torch import Tensor, nn
 
 from repro.models.encoders import VisualEncoder
+from repro.overrides import refused_setting  # noqa: F401 - declared with the up-front checks, re-exported here
 
 
 @dataclass
@@ -29,29 +30,6 @@ class EmbodiedOutput:
     hidden_states: tuple[Tensor, ...]  # one [B, L, H] per LSTM layer, bottom (input side) -> top
     visual_features: Tensor  # [F, 256], one row per distinct frame; [0, 256] without the visual stream
     gate_weights: Tensor | None  # [B, L, 2] (w_visual, w_motor), or None without the gate
-
-
-def refused_setting(network: type, zero_inputs: str, joint_loss_weight: float) -> tuple[str, str] | None:
-    """``(key, reason)`` of the first embodied-module setting that ``network`` (a class) cannot train with, or None.
-
-    - ``model.zero_inputs`` on a network that reads its own joint predictions back in (E0, closed loop:
-      `reads_own_predictions`): zeroed joints would leave it reading its predictions, not frames only. Its
-      frames-only model is a row of its own (`frames_only_row`, E0-frames).
-    - ``model.joint_loss_weight`` other than 0 on a network without a joint head (`predicts_joints = False`)."""
-    if str(zero_inputs) != "none" and getattr(network, "reads_own_predictions", False):
-        row = getattr(network, "frames_only_row", None)
-        instead = f"; the frames-only model is experiment={row}" if row else ""
-        return (
-            "model.zero_inputs",
-            f"{network.__name__} feeds its own joint predictions back in (closed loop), so zeroed joints do not "
-            f"make it frames only{instead}",
-        )
-    if float(joint_loss_weight) != 0 and not getattr(network, "predicts_joints", True):
-        return (
-            "model.joint_loss_weight",
-            f"{network.__name__} has no joint head: must be 0, not {joint_loss_weight}",
-        )
-    return None
 
 
 def motor_encoder_mlp(joint_dim: int, motor_dim: int, dropout: float) -> nn.Sequential:

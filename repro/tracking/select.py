@@ -93,7 +93,7 @@ def filter_runs(
             continue
         if want_fractions is not None and not _in(r.fraction, want_fractions):
             continue
-        if profile is not None and r.profile != profile:
+        if profile is not None and _profile(r) != profile:
             continue
         if dataset is not None and r.tags.get("dataset", dataset) != dataset:
             continue
@@ -129,7 +129,7 @@ def select_runs(
     kept = filter_runs(runs, **filters)
     cells: dict[tuple, list[T]] = {}
     for r in kept:
-        cells.setdefault((str(r.profile or ""), *_where(r), r.seed), []).append(r)
+        cells.setdefault((_profile(r), *_where(r), r.seed), []).append(r)
     counted = [
         c for c in (counted_run(group, lambda r: r.status) for group in cells.values()) if c is not None
     ]
@@ -140,9 +140,14 @@ def select_runs(
                 counted
             ).items()  # (row, fraction, condition) -> profile -> runs
         }
-        counted = [r for r in counted if chosen[_where(r)] == str(r.profile or "")]
+        counted = [r for r in counted if chosen[_where(r)] == _profile(r)]
     ids = {id(r) for r in counted}
     return [r for r in kept if id(r) in ids]
+
+
+def _profile(r: Any) -> str:
+    """A record's profile ('' for a record that names none, as a hand-made one)."""
+    return str(getattr(r, "profile", None) or "")
 
 
 def _where(r: Any) -> tuple:
@@ -152,7 +157,7 @@ def _where(r: Any) -> tuple:
 def _by_cell(runs: Iterable[T]) -> dict[tuple, dict[str, list[T]]]:
     out: dict[tuple, dict[str, list[T]]] = {}
     for r in runs:
-        out.setdefault(_where(r), {}).setdefault(str(r.profile or ""), []).append(r)
+        out.setdefault(_where(r), {}).setdefault(_profile(r), []).append(r)
     return out
 
 

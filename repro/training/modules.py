@@ -147,7 +147,7 @@ class EmbodiedModule(CountingModule):
     next-step target is then zero too) or instead of its joints and frames (``all``: a clock-only network of the
     same architecture, which can learn only the step number and the training prior: the null of the claims). A
     network that feeds its own joint predictions back in (E0) refuses it: its frames-only model is row E0-frames
-    (`repro.models.embodied.refused_setting`). A network without a joint head (E0-count, E0-frames) gives no
+    (`repro.overrides.refused_setting`). A network without a joint head (E0-count, E0-frames) gives no
     `motor_loss` and no joint MSE, and takes `model.joint_loss_weight` 0 only."""
 
     def __init__(self, **kwargs: Any) -> None:
