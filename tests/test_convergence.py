@@ -350,7 +350,12 @@ class StoredRun:
         self.seed, self.tags, self._history, self._confusion = seed, tags or {}, history, confusion
         self.artifacts = ["metrics/val_confusion.json"] if confusion else []
         # what the store's one selector reads of a record (repro.tracking.select)
-        self.profile, self.condition, self.scheduler, self.status = "cpu", "as_recorded", "constant", "FINISHED"
+        self.profile, self.condition, self.scheduler, self.status = (
+            "cpu",
+            "as_recorded",
+            "constant",
+            "FINISHED",
+        )
 
     @property
     def history(self) -> pd.DataFrame:
