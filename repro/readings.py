@@ -73,7 +73,7 @@ OPTIMISTIC: tuple[str, ...] = ("max",)
 # seeds (2.7 points) fits a maximum over a plateau better than a last epoch on a volatile curve.
 PAPER_SELECTION = "max"
 PAPER_SELECTION_WHY = (
-    "the paper's numbers are most likely the max over validations: the authors' earlier trainers kept the "
+    f"the paper's numbers are most likely the {SELECTIONS[PAPER_SELECTION]}: the authors' earlier trainers kept the "
     "checkpoint of highest validation count accuracy, their aggregator records the maxima beside the lowest-loss "
     "and last-epoch values, and on their own real-data logs only the max (87.5 %) comes near the paper's 90.1 "
     "(lowest loss 59.8, last epoch 69.9)"

@@ -22,15 +22,12 @@ import numpy as np
 
 from repro import readings, stats
 from repro.aggregate import seed_stats
+from repro.experiments import row_order
 
 # The capture that holds each selection's checkpoint, where one does (None: no capture of that checkpoint)
 CAPTURE_OF_SELECTION = {"best": "best", "last": "last"}
 
 Key = tuple[str, int]
-
-
-def _pct(x: float) -> str:
-    return "-" if x is None or not math.isfinite(x) else f"{100 * x:.1f}"
 
 
 def _mean_sd(values: Sequence[float]) -> str:
@@ -89,7 +86,8 @@ def image_size_table(
     """The markdown comparison (module docstring). ``floors`` gives each large-side run's step-only floor of each
     reading (fractions, `repro.training.convergence.run_floors`), for the 'clears the floor' column; without it
     the column says '-'."""
-    rows = sorted({r for r, _ in large} | {r for r, _ in small}, key=_row_order)
+    present = {r for r, _ in large} | {r for r, _ in small}
+    rows = [r for r in row_order() if r in present] + sorted(present - set(row_order()))
     lines = [
         f"Each row at {large_label} beside {small_label}, the same recipe otherwise: accuracy (%), mean (sd over "
         "seeds), under every reading and every checkpoint selection (`best`: the lowest validation loss, `last`: "
@@ -147,10 +145,3 @@ def _cleared(
         value = large[k].readings().get(name, math.nan)
         ok += bool(math.isfinite(floor) and math.isfinite(value) and value > floor + margin)
     return f"{ok} of {len(keys)}"
-
-
-def _row_order(row: str) -> tuple[int, str]:
-    from repro.experiments import ROWS
-
-    names = [r.name for r in ROWS]
-    return (names.index(row) if row in names else len(names), row)
